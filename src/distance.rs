@@ -1,0 +1,204 @@
+//! Distances between covariance descriptors.
+//! * `jbld`: Jensen-Bregman LogDet divergence (Cherian et al.),
+//!   `logdet((A+B)/2) - (logdet A + logdet B)/2`, via Cholesky; the model's log-det is
+//!   cached, so a candidate costs two `d x d` Cholesky factorisations. Default.
+//! * `logeuclid`: `||log A - log B||_F` (Arsigny et al.); the model's log is cached.
+//! * `airm`: affine-invariant Riemannian metric (Förstner/Pennec),
+//!   `sqrt(sum ln^2 lambda_i(B^-1/2 A B^-1/2))`; the model's Cholesky inverse is cached.
+//! All are symmetric, zero on equal inputs and never NaN on regularised inputs.
+
+use crate::covariance::SymMat;
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+use std::str::FromStr;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Metric {
+    #[default]
+    Jbld,
+    LogEuclid,
+    Airm,
+}
+
+impl Metric {
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::Jbld => "jbld",
+            Metric::LogEuclid => "logeuclid",
+            Metric::Airm => "airm",
+        }
+    }
+}
+
+impl FromStr for Metric {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "jbld" => Ok(Metric::Jbld),
+            "logeuclid" | "log-euclidean" | "le" => Ok(Metric::LogEuclid),
+            "airm" | "affine" => Ok(Metric::Airm),
+            _ => Err(format!("unknown distance '{s}' (jbld, logeuclid, airm)")),
+        }
+    }
+}
+
+/// Matrix logarithm of an SPD matrix (eigenvalues floored at a tiny positive value).
+pub fn spd_log(m: &SymMat) -> DMatrix<f64> {
+    spd_map(m, |l| l.max(1e-300).ln())
+}
+
+/// Matrix exponential of a symmetric matrix.
+pub fn sym_exp(m: &DMatrix<f64>) -> DMatrix<f64> {
+    let e = nalgebra::SymmetricEigen::new(m.clone());
+    let d = DMatrix::from_diagonal(&e.eigenvalues.map(|l| l.exp()));
+    &e.eigenvectors * d * e.eigenvectors.transpose()
+}
+
+fn spd_map(m: &SymMat, f: impl Fn(f64) -> f64) -> DMatrix<f64> {
+    let e = nalgebra::SymmetricEigen::new(m.to_dmatrix());
+    let d = DMatrix::from_diagonal(&e.eigenvalues.map(f));
+    &e.eigenvectors * d * e.eigenvectors.transpose()
+}
+
+/// A model descriptor with what its metric can precompute.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub metric: Metric,
+    pub cov: SymMat,
+    logdet: f64,
+    log: Option<DMatrix<f64>>,
+    chol_inv: Option<DMatrix<f64>>,
+}
+
+impl Model {
+    pub fn new(metric: Metric, cov: SymMat) -> Model {
+        let logdet = cov.logdet_robust();
+        let log = (metric == Metric::LogEuclid).then(|| spd_log(&cov));
+        let chol_inv = (metric == Metric::Airm).then(|| {
+            let c = cov.to_dmatrix();
+            match c.clone().cholesky() {
+                Some(ch) => ch.l().try_inverse().unwrap_or_else(|| DMatrix::identity(cov.d, cov.d)),
+                None => {
+                    let mut c2 = c;
+                    let load = cov.trace().abs().max(1.0) * 1e-9;
+                    for i in 0..cov.d {
+                        c2[(i, i)] += load;
+                    }
+                    c2.cholesky().map(|ch| ch.l().try_inverse().unwrap()).unwrap_or_else(|| DMatrix::identity(cov.d, cov.d))
+                }
+            }
+        });
+        Model { metric, cov, logdet, log, chol_inv }
+    }
+
+    /// Distance from the model to `c`.
+    #[inline]
+    pub fn distance(&self, c: &SymMat) -> f64 {
+        match self.metric {
+            Metric::Jbld => {
+                let m = c.mean_with(&self.cov);
+                let v = m.logdet_robust() - 0.5 * (c.logdet_robust() + self.logdet);
+                v.max(0.0)
+            }
+            Metric::LogEuclid => {
+                let l = spd_log(c);
+                (l - self.log.as_ref().unwrap()).norm()
+            }
+            Metric::Airm => {
+                let li = self.chol_inv.as_ref().unwrap();
+                let x = li * c.to_dmatrix() * li.transpose();
+                let x = (&x + x.transpose()) * 0.5;
+                let e = nalgebra::SymmetricEigen::new(x);
+                e.eigenvalues.iter().map(|l| l.max(1e-300).ln().powi(2)).sum::<f64>().sqrt()
+            }
+        }
+    }
+}
+
+/// Distance between two descriptors (no caching).
+pub fn distance(metric: Metric, a: &SymMat, b: &SymMat) -> f64 {
+    Model::new(metric, *b).distance(a)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn spd_from(v: &[f64], d: usize) -> SymMat {
+        // A = B B^T + 0.1 I
+        let b = DMatrix::from_fn(d, d, |i, j| v[i * d + j]);
+        let a = &b * b.transpose() + DMatrix::identity(d, d) * 0.1;
+        SymMat::from_dmatrix(&a)
+    }
+
+    fn congruence(a: &SymMat, g: &DMatrix<f64>) -> SymMat {
+        SymMat::from_dmatrix(&(g * a.to_dmatrix() * g.transpose()))
+    }
+
+    const METRICS: [Metric; 3] = [Metric::Jbld, Metric::LogEuclid, Metric::Airm];
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn symmetric_and_zero_on_equal(va in prop::collection::vec(-2.0f64..2.0, 16), vb in prop::collection::vec(-2.0f64..2.0, 16)) {
+            let a = spd_from(&va, 4);
+            let b = spd_from(&vb, 4);
+            for m in METRICS {
+                let dab = distance(m, &a, &b);
+                let dba = distance(m, &b, &a);
+                prop_assert!(dab.is_finite() && dab >= 0.0);
+                prop_assert!((dab - dba).abs() <= 1e-7 * (1.0 + dab), "{m:?} {dab} {dba}");
+                prop_assert!(distance(m, &a, &a) < 1e-7, "{m:?} self-distance");
+            }
+        }
+
+        #[test]
+        fn affine_invariance_of_jbld_and_airm(va in prop::collection::vec(-2.0f64..2.0, 9), vb in prop::collection::vec(-2.0f64..2.0, 9), vg in prop::collection::vec(-2.0f64..2.0, 9)) {
+            let a = spd_from(&va, 3);
+            let b = spd_from(&vb, 3);
+            let g = DMatrix::from_fn(3, 3, |i, j| vg[i * 3 + j]) + DMatrix::identity(3, 3) * 3.0;
+            prop_assume!(g.determinant().abs() > 0.5);
+            let (ga, gb) = (congruence(&a, &g), congruence(&b, &g));
+            for m in [Metric::Jbld, Metric::Airm] {
+                let d0 = distance(m, &a, &b);
+                let d1 = distance(m, &ga, &gb);
+                prop_assert!((d0 - d1).abs() <= 1e-6 * (1.0 + d0), "{m:?}: {d0} vs {d1}");
+            }
+        }
+
+        #[test]
+        fn log_euclid_invariant_under_rotation_and_scaling(va in prop::collection::vec(-2.0f64..2.0, 9), vb in prop::collection::vec(-2.0f64..2.0, 9), theta in 0.0f64..6.28, s in 0.1f64..10.0) {
+            let a = spd_from(&va, 3);
+            let b = spd_from(&vb, 3);
+            let r = nalgebra::Rotation3::from_euler_angles(theta, 0.3 * theta, 0.7).into_inner();
+            let r = DMatrix::from_fn(3, 3, |i, j| r[(i, j)]);
+            let d0 = distance(Metric::LogEuclid, &a, &b);
+            let d1 = distance(Metric::LogEuclid, &congruence(&a, &r), &congruence(&b, &r));
+            let sa = SymMat::from_dmatrix(&(a.to_dmatrix() * s));
+            let sb = SymMat::from_dmatrix(&(b.to_dmatrix() * s));
+            let d2 = distance(Metric::LogEuclid, &sa, &sb);
+            prop_assert!((d0 - d1).abs() <= 1e-6 * (1.0 + d0));
+            prop_assert!((d0 - d2).abs() <= 1e-6 * (1.0 + d0));
+        }
+    }
+
+    #[test]
+    fn known_values() {
+        // For diagonal matrices all three have closed forms.
+        let a = SymMat::from_rows(&[vec![1.0, 0.0], vec![0.0, 4.0]]);
+        let b = SymMat::identity(2);
+        let airm = distance(Metric::Airm, &a, &b);
+        assert!((airm - 4f64.ln()).abs() < 1e-12);
+        let le = distance(Metric::LogEuclid, &a, &b);
+        assert!((le - 4f64.ln()).abs() < 1e-12);
+        let jb = distance(Metric::Jbld, &a, &b);
+        assert!((jb - (2.5f64.ln() - 0.5 * 4f64.ln())).abs() < 1e-12);
+        // flat (regularised zero) matrix against a textured one: finite
+        let mut z = SymMat::zeros(2);
+        z.regularise();
+        assert!(distance(Metric::Jbld, &z, &a).is_finite());
+        assert!(distance(Metric::Airm, &z, &a).is_finite());
+    }
+}

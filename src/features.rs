@@ -1,0 +1,424 @@
+//! Feature catalogue: the one source of truth for which per-pixel features exist, their
+//! names, their order, and how each is computed on the CPU. A descriptor ("chromosome")
+//! is a [`FeatureSet`], a bit vector over this catalogue. The GPU engine, the optimiser
+//! and the reports all take names and order from here.
+//!
+//! Conventions (shared with the WGSL kernels in `shaders/`):
+//! * intensity `I = 0.299 R + 0.587 G + 0.114 B` (R, G, B in 0..255);
+//! * derivatives are 3x3 Sobel filters on `I`, borders replicated from the *frame*
+//!   (pixels outside the region are read from the frame, outside the frame clamped);
+//!   `Ix = [-1 0 1] x [1 2 1]^T / 8`, `Ixx = [1 -2 1] x [1 2 1]^T / 4`, transposed for y;
+//! * `Mag = sqrt(Ix^2 + Iy^2)`, `Dir = atan2(|Iy|, |Ix|)` in `[0, pi/2]`;
+//! * `X`, `Y` are region-local pixel coordinates (column/row offset from the region's
+//!   top-left corner). Covariance is translation invariant, so this changes no
+//!   descriptor but keeps integral sums small (the f32 GPU path depends on it).
+//!
+//! To add a feature (depth, a Gabor response, ...): add a [`Feature`] variant, its entry
+//! in [`Feature::ALL`] and [`Feature::name`], and its computation in
+//! [`compute_features`]. The tracker, optimiser and reports need no change.
+
+use crate::error::{Error, Result};
+use crate::geometry::IRect;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// Upper bound on the number of features in one descriptor (room above the 11 built-in).
+pub const MAX_FEATURES: usize = 16;
+
+/// One per-pixel feature of the catalogue.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub enum Feature {
+    R,
+    G,
+    B,
+    X,
+    Y,
+    Ix,
+    Iy,
+    Ixx,
+    Iyy,
+    Mag,
+    Dir,
+}
+
+impl Feature {
+    /// The catalogue, in canonical order (bit `i` of a [`FeatureSet`] is `ALL[i]`).
+    pub const ALL: [Feature; 11] = [
+        Feature::R,
+        Feature::G,
+        Feature::B,
+        Feature::X,
+        Feature::Y,
+        Feature::Ix,
+        Feature::Iy,
+        Feature::Ixx,
+        Feature::Iyy,
+        Feature::Mag,
+        Feature::Dir,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Feature::R => "R",
+            Feature::G => "G",
+            Feature::B => "B",
+            Feature::X => "X",
+            Feature::Y => "Y",
+            Feature::Ix => "Ix",
+            Feature::Iy => "Iy",
+            Feature::Ixx => "Ixx",
+            Feature::Iyy => "Iyy",
+            Feature::Mag => "Mag",
+            Feature::Dir => "Dir",
+        }
+    }
+
+    pub fn description(self) -> &'static str {
+        match self {
+            Feature::R => "red channel, 0..255",
+            Feature::G => "green channel, 0..255",
+            Feature::B => "blue channel, 0..255",
+            Feature::X => "column, region-local pixels",
+            Feature::Y => "row, region-local pixels",
+            Feature::Ix => "Sobel first derivative of intensity along x",
+            Feature::Iy => "Sobel first derivative of intensity along y",
+            Feature::Ixx => "Sobel second derivative of intensity along x",
+            Feature::Iyy => "Sobel second derivative of intensity along y",
+            Feature::Mag => "gradient magnitude sqrt(Ix^2+Iy^2)",
+            Feature::Dir => "gradient direction atan2(|Iy|,|Ix|), radians",
+        }
+    }
+
+    /// Position in the catalogue (its bit in a [`FeatureSet`]).
+    pub fn index(self) -> usize {
+        Feature::ALL.iter().position(|&f| f == self).unwrap()
+    }
+
+    /// Whether computing this feature needs the Sobel derivatives of intensity.
+    pub fn needs_gradient(self) -> bool {
+        matches!(
+            self,
+            Feature::Ix | Feature::Iy | Feature::Ixx | Feature::Iyy | Feature::Mag | Feature::Dir
+        )
+    }
+
+    pub fn from_name(s: &str) -> Option<Feature> {
+        Feature::ALL
+            .iter()
+            .copied()
+            .find(|f| f.name().eq_ignore_ascii_case(s.trim()))
+    }
+}
+
+/// A descriptor: an ordered subset of the catalogue, stored as a bit vector.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, Default)]
+#[serde(into = "String", try_from = "String")]
+pub struct FeatureSet(pub u32);
+
+impl FeatureSet {
+    pub const EMPTY: FeatureSet = FeatureSet(0);
+
+    pub fn all() -> FeatureSet {
+        FeatureSet((1u32 << Feature::ALL.len()) - 1)
+    }
+
+    /// Number of features in the catalogue (the chromosome length).
+    pub fn catalogue_len() -> usize {
+        Feature::ALL.len()
+    }
+
+    pub fn from_features(fs: &[Feature]) -> FeatureSet {
+        FeatureSet(fs.iter().fold(0, |m, f| m | (1 << f.index())))
+    }
+
+    pub fn contains(self, f: Feature) -> bool {
+        self.0 & (1 << f.index()) != 0
+    }
+
+    pub fn len(self) -> usize {
+        self.0.count_ones() as usize
+    }
+
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    pub fn union(self, o: FeatureSet) -> FeatureSet {
+        FeatureSet(self.0 | o.0)
+    }
+
+    pub fn is_subset_of(self, o: FeatureSet) -> bool {
+        self.0 & !o.0 == 0
+    }
+
+    /// Features in canonical order.
+    pub fn features(self) -> Vec<Feature> {
+        Feature::ALL
+            .iter()
+            .copied()
+            .filter(|&f| self.contains(f))
+            .collect()
+    }
+
+    /// Positions of `self`'s features inside the ordered feature list of `sup`
+    /// (which must contain them): the rows/columns of the principal sub-matrix.
+    pub fn indices_in(self, sup: FeatureSet) -> Vec<usize> {
+        assert!(self.is_subset_of(sup), "{self} is not a subset of {sup}");
+        sup.features()
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| self.contains(**f))
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// Bit string in catalogue order, e.g. `11111000000` for R,G,B,X,Y.
+    pub fn bit_string(self) -> String {
+        (0..Feature::ALL.len())
+            .map(|i| if self.0 & (1 << i) != 0 { '1' } else { '0' })
+            .collect()
+    }
+
+    /// Parses `R,G,B,X,Y`, a bit string (`11111000000`), or `all`.
+    pub fn parse(s: &str) -> Result<FeatureSet> {
+        let t = s.trim();
+        if t.eq_ignore_ascii_case("all") {
+            return Ok(FeatureSet::all());
+        }
+        let n = Feature::ALL.len();
+        if t.len() == n && t.chars().all(|c| c == '0' || c == '1') {
+            let mut m = 0;
+            for (i, c) in t.chars().enumerate() {
+                if c == '1' {
+                    m |= 1 << i;
+                }
+            }
+            if m == 0 {
+                return Err(Error::input(format!("feature set '{s}' selects no feature")));
+            }
+            return Ok(FeatureSet(m));
+        }
+        let mut m = 0u32;
+        for part in t.split(|c| c == ',' || c == '+' || c == ' ').filter(|p| !p.is_empty()) {
+            let f = Feature::from_name(part).ok_or_else(|| {
+                Error::input(format!(
+                    "unknown feature '{part}' in '{s}' (known: {})",
+                    Feature::ALL.map(|f| f.name()).join(",")
+                ))
+            })?;
+            m |= 1 << f.index();
+        }
+        if m == 0 {
+            return Err(Error::input(format!("feature set '{s}' selects no feature")));
+        }
+        Ok(FeatureSet(m))
+    }
+
+    /// The feature sets of the original work's Table 1.
+    pub fn table1() -> Vec<(&'static str, FeatureSet)> {
+        use Feature::*;
+        vec![
+            ("RGBXY", FeatureSet::from_features(&[R, G, B, X, Y])),
+            ("+Ix,Iy", FeatureSet::from_features(&[R, G, B, X, Y, Ix, Iy])),
+            ("+Ixx,Iyy", FeatureSet::from_features(&[R, G, B, X, Y, Ix, Iy, Ixx, Iyy])),
+            ("+Mag", FeatureSet::from_features(&[R, G, B, X, Y, Ix, Iy, Ixx, Iyy, Mag])),
+            ("+Dir", FeatureSet::all()),
+        ]
+    }
+}
+
+impl fmt::Display for FeatureSet {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let names: Vec<&str> = self.features().iter().map(|f| f.name()).collect();
+        write!(f, "{}", names.join(","))
+    }
+}
+
+impl fmt::Debug for FeatureSet {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "FeatureSet({self})")
+    }
+}
+
+impl FromStr for FeatureSet {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        FeatureSet::parse(s)
+    }
+}
+
+impl From<FeatureSet> for String {
+    fn from(f: FeatureSet) -> String {
+        f.to_string()
+    }
+}
+
+impl TryFrom<String> for FeatureSet {
+    type Error = Error;
+    fn try_from(s: String) -> Result<Self> {
+        FeatureSet::parse(&s)
+    }
+}
+
+/// An RGB frame, 8 bits per channel, interleaved, row-major.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+}
+
+impl Frame {
+    pub fn new(width: u32, height: u32, rgb: Vec<u8>) -> Frame {
+        assert_eq!(rgb.len(), width as usize * height as usize * 3);
+        Frame { width, height, rgb }
+    }
+
+    #[inline]
+    pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
+        let i = (y as usize * self.width as usize + x as usize) * 3;
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
+
+    pub fn bounds(&self) -> IRect {
+        IRect::new(0, 0, self.width as i32, self.height as i32)
+    }
+
+    #[inline]
+    pub fn intensity(&self, x: i32, y: i32) -> f64 {
+        let xc = x.clamp(0, self.width as i32 - 1) as u32;
+        let yc = y.clamp(0, self.height as i32 - 1) as u32;
+        let [r, g, b] = self.pixel(xc, yc);
+        0.299 * r as f64 + 0.587 * g as f64 + 0.114 * b as f64
+    }
+}
+
+/// Feature images of one region: `d` values per pixel, interleaved, row-major.
+#[derive(Clone, Debug)]
+pub struct FeatureStack {
+    pub set: FeatureSet,
+    pub region: IRect,
+    pub d: usize,
+    pub data: Vec<f64>,
+}
+
+impl FeatureStack {
+    #[inline]
+    pub fn pixel(&self, x: usize, y: usize) -> &[f64] {
+        let i = (y * self.region.w as usize + x) * self.d;
+        &self.data[i..i + self.d]
+    }
+}
+
+/// Computes the features of `set` (in canonical order) for every pixel of `region`
+/// (which must lie inside the frame). Reuses `out`'s allocation.
+pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out: &mut FeatureStack) {
+    assert!(frame.bounds().contains_rect(&region), "region {region:?} outside frame");
+    let feats = set.features();
+    let d = feats.len();
+    let (w, h) = (region.w as usize, region.h as usize);
+    out.set = set;
+    out.region = region;
+    out.d = d;
+    out.data.clear();
+    out.data.resize(w * h * d, 0.0);
+    let need_grad = feats.iter().any(|f| f.needs_gradient());
+    // Intensity with a one-pixel border (read from the frame, clamped at its edges).
+    let (gw, gh) = (w + 2, h + 2);
+    let mut inten = Vec::new();
+    if need_grad {
+        inten.resize(gw * gh, 0.0);
+        for yy in 0..gh {
+            for xx in 0..gw {
+                inten[yy * gw + xx] =
+                    frame.intensity(region.x + xx as i32 - 1, region.y + yy as i32 - 1);
+            }
+        }
+    }
+    for y in 0..h {
+        for x in 0..w {
+            let [r, g, b] = frame.pixel((region.x as usize + x) as u32, (region.y as usize + y) as u32);
+            let (mut ix, mut iy, mut ixx, mut iyy) = (0.0, 0.0, 0.0, 0.0);
+            if need_grad {
+                let at = |dx: usize, dy: usize| inten[(y + dy) * gw + (x + dx)];
+                // 3x3 neighbourhood, centre at (1,1)
+                let (a, b_, c) = (at(0, 0), at(1, 0), at(2, 0));
+                let (d_, e, f) = (at(0, 1), at(1, 1), at(2, 1));
+                let (g, h_, i) = (at(0, 2), at(1, 2), at(2, 2));
+                ix = ((c + 2.0 * f + i) - (a + 2.0 * d_ + g)) / 8.0;
+                iy = ((g + 2.0 * h_ + i) - (a + 2.0 * b_ + c)) / 8.0;
+                ixx = ((a - 2.0 * b_ + c) + 2.0 * (d_ - 2.0 * e + f) + (g - 2.0 * h_ + i)) / 4.0;
+                iyy = ((a - 2.0 * d_ + g) + 2.0 * (b_ - 2.0 * e + h_) + (c - 2.0 * f + i)) / 4.0;
+            }
+            let o = (y * w + x) * d;
+            for (k, f) in feats.iter().enumerate() {
+                out.data[o + k] = match f {
+                    Feature::R => r as f64,
+                    Feature::G => g as f64,
+                    Feature::B => b as f64,
+                    Feature::X => x as f64,
+                    Feature::Y => y as f64,
+                    Feature::Ix => ix,
+                    Feature::Iy => iy,
+                    Feature::Ixx => ixx,
+                    Feature::Iyy => iyy,
+                    Feature::Mag => (ix * ix + iy * iy).sqrt(),
+                    Feature::Dir => iy.abs().atan2(ix.abs()),
+                };
+            }
+        }
+    }
+}
+
+pub fn compute_features(frame: &Frame, region: IRect, set: FeatureSet) -> FeatureStack {
+    let mut out = FeatureStack { set, region, d: 0, data: Vec::new() };
+    compute_features_into(frame, region, set, &mut out);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parse_and_print_round_trip() {
+        let s = FeatureSet::parse("R,G,B,X,Y,Ix,Iy").unwrap();
+        assert_eq!(s.to_string(), "R,G,B,X,Y,Ix,Iy");
+        assert_eq!(s.bit_string(), "11111110000");
+        assert_eq!(FeatureSet::parse(&s.bit_string()).unwrap(), s);
+        assert_eq!(FeatureSet::parse("all").unwrap().len(), 11);
+        assert_eq!(FeatureSet::parse("dir,mag").unwrap().to_string(), "Mag,Dir");
+        assert!(FeatureSet::parse("R,Q").unwrap_err().to_string().contains("'Q'"));
+        assert!(FeatureSet::parse("00000000000").is_err());
+    }
+
+    #[test]
+    fn sub_indices() {
+        let sup = FeatureSet::parse("R,B,X,Ix,Dir").unwrap();
+        let sub = FeatureSet::parse("B,Ix").unwrap();
+        assert_eq!(sub.indices_in(sup), vec![1, 3]);
+    }
+
+    #[test]
+    fn sobel_on_a_ramp() {
+        // I increases by 1 per column (R=G=B=x): Ix = 1, Iy = 0, second derivatives 0.
+        let (w, h) = (8u32, 6u32);
+        let mut rgb = Vec::new();
+        for _y in 0..h {
+            for x in 0..w {
+                rgb.extend_from_slice(&[x as u8 * 10; 3]);
+            }
+        }
+        let f = Frame::new(w, h, rgb);
+        let st = compute_features(&f, IRect::new(2, 1, 4, 4), FeatureSet::all());
+        let p = st.pixel(1, 1);
+        assert!((p[Feature::Ix.index()] - 10.0).abs() < 1e-9);
+        assert!(p[Feature::Iy.index()].abs() < 1e-9);
+        assert!(p[Feature::Ixx.index()].abs() < 1e-9);
+        assert!((p[Feature::Mag.index()] - 10.0).abs() < 1e-9);
+        assert!(p[Feature::Dir.index()].abs() < 1e-9);
+        assert_eq!(p[Feature::X.index()], 1.0);
+        assert_eq!(p[Feature::R.index()], 30.0);
+    }
+}

@@ -1,0 +1,41 @@
+//! covtrack: region-covariance tracking (Tuzel, Porikli, Meer), descriptor selection by a
+//! multi-objective genetic algorithm, and Pan-Tilt-Zoom camera control.
+//!
+//! The library is usable without the CLI: open a [`sequence::Sequence`], make a
+//! [`tracker::TrackerConfig`], pick a backend ([`engine::CpuEngine`] or the GPU engine),
+//! and call [`runner::run_sequence`].
+
+pub mod backend;
+pub mod cli;
+pub mod covariance;
+pub mod distance;
+pub mod engine;
+pub mod error;
+pub mod features;
+pub mod geometry;
+pub mod integral;
+pub mod metrics;
+pub mod overlay;
+pub mod runner;
+pub mod sequence;
+pub mod tracker;
+
+pub use error::{Error, Result};
+
+/// A progress bar on stderr, hidden when stderr is not a terminal.
+pub fn progress_bar(len: Option<u64>, msg: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = match len {
+        Some(n) => indicatif::ProgressBar::new(n),
+        None => indicatif::ProgressBar::new_spinner(),
+    };
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed_precise} ETA {eta}]")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    pb.set_message(msg.to_string());
+    pb
+}

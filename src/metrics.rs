@@ -1,0 +1,86 @@
+//! Accuracy metrics as the OTB toolkits compute them: centre location error (centre =
+//! `x + (w-1)/2`), precision at 20 px (fraction of frames with error <= 20), success
+//! AUC (mean over IoU thresholds 0, 0.05, ..., 1 of the fraction of frames with
+//! IoU > t), plus the original work's "accuracy" (mean centre distance, px). Frames
+//! without a label are skipped.
+
+use crate::geometry::BBox;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// labelled frames evaluated
+    pub frames: usize,
+    /// mean centre location error, px (the original work's "accuracy")
+    pub mean_centre_error: f64,
+    pub precision_at_20: f64,
+    pub success_auc: f64,
+    pub mean_iou: f64,
+}
+
+pub fn centre_error(a: &BBox, b: &BBox) -> f64 {
+    let (ax, ay) = a.centre();
+    let (bx, by) = b.centre();
+    ((ax - bx).powi(2) + (ay - by).powi(2)).sqrt()
+}
+
+/// Success thresholds 0, 0.05, ..., 1.
+pub fn success_thresholds() -> Vec<f64> {
+    (0..=20).map(|i| i as f64 * 0.05).collect()
+}
+
+/// Metrics of `results` against `gt` (same length; unlabelled ground truth skipped, and
+/// a missing result box counts as a total miss).
+pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
+    let mut errs = Vec::new();
+    let mut ious = Vec::new();
+    for (r, g) in results.iter().zip(gt) {
+        let Some(g) = g else { continue };
+        match r {
+            Some(r) if r.is_valid() => {
+                errs.push(centre_error(r, g));
+                ious.push(r.iou(g));
+            }
+            _ => {
+                errs.push(f64::INFINITY);
+                ious.push(0.0);
+            }
+        }
+    }
+    let n = errs.len();
+    if n == 0 {
+        return Metrics::default();
+    }
+    let finite: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();
+    let mean_centre_error = if finite.is_empty() { f64::INFINITY } else { finite.iter().sum::<f64>() / finite.len() as f64 };
+    let precision_at_20 = errs.iter().filter(|&&e| e <= 20.0).count() as f64 / n as f64;
+    let ths = success_thresholds();
+    let success_auc = ths.iter().map(|&t| ious.iter().filter(|&&v| v > t).count() as f64 / n as f64).sum::<f64>() / ths.len() as f64;
+    Metrics { frames: n, mean_centre_error, precision_at_20, success_auc, mean_iou: ious.iter().sum::<f64>() / n as f64 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn perfect_and_shifted() {
+        let g: Vec<Option<BBox>> = (0..10).map(|i| Some(BBox::new(10.0 + i as f64, 10.0, 20.0, 20.0))).collect();
+        let m = evaluate(&g, &g);
+        assert_eq!(m.frames, 10);
+        assert_eq!(m.mean_centre_error, 0.0);
+        assert_eq!(m.precision_at_20, 1.0);
+        // IoU = 1 > t for all thresholds except t = 1 -> 20/21
+        assert!((m.success_auc - 20.0 / 21.0).abs() < 1e-12);
+        // shift by 30 px: no overlap, all misses
+        let r: Vec<Option<BBox>> = g.iter().map(|b| b.map(|b| BBox::new(b.x + 30.0, b.y, b.w, b.h))).collect();
+        let m = evaluate(&r, &g);
+        assert_eq!(m.precision_at_20, 0.0);
+        assert!((m.mean_centre_error - 30.0).abs() < 1e-12);
+        assert!((m.success_auc - 0.0).abs() < 1e-12);
+        // unlabelled frames skipped
+        let mut g2 = g.clone();
+        g2[0] = None;
+        assert_eq!(evaluate(&g, &g2).frames, 9);
+    }
+}

@@ -1,0 +1,149 @@
+//! Runs a tracker over a whole sequence: frames decoded ahead on another thread,
+//! per-frame tracking time (decode excluded and reported separately), metrics against
+//! ground truth, and the JSON report. A bad frame stops the run with an error naming it,
+//! and the report keeps every frame tracked before it (`complete: false`).
+
+use crate::engine::CovEngine;
+use crate::error::{Error, Result};
+use crate::geometry::BBox;
+use crate::metrics::{evaluate, Metrics};
+use crate::sequence::Sequence;
+use crate::tracker::{Tracker, TrackerConfig};
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FrameRecord {
+    pub frame: usize,
+    pub bbox: BBox,
+    /// tracking seconds (0 for the initial frame, where only the model is built)
+    pub seconds: f64,
+    pub decode_seconds: f64,
+    pub distance: f64,
+    pub candidates: usize,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrackReport {
+    pub sequence: String,
+    pub features: String,
+    pub config: TrackerConfig,
+    pub backend: String,
+    pub device: String,
+    /// frames in the output (the initial frame included)
+    pub frames: usize,
+    /// tracking throughput: tracked frames / total tracking time (decode excluded)
+    pub fps: f64,
+    /// mean computation time per tracked frame, s (decode excluded)
+    pub mct_seconds: f64,
+    /// total decode time, s
+    pub decode_seconds: f64,
+    pub model_seconds: f64,
+    pub metrics: Option<Metrics>,
+    pub complete: bool,
+    pub error: Option<String>,
+    pub per_frame: Vec<FrameRecord>,
+}
+
+impl TrackReport {
+    pub fn boxes(&self) -> Vec<Option<BBox>> {
+        self.per_frame.iter().map(|r| Some(r.bbox)).collect()
+    }
+}
+
+/// Options of a run beyond the tracker's configuration.
+#[derive(Default)]
+pub struct RunOptions<'a> {
+    /// initial box (else the first ground-truth box)
+    pub init: Option<BBox>,
+    /// called after each frame with (index, frame, result box)
+    pub on_frame: Option<&'a mut dyn FnMut(usize, &crate::features::Frame, &BBox) -> Result<()>>,
+    pub progress: bool,
+}
+
+/// Tracks `seq` from its first frame. Errors in the set-up (no initial box, bad box)
+/// are returned as `Err`; a frame that fails mid-run ends the run with a partial report.
+pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEngine, mut opts: RunOptions) -> Result<TrackReport> {
+    let init = opts.init.or_else(|| seq.initial_box()).ok_or_else(|| {
+        Error::input(format!(
+            "{}: no initial box: give --init x,y,w,h (the sequence has no labelled first frame)",
+            seq.path.display()
+        ))
+    })?;
+    let mut reader = seq.reader()?;
+    let first = reader.next().ok_or_else(|| Error::file(&seq.path, None, "sequence has no frames"))??;
+    let t = std::time::Instant::now();
+    let mut tracker = Tracker::new(cfg.clone(), engine, &first.frame, init)
+        .map_err(|e| Error::input(format!("{}: frame 1: {e}", seq.path.display())))?;
+    let model_seconds = t.elapsed().as_secs_f64();
+    let mut per_frame = vec![FrameRecord {
+        frame: 1,
+        bbox: tracker.bbox,
+        seconds: 0.0,
+        decode_seconds: first.decode_seconds,
+        distance: 0.0,
+        candidates: 1,
+    }];
+    if let Some(cb) = opts.on_frame.as_mut() {
+        cb(0, &first.frame, &tracker.bbox)?;
+    }
+    let bar = if opts.progress { crate::progress_bar(seq.len().map(|n| n as u64), "tracking") } else { indicatif::ProgressBar::hidden() };
+    bar.inc(1);
+    let mut error = None;
+    for item in reader {
+        let df = match item {
+            Ok(f) => f,
+            Err(e) => {
+                error = Some(e.to_string());
+                break;
+            }
+        };
+        match tracker.step(engine, &df.frame) {
+            Ok(r) => {
+                per_frame.push(FrameRecord {
+                    frame: df.index + 1,
+                    bbox: r.bbox,
+                    seconds: r.seconds,
+                    decode_seconds: df.decode_seconds,
+                    distance: r.distance,
+                    candidates: r.candidates,
+                });
+                if let Some(cb) = opts.on_frame.as_mut() {
+                    if let Err(e) = cb(df.index, &df.frame, &r.bbox) {
+                        error = Some(e.to_string());
+                        break;
+                    }
+                }
+            }
+            Err(e) => {
+                error = Some(format!("frame {}: {e}", df.index + 1));
+                break;
+            }
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let tracked: Vec<&FrameRecord> = per_frame.iter().skip(1).collect();
+    let total: f64 = tracked.iter().map(|r| r.seconds).sum();
+    let mct = if tracked.is_empty() { 0.0 } else { total / tracked.len() as f64 };
+    let metrics = seq.ground_truth.as_ref().map(|gt| {
+        let boxes: Vec<Option<BBox>> = per_frame.iter().map(|r| Some(r.bbox)).collect();
+        evaluate(&boxes, &gt[..boxes.len().min(gt.len())])
+    });
+    let complete = error.is_none() && seq.len().map_or(true, |n| n == per_frame.len());
+    Ok(TrackReport {
+        sequence: seq.name.clone(),
+        features: cfg.features.to_string(),
+        config: cfg.clone(),
+        backend: engine.backend().to_string(),
+        device: engine.device(),
+        frames: per_frame.len(),
+        fps: if total > 0.0 { tracked.len() as f64 / total } else { 0.0 },
+        mct_seconds: mct,
+        decode_seconds: per_frame.iter().map(|r| r.decode_seconds).sum(),
+        model_seconds,
+        metrics,
+        complete,
+        error,
+        per_frame,
+    })
+}

@@ -1,0 +1,409 @@
+//! Sequences: OTB-layout folders (`img/NNNN.jpg|png` + `groundtruth_rect.txt`), plain
+//! folders of frames, and video files decoded by the system's `ffmpeg`. Ground-truth
+//! parsing (comma, tab or space separated; all-zero or NaN lines = unlabelled), sparse
+//! annotation by linear interpolation, and a decode-ahead frame reader on its own
+//! thread (frames are streamed, never all held in memory).
+
+use crate::error::{Error, Result};
+use crate::features::Frame;
+use crate::geometry::BBox;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+const IMAGE_EXT: [&str; 5] = ["jpg", "jpeg", "png", "bmp", "ppm"];
+const VIDEO_EXT: [&str; 6] = ["mp4", "avi", "mkv", "mov", "webm", "mpg"];
+
+/// Where the frames of a sequence come from.
+#[derive(Clone, Debug)]
+pub enum FrameSource {
+    Images(Vec<PathBuf>),
+    Video { path: PathBuf, width: u32, height: u32, frames: Option<usize> },
+}
+
+/// A tracking sequence: its frames and, when present, per-frame ground truth.
+#[derive(Clone, Debug)]
+pub struct Sequence {
+    pub name: String,
+    pub path: PathBuf,
+    pub source: FrameSource,
+    /// One entry per frame; `None` = unlabelled.
+    pub ground_truth: Option<Vec<Option<BBox>>>,
+    pub gt_path: Option<PathBuf>,
+}
+
+impl Sequence {
+    /// Opens an OTB folder, a plain folder of frames, or a video file.
+    pub fn open(path: &Path) -> Result<Sequence> {
+        if !path.exists() {
+            return Err(Error::file(path, None, "no such file or folder"));
+        }
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "sequence".into());
+        if path.is_file() {
+            let ext = ext_of(path);
+            if VIDEO_EXT.contains(&ext.as_str()) {
+                let (width, height, frames) = probe_video(path)?;
+                return Ok(Sequence {
+                    name,
+                    path: path.to_path_buf(),
+                    source: FrameSource::Video { path: path.to_path_buf(), width, height, frames },
+                    ground_truth: None,
+                    gt_path: None,
+                });
+            }
+            return Err(Error::file(path, None, format!("not a sequence folder nor a video file (.{ext})")));
+        }
+        let img_dir = if path.join("img").is_dir() { path.join("img") } else { path.to_path_buf() };
+        let frames = list_frames(&img_dir)?;
+        let mut seq = Sequence { name, path: path.to_path_buf(), source: FrameSource::Images(frames), ground_truth: None, gt_path: None };
+        let gt = path.join("groundtruth_rect.txt");
+        if gt.is_file() {
+            let boxes = parse_ground_truth(&gt)?;
+            let n = seq.len().unwrap();
+            if boxes.len() != n {
+                return Err(Error::file(
+                    &gt,
+                    None,
+                    format!("{} ground-truth lines for {} frames in {}", boxes.len(), n, img_dir.display()),
+                ));
+            }
+            seq.ground_truth = Some(boxes);
+            seq.gt_path = Some(gt);
+        }
+        Ok(seq)
+    }
+
+    /// Attaches ground truth from a file (must have one line per frame when the frame
+    /// count is known).
+    pub fn with_ground_truth(mut self, gt: &Path) -> Result<Sequence> {
+        let boxes = parse_ground_truth(gt)?;
+        if let Some(n) = self.len() {
+            if boxes.len() != n {
+                return Err(Error::file(gt, None, format!("{} ground-truth lines for {} frames", boxes.len(), n)));
+            }
+        }
+        self.ground_truth = Some(boxes);
+        self.gt_path = Some(gt.to_path_buf());
+        Ok(self)
+    }
+
+    /// Number of frames, when known without decoding.
+    pub fn len(&self) -> Option<usize> {
+        match &self.source {
+            FrameSource::Images(v) => Some(v.len()),
+            FrameSource::Video { frames, .. } => *frames,
+        }
+    }
+
+    /// First labelled box of the ground truth (for frame 0 it must be labelled).
+    pub fn initial_box(&self) -> Option<BBox> {
+        self.ground_truth.as_ref().and_then(|g| g.first().copied().flatten())
+    }
+
+    /// Keeps only frames `start..start+count`.
+    pub fn truncate(&mut self, start: usize, count: Option<usize>) {
+        if let FrameSource::Images(v) = &mut self.source {
+            let end = count.map(|c| (start + c).min(v.len())).unwrap_or(v.len());
+            *v = v[start.min(v.len())..end].to_vec();
+        }
+        if let Some(g) = &mut self.ground_truth {
+            let end = count.map(|c| (start + c).min(g.len())).unwrap_or(g.len());
+            *g = g[start.min(g.len())..end].to_vec();
+        }
+    }
+
+    /// A reader that decodes frames ahead on another thread.
+    pub fn reader(&self) -> Result<FrameReader> {
+        FrameReader::start(self.source.clone(), 8)
+    }
+
+    /// Decodes frame `i` directly (images only; for videos use the reader).
+    pub fn frame(&self, i: usize) -> Result<Frame> {
+        match &self.source {
+            FrameSource::Images(v) => {
+                let p = v.get(i).ok_or_else(|| Error::input(format!("frame {} out of range ({} frames)", i + 1, v.len())))?;
+                load_image(p)
+            }
+            FrameSource::Video { .. } => {
+                let mut r = self.reader()?;
+                for _ in 0..i {
+                    r.next().ok_or_else(|| Error::input(format!("frame {} out of range", i + 1)))??;
+                }
+                Ok(r.next().ok_or_else(|| Error::input(format!("frame {} out of range", i + 1)))??.frame)
+            }
+        }
+    }
+}
+
+fn ext_of(p: &Path) -> String {
+    p.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
+}
+
+/// Lists the image frames of a folder in order; numbered names (`0001.jpg`) must have
+/// no gap, so a missing frame is reported by number rather than silently skipped.
+pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut v: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && IMAGE_EXT.contains(&ext_of(p).as_str()))
+        .collect();
+    if v.is_empty() {
+        return Err(Error::file(dir, None, "no image frames (jpg, png, bmp, ppm) found"));
+    }
+    let num = |p: &PathBuf| p.file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse::<u64>().ok());
+    if v.iter().all(|p| num(p).is_some()) {
+        v.sort_by_key(|p| num(p).unwrap());
+        for w in v.windows(2) {
+            let (a, b) = (num(&w[0]).unwrap(), num(&w[1]).unwrap());
+            if b != a + 1 {
+                return Err(Error::file(
+                    dir,
+                    None,
+                    format!("frame {} missing (after {})", a + 1, w[0].file_name().unwrap().to_string_lossy()),
+                ));
+            }
+        }
+    } else {
+        v.sort();
+    }
+    Ok(v)
+}
+
+/// Decodes an image file to RGB8, naming the file on failure.
+pub fn load_image(p: &Path) -> Result<Frame> {
+    let img = image::open(p).map_err(|e| Error::file(p, None, format!("cannot decode frame: {e}")))?;
+    let rgb = img.into_rgb8();
+    let (w, h) = rgb.dimensions();
+    Ok(Frame::new(w, h, rgb.into_raw()))
+}
+
+/// Parses an OTB ground-truth file: `x,y,w,h` per line, separated by commas, tabs or
+/// spaces. All-zero or NaN lines are unlabelled (`None`).
+pub fn parse_ground_truth(p: &Path) -> Result<Vec<Option<BBox>>> {
+    let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+    parse_ground_truth_str(&text, p)
+}
+
+pub fn parse_ground_truth_str(text: &str, p: &Path) -> Result<Vec<Option<BBox>>> {
+    let mut out = Vec::new();
+    let lines: Vec<&str> = text.lines().collect();
+    let last_nonempty = lines.iter().rposition(|l| !l.trim().is_empty()).map(|i| i + 1).unwrap_or(0);
+    for (ln, line) in lines[..last_nonempty].iter().enumerate() {
+        let t = line.trim();
+        if t.is_empty() {
+            return Err(Error::file(p, Some(ln + 1), "empty line"));
+        }
+        let vals: Vec<&str> = t.split(|c: char| c == ',' || c == '\t' || c == ' ' || c == ';').filter(|s| !s.is_empty()).collect();
+        if vals.len() != 4 {
+            return Err(Error::file(p, Some(ln + 1), format!("expected 4 values x,y,w,h, found {} in '{t}'", vals.len())));
+        }
+        let mut v = [0.0; 4];
+        for (k, s) in vals.iter().enumerate() {
+            v[k] = s.parse::<f64>().map_err(|_| Error::file(p, Some(ln + 1), format!("unparsable value '{s}'")))?;
+        }
+        if v.iter().any(|x| x.is_nan()) || v.iter().all(|&x| x == 0.0) {
+            out.push(None);
+            continue;
+        }
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(Error::file(p, Some(ln + 1), format!("non-finite value in '{t}'")));
+        }
+        if v[2] <= 0.0 || v[3] <= 0.0 {
+            return Err(Error::file(p, Some(ln + 1), format!("box with non-positive size {}x{}", v[2], v[3])));
+        }
+        out.push(Some(BBox::new(v[0], v[1], v[2], v[3])));
+    }
+    Ok(out)
+}
+
+/// Writes boxes one `x,y,w,h` line per frame (unlabelled frames as `0,0,0,0`).
+pub fn write_boxes(p: &Path, boxes: &[Option<BBox>]) -> Result<()> {
+    let mut s = String::new();
+    for b in boxes {
+        match b {
+            Some(b) => s.push_str(&b.format()),
+            None => s.push_str("0,0,0,0"),
+        }
+        s.push('\n');
+    }
+    std::fs::write(p, s).map_err(|e| Error::io(p, e))
+}
+
+/// Sparse annotation: fills unlabelled frames between labelled ones by linear
+/// interpolation of x, y, w, h. Frames before the first or after the last label are
+/// held at the nearest label.
+pub fn interpolate(sparse: &[Option<BBox>]) -> Result<Vec<BBox>> {
+    let labelled: Vec<usize> = sparse.iter().enumerate().filter(|(_, b)| b.is_some()).map(|(i, _)| i).collect();
+    if labelled.is_empty() {
+        return Err(Error::input("no labelled frame to interpolate from"));
+    }
+    let mut out = Vec::with_capacity(sparse.len());
+    for i in 0..sparse.len() {
+        let k = labelled.partition_point(|&l| l <= i);
+        let b = if k == 0 {
+            sparse[labelled[0]].unwrap()
+        } else if k == labelled.len() {
+            sparse[labelled[k - 1]].unwrap()
+        } else {
+            let (i0, i1) = (labelled[k - 1], labelled[k]);
+            let (a, b) = (sparse[i0].unwrap(), sparse[i1].unwrap());
+            let t = (i - i0) as f64 / (i1 - i0) as f64;
+            BBox::new(a.x + t * (b.x - a.x), a.y + t * (b.y - a.y), a.w + t * (b.w - a.w), a.h + t * (b.h - a.h))
+        };
+        out.push(b);
+    }
+    Ok(out)
+}
+
+fn ffmpeg_missing(path: &Path, what: &str, e: std::io::Error) -> Error {
+    Error::file(
+        path,
+        None,
+        format!("decoding video needs the '{what}' executable on PATH ({e}); install ffmpeg (e.g. apt-get install ffmpeg) or extract the frames to a folder"),
+    )
+}
+
+fn probe_video(path: &Path) -> Result<(u32, u32, Option<usize>)> {
+    let out = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-count_packets", "-show_entries", "stream=width,height,nb_read_packets", "-of", "csv=p=0"])
+        .arg(path)
+        .output()
+        .map_err(|e| ffmpeg_missing(path, "ffprobe", e))?;
+    if !out.status.success() {
+        return Err(Error::file(path, None, format!("ffprobe failed: {}", String::from_utf8_lossy(&out.stderr).trim())));
+    }
+    let s = String::from_utf8_lossy(&out.stdout);
+    let vals: Vec<&str> = s.trim().split(',').collect();
+    let parse = |i: usize| vals.get(i).and_then(|v| v.trim().parse::<u64>().ok());
+    match (parse(0), parse(1)) {
+        (Some(w), Some(h)) if w > 0 && h > 0 => Ok((w as u32, h as u32, parse(2).map(|n| n as usize))),
+        _ => Err(Error::file(path, None, format!("ffprobe found no video stream (said '{}')", s.trim()))),
+    }
+}
+
+/// One decoded frame with its index and decode time.
+pub struct DecodedFrame {
+    pub index: usize,
+    pub frame: Frame,
+    pub decode_seconds: f64,
+}
+
+/// Decodes frames on a background thread, `ahead` frames ahead of the consumer.
+pub struct FrameReader {
+    rx: crossbeam_channel::Receiver<Result<DecodedFrame>>,
+    _handle: std::thread::JoinHandle<()>,
+}
+
+impl FrameReader {
+    pub fn start(source: FrameSource, ahead: usize) -> Result<FrameReader> {
+        let (tx, rx) = crossbeam_channel::bounded(ahead);
+        let handle = match source {
+            FrameSource::Images(paths) => std::thread::spawn(move || {
+                for (i, p) in paths.iter().enumerate() {
+                    let t = Instant::now();
+                    let r = load_image(p).map(|frame| DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() });
+                    let stop = r.is_err();
+                    if tx.send(r).is_err() || stop {
+                        return;
+                    }
+                }
+            }),
+            FrameSource::Video { path, width, height, .. } => {
+                let mut child = Command::new("ffmpeg")
+                    .args(["-v", "error", "-i"])
+                    .arg(&path)
+                    .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .map_err(|e| ffmpeg_missing(&path, "ffmpeg", e))?;
+                let mut stdout = child.stdout.take().unwrap();
+                std::thread::spawn(move || {
+                    let n = width as usize * height as usize * 3;
+                    let mut i = 0;
+                    loop {
+                        let t = Instant::now();
+                        let mut buf = vec![0u8; n];
+                        let mut got = 0;
+                        while got < n {
+                            match stdout.read(&mut buf[got..]) {
+                                Ok(0) => break,
+                                Ok(k) => got += k,
+                                Err(e) => {
+                                    let _ = tx.send(Err(Error::io(&path, e)));
+                                    return;
+                                }
+                            }
+                        }
+                        if got == 0 {
+                            let status = child.wait();
+                            if let Ok(s) = status {
+                                if !s.success() {
+                                    let mut err = String::new();
+                                    if let Some(mut e) = child.stderr.take() {
+                                        let _ = e.read_to_string(&mut err);
+                                    }
+                                    let _ = tx.send(Err(Error::file(&path, None, format!("ffmpeg failed at frame {}: {}", i + 1, err.trim()))));
+                                }
+                            }
+                            return;
+                        }
+                        if got < n {
+                            let _ = tx.send(Err(Error::file(&path, None, format!("truncated frame {} ({got} of {n} bytes)", i + 1))));
+                            let _ = child.kill();
+                            return;
+                        }
+                        let frame = Frame::new(width, height, buf);
+                        if tx.send(Ok(DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() })).is_err() {
+                            let _ = child.kill();
+                            return;
+                        }
+                        i += 1;
+                    }
+                })
+            }
+        };
+        Ok(FrameReader { rx, _handle: handle })
+    }
+}
+
+impl Iterator for FrameReader {
+    type Item = Result<DecodedFrame>;
+    fn next(&mut self) -> Option<Self::Item> {
+        self.rx.recv().ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ground_truth_separators_and_unlabelled() {
+        let p = Path::new("gt.txt");
+        let g = parse_ground_truth_str("1,2,3,4\n5\t6\t7\t8\n9 10 11 12\n0,0,0,0\nNaN,NaN,NaN,NaN\n1.5,2.5,3,4\n", p).unwrap();
+        assert_eq!(g.len(), 6);
+        assert_eq!(g[1], Some(BBox::new(5.0, 6.0, 7.0, 8.0)));
+        assert_eq!(g[2], Some(BBox::new(9.0, 10.0, 11.0, 12.0)));
+        assert!(g[3].is_none() && g[4].is_none());
+        let e = parse_ground_truth_str("1,2,3,4\n1,2,x,4\n", p).unwrap_err().to_string();
+        assert!(e.contains("gt.txt:2") && e.contains("'x'"), "{e}");
+        let e = parse_ground_truth_str("1,2,3\n", p).unwrap_err().to_string();
+        assert!(e.contains("gt.txt:1") && e.contains("expected 4"), "{e}");
+        let e = parse_ground_truth_str("1,2,0,4\n", p).unwrap_err().to_string();
+        assert!(e.contains("non-positive"), "{e}");
+    }
+
+    #[test]
+    fn interpolation_is_linear() {
+        let a = BBox::new(10.0, 20.0, 30.0, 40.0);
+        let b = BBox::new(20.0, 30.0, 40.0, 60.0);
+        let s = vec![Some(a), None, None, None, Some(b), None];
+        let f = interpolate(&s).unwrap();
+        assert_eq!(f[0], a);
+        assert_eq!(f[2], BBox::new(15.0, 25.0, 35.0, 50.0));
+        assert_eq!(f[4], b);
+        assert_eq!(f[5], b);
+    }
+}
