@@ -211,7 +211,7 @@ fn cmd_track(a: &TrackArgs) -> Result<()> {
         }
         Ok(())
     };
-    let opts = RunOptions { init, on_frame: Some(&mut cb), progress: true };
+    let opts = RunOptions { init, on_frame: Some(&mut cb), progress: true, preload: false };
     let r = run_sequence(&seq, &cfg, engine.as_mut(), opts)?;
     if let Some(p) = &a.out {
         write_boxes(p, &r.boxes())?;
@@ -265,7 +265,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         let cfg = TrackerConfig { features: set, ..base.clone() };
         let mut best: Option<TrackReport> = None;
         for _ in 0..a.repeat.max(1) {
-            let r = run_sequence(&seq, &cfg, engine.as_mut(), RunOptions { init, ..Default::default() })?;
+            let r = run_sequence(&seq, &cfg, engine.as_mut(), RunOptions { init, preload: true, ..Default::default() })?;
             if best.as_ref().map_or(true, |b| r.fps > b.fps) {
                 best = Some(r);
             }

@@ -244,3 +244,182 @@ mod tests {
         assert!(neg.logdet_robust().is_finite());
     }
 }
+
+/// Calls `$f::<D>($args)` for the runtime dimension `$d` (1..=16), so hot loops are
+/// compiled for each fixed `D` (unrolled, no heap, no bounds checks).
+#[macro_export]
+macro_rules! dispatch_d {
+    ($d:expr, $f:ident ( $($args:expr),* )) => {
+        match $d {
+            1 => $f::<1>($($args),*), 2 => $f::<2>($($args),*), 3 => $f::<3>($($args),*),
+            4 => $f::<4>($($args),*), 5 => $f::<5>($($args),*), 6 => $f::<6>($($args),*),
+            7 => $f::<7>($($args),*), 8 => $f::<8>($($args),*), 9 => $f::<9>($($args),*),
+            10 => $f::<10>($($args),*), 11 => $f::<11>($($args),*), 12 => $f::<12>($($args),*),
+            13 => $f::<13>($($args),*), 14 => $f::<14>($($args),*), 15 => $f::<15>($($args),*),
+            16 => $f::<16>($($args),*),
+            d => panic!("descriptor dimension {d} outside 1..=16"),
+        }
+    };
+}
+
+/// Regularised covariance (packed upper triangle) from window sums `p` (d values) and
+/// `q` (upper triangle of the product sums) over `n` pixels. Same arithmetic as
+/// [`crate::integral::IntegralTensor::covariance`].
+#[inline(always)]
+pub fn packed_cov_from_sums<const D: usize>(p: &[f64], q: &[f64], n: f64, out: &mut [f64]) {
+    let inv_n = 1.0 / n;
+    let inv_n1 = 1.0 / (n - 1.0);
+    let mut k = 0;
+    for i in 0..D {
+        for j in i..D {
+            let mut v = (q[k] - p[i] * p[j] * inv_n) * inv_n1;
+            if i == j {
+                v = v * (1.0 + REL_EPS) + ABS_EPS;
+            }
+            out[k] = v;
+            k += 1;
+        }
+    }
+}
+
+/// Log-determinant of a packed-upper SPD matrix by Cholesky (same operation order as
+/// [`SymMat::logdet`]); `None` if not positive definite.
+#[inline(always)]
+pub fn logdet_packed<const D: usize>(u: &[f64]) -> Option<f64> {
+    let mut l = [[0.0f64; D]; D];
+    let mut k = 0;
+    for i in 0..D {
+        for j in i..D {
+            l[j][i] = u[k];
+            k += 1;
+        }
+    }
+    chol_logdet::<D>(&mut l)
+}
+
+/// Cholesky in place on the lower triangle of `l`; returns the log-determinant.
+#[inline(always)]
+pub fn chol_logdet<const D: usize>(l: &mut [[f64; D]; D]) -> Option<f64> {
+    let mut acc = 0.0;
+    for j in 0..D {
+        let mut s = l[j][j];
+        for k in 0..j {
+            s -= l[j][k] * l[j][k];
+        }
+        if !(s > 0.0) || !s.is_finite() {
+            return None;
+        }
+        let ljj = s.sqrt();
+        l[j][j] = ljj;
+        acc += s.ln();
+        let inv = 1.0 / ljj;
+        for i in j + 1..D {
+            let mut t = l[i][j];
+            for k in 0..j {
+                t -= l[i][k] * l[j][k];
+            }
+            l[i][j] = t * inv;
+        }
+    }
+    Some(acc)
+}
+
+/// Per-thread scratch space of the hot path (reused across windows, never re-zeroed:
+/// every entry read is written first).
+pub struct Scratch {
+    pub sums: [f64; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2],
+    pub c: [f64; MAX_FEATURES * (MAX_FEATURES + 1) / 2],
+    lc: [[f64; MAX_FEATURES]; MAX_FEATURES],
+    lm: [[f64; MAX_FEATURES]; MAX_FEATURES],
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Scratch {
+            sums: [0.0; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2],
+            c: [0.0; MAX_FEATURES * (MAX_FEATURES + 1) / 2],
+            lc: [[0.0; MAX_FEATURES]; MAX_FEATURES],
+            lm: [[0.0; MAX_FEATURES]; MAX_FEATURES],
+        }
+    }
+}
+
+/// Cholesky of the lower triangle of the leading `D x D` block, in place; returns the
+/// log-determinant (one logarithm of the product of pivots; the sum of logarithms
+/// when the product would leave the normal range).
+#[inline(always)]
+fn chol_logdet_scratch<const D: usize>(l: &mut [[f64; MAX_FEATURES]; MAX_FEATURES]) -> Option<f64> {
+    let mut prod = 1.0f64;
+    let mut piv = [0.0f64; MAX_FEATURES];
+    for j in 0..D {
+        let mut s = l[j][j];
+        for k in 0..j {
+            s -= l[j][k] * l[j][k];
+        }
+        if !(s > 0.0) || !s.is_finite() {
+            return None;
+        }
+        piv[j] = s;
+        prod *= s;
+        let ljj = s.sqrt();
+        l[j][j] = ljj;
+        let inv = 1.0 / ljj;
+        for i in j + 1..D {
+            let mut t = l[i][j];
+            for k in 0..j {
+                t -= l[i][k] * l[j][k];
+            }
+            l[i][j] = t * inv;
+        }
+    }
+    if prod.is_normal() {
+        Some(prod.ln())
+    } else {
+        Some(piv[..D].iter().map(|p| p.ln()).sum())
+    }
+}
+
+/// JBLD divergence between the regularised covariance of window sums (`p` then `q`,
+/// packed, in `sc.sums`, over `n` pixels) and a model (packed upper `m`, cached
+/// log-determinant `ld_m`). Also leaves the candidate's packed covariance in `sc.c`.
+#[inline(always)]
+pub fn jbld_from_sums<const D: usize>(n: f64, m: &[f64], ld_m: f64, sc: &mut Scratch) -> f64 {
+    let inv_n = 1.0 / n;
+    let inv_n1 = 1.0 / (n - 1.0);
+    let (p, q) = sc.sums.split_at(D);
+    let mut k = 0;
+    for i in 0..D {
+        for j in i..D {
+            let mut v = (q[k] - p[i] * p[j] * inv_n) * inv_n1;
+            if i == j {
+                v = v * (1.0 + REL_EPS) + ABS_EPS;
+            }
+            sc.c[k] = v;
+            sc.lc[j][i] = v;
+            sc.lm[j][i] = 0.5 * (v + m[k]);
+            k += 1;
+        }
+    }
+    let t = D * (D + 1) / 2;
+    let ldc = match chol_logdet_scratch::<D>(&mut sc.lc) {
+        Some(v) => v,
+        None => SymMat::from_upper(D, &sc.c[..t]).logdet_robust(),
+    };
+    let ldmix = match chol_logdet_scratch::<D>(&mut sc.lm) {
+        Some(v) => v,
+        None => SymMat::from_upper(D, &sc.c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust(),
+    };
+    (ldmix - 0.5 * (ldc + ld_m)).max(0.0)
+}
+
+/// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`).
+pub fn jbld_packed<const D: usize>(c: &[f64], m: &[f64], ld_m: f64) -> f64 {
+    let t = D * (D + 1) / 2;
+    let mut mix = [0.0f64; MAX_FEATURES * (MAX_FEATURES + 1) / 2];
+    for k in 0..t {
+        mix[k] = 0.5 * (c[k] + m[k]);
+    }
+    let ldc = logdet_packed::<D>(c).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).logdet_robust());
+    let ldm = logdet_packed::<D>(&mix).unwrap_or_else(|| SymMat::from_upper(D, &mix[..t]).logdet_robust());
+    (ldm - 0.5 * (ldc + ld_m)).max(0.0)
+}

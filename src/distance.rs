@@ -7,7 +7,7 @@
 //!   `sqrt(sum ln^2 lambda_i(B^-1/2 A B^-1/2))`; the model's Cholesky inverse is cached.
 //! All are symmetric, zero on equal inputs and never NaN on regularised inputs.
 
-use crate::covariance::SymMat;
+use crate::covariance::{jbld_from_sums, jbld_packed, packed_cov_from_sums, Scratch, SymMat};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
@@ -66,6 +66,8 @@ fn spd_map(m: &SymMat, f: impl Fn(f64) -> f64) -> DMatrix<f64> {
 pub struct Model {
     pub metric: Metric,
     pub cov: SymMat,
+    /// the model's packed upper triangle (hot path)
+    upper: Vec<f64>,
     logdet: f64,
     log: Option<DMatrix<f64>>,
     chol_inv: Option<DMatrix<f64>>,
@@ -89,7 +91,34 @@ impl Model {
                 }
             }
         });
-        Model { metric, cov, logdet, log, chol_inv }
+        Model { metric, cov, upper: cov.upper(), logdet, log, chol_inv }
+    }
+
+    /// Distance from the model to a candidate given as a packed upper triangle (the
+    /// hot path of the tracker; for JBLD no allocation and a fixed-size Cholesky).
+    #[inline]
+    pub fn distance_packed(&self, c: &[f64]) -> f64 {
+        match self.metric {
+            Metric::Jbld => crate::dispatch_d!(self.cov.d, jbld_packed(c, &self.upper, self.logdet)),
+            _ => self.distance(&SymMat::from_upper(self.cov.d, c)),
+        }
+    }
+
+    /// Distance from the model to window `r` of an integral tensor (the tracker's hot
+    /// path): sums gathered into `sc`, JBLD with fixed-size Cholesky, no allocation.
+    #[inline]
+    pub fn distance_window(&self, it: &crate::integral::IntegralTensor, r: &crate::geometry::IRect, sub: Option<&crate::integral::SubIndex>, sc: &mut Scratch) -> f64 {
+        it.window_sums(r, sub, &mut sc.sums);
+        let d = self.cov.d;
+        match self.metric {
+            Metric::Jbld => crate::dispatch_d!(d, jbld_from_sums(r.area() as f64, &self.upper, self.logdet, sc)),
+            _ => {
+                let n = r.area() as f64;
+                let (p, q) = sc.sums.split_at(d);
+                crate::dispatch_d!(d, packed_cov_from_sums(p, q, n, &mut sc.c));
+                self.distance(&SymMat::from_upper(d, &sc.c))
+            }
+        }
     }
 
     /// Distance from the model to `c`.

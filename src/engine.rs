@@ -6,7 +6,7 @@
 //! tensors are built over it for the union feature set) and windows inside it, with
 //! the sub-descriptor whose covariance is wanted (a principal sub-matrix of the union's).
 
-use crate::covariance::SymMat;
+use crate::covariance::{Scratch, SymMat};
 use crate::distance::Model;
 use crate::error::Result;
 use crate::features::{compute_features_into, FeatureSet, FeatureStack, Frame};
@@ -119,16 +119,9 @@ impl CovEngine for CpuEngine {
             let d = si.d;
             let t = d * (d + 1) / 2;
             let mut data = vec![0.0; b.windows.len() * t];
+            let sub = (b.sub != set).then_some(&si);
             let work = |(chunk, w): (&mut [f64], &IRect)| {
-                let mut c = SymMat::zeros(d);
-                it.covariance_sub(&w.relative_to(&b.region), &si, &mut c);
-                let mut k = 0;
-                for i in 0..d {
-                    for j in i..d {
-                        chunk[k] = c.get(i, j);
-                        k += 1;
-                    }
-                }
+                it.window_packed(&w.relative_to(&b.region), sub, chunk);
             };
             if self.single_thread || b.windows.len() < PAR_MIN {
                 data.chunks_mut(t).zip(b.windows.iter()).for_each(work);
@@ -143,22 +136,13 @@ impl CovEngine for CpuEngine {
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
         self.prepare(frame, batch.region, set);
         let it = &self.integral;
-        let full = batch.sub == set;
-        let si = SubIndex::new(batch.sub, set);
-        let f = |w: &IRect| {
-            let mut c = SymMat::zeros(si.d);
-            let r = w.relative_to(&batch.region);
-            if full {
-                it.covariance(&r, &mut c);
-            } else {
-                it.covariance_sub(&r, &si, &mut c);
-            }
-            model.distance(&c)
-        };
+        let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
+        let f = |sc: &mut Scratch, w: &IRect| model.distance_window(it, &w.relative_to(&batch.region), si.as_ref(), sc);
         Ok(if self.single_thread || batch.windows.len() < PAR_MIN {
-            batch.windows.iter().map(f).collect()
+            let mut sc = Scratch::default();
+            batch.windows.iter().map(|w| f(&mut sc, w)).collect()
         } else {
-            batch.windows.par_iter().with_min_len(16).map(f).collect()
+            batch.windows.par_iter().with_min_len(32).map_init(Scratch::default, f).collect()
         })
     }
 }

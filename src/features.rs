@@ -321,9 +321,9 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
     out.set = set;
     out.region = region;
     out.d = d;
-    out.data.clear();
-    out.data.resize(w * h * d, 0.0);
+    out.data.resize(w * h * d, 0.0); // every value is overwritten below
     let need_grad = feats.iter().any(|f| f.needs_gradient());
+    let sel: Vec<usize> = feats.iter().map(|f| f.index()).collect();
     // Intensity with a one-pixel border (read from the frame, clamped at its edges).
     let (gw, gh) = (w + 2, h + 2);
     let mut inten = Vec::new();
@@ -331,45 +331,50 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
         inten.resize(gw * gh, 0.0);
         for yy in 0..gh {
             for xx in 0..gw {
-                inten[yy * gw + xx] =
-                    frame.intensity(region.x + xx as i32 - 1, region.y + yy as i32 - 1);
+                inten[yy * gw + xx] = frame.intensity(region.x + xx as i32 - 1, region.y + yy as i32 - 1);
             }
         }
     }
-    for y in 0..h {
+    let row_fn = |(y, row): (usize, &mut [f64])| {
+        let mut all = [0.0f64; Feature::ALL.len()];
         for x in 0..w {
             let [r, g, b] = frame.pixel((region.x as usize + x) as u32, (region.y as usize + y) as u32);
-            let (mut ix, mut iy, mut ixx, mut iyy) = (0.0, 0.0, 0.0, 0.0);
+            all[Feature::R as usize] = r as f64;
+            all[Feature::G as usize] = g as f64;
+            all[Feature::B as usize] = b as f64;
+            all[Feature::X as usize] = x as f64;
+            all[Feature::Y as usize] = y as f64;
             if need_grad {
                 let at = |dx: usize, dy: usize| inten[(y + dy) * gw + (x + dx)];
                 // 3x3 neighbourhood, centre at (1,1)
                 let (a, b_, c) = (at(0, 0), at(1, 0), at(2, 0));
                 let (d_, e, f) = (at(0, 1), at(1, 1), at(2, 1));
                 let (g, h_, i) = (at(0, 2), at(1, 2), at(2, 2));
-                ix = ((c + 2.0 * f + i) - (a + 2.0 * d_ + g)) / 8.0;
-                iy = ((g + 2.0 * h_ + i) - (a + 2.0 * b_ + c)) / 8.0;
-                ixx = ((a - 2.0 * b_ + c) + 2.0 * (d_ - 2.0 * e + f) + (g - 2.0 * h_ + i)) / 4.0;
-                iyy = ((a - 2.0 * d_ + g) + 2.0 * (b_ - 2.0 * e + h_) + (c - 2.0 * f + i)) / 4.0;
+                let ix = ((c + 2.0 * f + i) - (a + 2.0 * d_ + g)) / 8.0;
+                let iy = ((g + 2.0 * h_ + i) - (a + 2.0 * b_ + c)) / 8.0;
+                all[Feature::Ix as usize] = ix;
+                all[Feature::Iy as usize] = iy;
+                all[Feature::Ixx as usize] = ((a - 2.0 * b_ + c) + 2.0 * (d_ - 2.0 * e + f) + (g - 2.0 * h_ + i)) / 4.0;
+                all[Feature::Iyy as usize] = ((a - 2.0 * d_ + g) + 2.0 * (b_ - 2.0 * e + h_) + (c - 2.0 * f + i)) / 4.0;
+                all[Feature::Mag as usize] = (ix * ix + iy * iy).sqrt();
+                all[Feature::Dir as usize] = iy.abs().atan2(ix.abs());
             }
-            let o = (y * w + x) * d;
-            for (k, f) in feats.iter().enumerate() {
-                out.data[o + k] = match f {
-                    Feature::R => r as f64,
-                    Feature::G => g as f64,
-                    Feature::B => b as f64,
-                    Feature::X => x as f64,
-                    Feature::Y => y as f64,
-                    Feature::Ix => ix,
-                    Feature::Iy => iy,
-                    Feature::Ixx => ixx,
-                    Feature::Iyy => iyy,
-                    Feature::Mag => (ix * ix + iy * iy).sqrt(),
-                    Feature::Dir => iy.abs().atan2(ix.abs()),
-                };
+            let o = x * d;
+            for (k, &fi) in sel.iter().enumerate() {
+                row[o + k] = all[fi];
             }
         }
+    };
+    if w * h >= PAR_PIXELS {
+        use rayon::prelude::*;
+        out.data.par_chunks_mut(w * d).enumerate().for_each(row_fn);
+    } else {
+        out.data.chunks_mut(w * d).enumerate().for_each(row_fn);
     }
 }
+
+/// Regions of at least this many pixels are processed by rows in parallel.
+pub const PAR_PIXELS: usize = 1500;
 
 pub fn compute_features(frame: &Frame, region: IRect, set: FeatureSet) -> FeatureStack {
     let mut out = FeatureStack { set, region, d: 0, data: Vec::new() };

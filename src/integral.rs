@@ -9,7 +9,8 @@
 //! covariance equals the two-pass direct covariance to ~1e-10 relative (tested).
 
 use crate::covariance::SymMat;
-use crate::features::{FeatureSet, FeatureStack};
+use crate::covariance::packed_cov_from_sums;
+use crate::features::{FeatureSet, FeatureStack, MAX_FEATURES};
 use crate::geometry::IRect;
 
 #[derive(Clone, Debug, Default)]
@@ -78,31 +79,49 @@ impl IntegralTensor {
         self.stride = s;
         self.set = st.set;
         self.region = st.region;
-        self.data.clear();
-        self.data.resize((w + 1) * (h + 1) * s, 0.0);
-        let mut acc = vec![0.0f64; s];
-        let row = (w + 1) * s;
-        for y in 0..h {
-            acc.iter_mut().for_each(|a| *a = 0.0);
-            for x in 0..w {
-                let f = st.pixel(x, y);
-                for k in 0..d {
-                    acc[k] += f[k];
-                }
-                let mut k = d;
-                for i in 0..d {
-                    let fi = f[i];
-                    for j in i..d {
-                        acc[k] += fi * f[j];
-                        k += 1;
-                    }
-                }
-                let o = (y + 1) * row + (x + 1) * s;
-                let (above, here) = self.data.split_at_mut(o);
-                let up = &above[o - row..o - row + s];
-                for k in 0..s {
-                    here[k] = up[k] + acc[k];
-                }
+        let len = (w + 1) * (h + 1) * s;
+        // every entry is written below except the zero border (row 0, column 0)
+        self.data.resize(len, 0.0);
+        self.data[..(w + 1) * s].iter_mut().for_each(|v| *v = 0.0);
+        for y in 1..=h {
+            let o = y * (w + 1) * s;
+            self.data[o..o + s].iter_mut().for_each(|v| *v = 0.0);
+        }
+        crate::dispatch_d!(d, build_fixed(&st.data, w, h, &mut self.data));
+    }
+
+    /// Window sums of `r` (region-local): all `P` then `Q` entries (`sub = None`), or
+    /// those of a sub-descriptor, written to the front of `out`.
+    #[inline]
+    pub fn window_sums(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64]) {
+        match sub {
+            None => self.sums_at(r, 0..self.stride, &mut out[..self.stride]),
+            Some(si) => {
+                let k = si.d + si.q.len();
+                self.sums_at(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut out[..k])
+            }
+        }
+    }
+
+    /// Regularised covariance of window `r` (region-local) as a packed upper triangle,
+    /// for all features (`sub = None`) or a sub-descriptor.
+    #[inline]
+    pub fn window_packed(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64]) {
+        const MAXS: usize = MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2;
+        let mut sums = [0.0f64; MAXS];
+        let n = r.area() as f64;
+        match sub {
+            None => {
+                let s = self.stride;
+                self.sums_at(r, 0..s, &mut sums[..s]);
+                let (p, q) = sums.split_at(self.d);
+                crate::dispatch_d!(self.d, packed_cov_from_sums(p, q, n, out));
+            }
+            Some(si) => {
+                let d = si.d;
+                self.sums_at(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums[..d + si.q.len()]);
+                let (p, q) = sums.split_at(d);
+                crate::dispatch_d!(d, packed_cov_from_sums(p, q, n, out));
             }
         }
     }
@@ -175,6 +194,81 @@ impl IntegralTensor {
             }
         }
         out.regularise();
+    }
+}
+
+/// Prefix sums for a fixed dimension `D`, in two passes that can each run in parallel
+/// and give the same bits as a single pass: (1) every row's running sums of features
+/// and products, written into that row; (2) each row adds the finished row above it.
+fn build_fixed<const D: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
+    use rayon::prelude::*;
+    let s = D + D * (D + 1) / 2;
+    let row = (w + 1) * s;
+    let par = w * h >= crate::features::PAR_PIXELS;
+    let row_pass = |(y, here_row): (usize, &mut [f64])| {
+        let mut acc = [0.0f64; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2];
+        let acc = &mut acc[..s];
+        for x in 0..w {
+            let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
+            for k in 0..D {
+                acc[k] += f[k];
+            }
+            let mut k = D;
+            for i in 0..D {
+                let fi = f[i];
+                for j in i..D {
+                    acc[k] += fi * f[j];
+                    k += 1;
+                }
+            }
+            let o = (x + 1) * s;
+            here_row[o..o + s].copy_from_slice(acc);
+        }
+    };
+    let rows = &mut data[row..];
+    if par {
+        rows.par_chunks_mut(row).enumerate().for_each(row_pass);
+    } else {
+        rows.chunks_mut(row).enumerate().for_each(row_pass);
+    }
+    // vertical pass: split the columns among threads, each walks all rows
+    if par {
+        let mid = (row / 2 / s) * s;
+        let ptr = SyncPtr(data.as_mut_ptr());
+        let len = data.len();
+        let pass = move |c0: usize, c1: usize| {
+            for y in 1..h {
+                for c in c0..c1 {
+                    let i = (y + 1) * row + c;
+                    debug_assert!(i < len);
+                    // SAFETY: i and i - row are in bounds ((h+1) rows of `row` values);
+                    // the two threads touch disjoint column ranges [c0, c1).
+                    unsafe { *ptr.at(i) += *ptr.at(i - row) };
+                }
+            }
+        };
+        rayon::join(|| pass(0, mid), || pass(mid, row));
+    } else {
+        for y in 1..h {
+            let (above, below) = data.split_at_mut((y + 1) * row);
+            let up = &above[y * row..];
+            for (hv, uv) in below[..row].iter_mut().zip(up) {
+                *hv += *uv;
+            }
+        }
+    }
+}
+
+/// A raw pointer the two halves of the vertical pass share: they write disjoint column
+/// ranges of every row, so no element is accessed by both threads.
+#[derive(Clone, Copy)]
+struct SyncPtr(*mut f64);
+unsafe impl Send for SyncPtr {}
+unsafe impl Sync for SyncPtr {}
+impl SyncPtr {
+    #[inline(always)]
+    unsafe fn at(&self, i: usize) -> *mut f64 {
+        self.0.add(i)
     }
 }
 

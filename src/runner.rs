@@ -58,6 +58,9 @@ pub struct RunOptions<'a> {
     /// called after each frame with (index, frame, result box)
     pub on_frame: Option<&'a mut dyn FnMut(usize, &crate::features::Frame, &BBox) -> Result<()>>,
     pub progress: bool,
+    /// decode every frame before tracking (benchmarks: no decoder thread competes
+    /// for the cores while tracking is timed); costs memory for the whole sequence
+    pub preload: bool,
 }
 
 /// Tracks `seq` from its first frame. Errors in the set-up (no initial box, bad box)
@@ -69,7 +72,11 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
             seq.path.display()
         ))
     })?;
-    let mut reader = seq.reader()?;
+    let mut reader: Box<dyn Iterator<Item = Result<crate::sequence::DecodedFrame>>> = if opts.preload {
+        Box::new(seq.reader()?.collect::<Vec<_>>().into_iter())
+    } else {
+        Box::new(seq.reader()?)
+    };
     let first = reader.next().ok_or_else(|| Error::file(&seq.path, None, "sequence has no frames"))??;
     let t = std::time::Instant::now();
     let mut tracker = Tracker::new(cfg.clone(), engine, &first.frame, init)
