@@ -36,6 +36,8 @@ pub enum Cmd {
     Bench(BenchArgs),
     /// Fill a sparse annotation (every k-th frame labelled) by linear interpolation.
     AnnotateInterpolate(InterpArgs),
+    /// Print the feature catalogue (names, bits, meaning).
+    Features,
 }
 
 #[derive(Args, Clone)]
@@ -86,7 +88,7 @@ pub struct SeqOpts {
     /// Sequence: OTB folder (img/ + groundtruth_rect.txt), folder of frames, or video.
     pub seq: PathBuf,
     /// Initial box x,y,w,h (OTB convention, 1-based); default: first ground-truth box.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub init: Option<String>,
     /// Ground-truth file (for a folder of frames or a video).
     #[arg(long)]
@@ -355,6 +357,13 @@ pub fn run(cli: Cli) -> Result<()> {
         Cmd::Eval { gt, results } => cmd_eval(gt, results),
         Cmd::Bench(a) => cmd_bench(a),
         Cmd::AnnotateInterpolate(a) => cmd_interp(a),
+        Cmd::Features => {
+            println!("{:<4} {:<5} description", "bit", "name");
+            for (i, f) in crate::features::Feature::ALL.iter().enumerate() {
+                println!("{:<4} {:<5} {}", i, f.name(), f.description());
+            }
+            Ok(())
+        }
     }
 }
 

@@ -41,6 +41,8 @@ pub struct TrackReport {
     pub metrics: Option<Metrics>,
     pub complete: bool,
     pub error: Option<String>,
+    /// peak resident memory of the process at the end of the run, MB (Linux)
+    pub peak_rss_mb: Option<f64>,
     pub per_frame: Vec<FrameRecord>,
 }
 
@@ -151,6 +153,15 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
         metrics,
         complete,
         error,
+        peak_rss_mb: peak_rss_mb(),
         per_frame,
     })
+}
+
+/// Peak resident set size of this process (VmHWM), MB; `None` off Linux.
+pub fn peak_rss_mb() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
 }

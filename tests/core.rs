@@ -1,0 +1,252 @@
+//! End-to-end tests of the core tracker, its CLI and its handling of bad input.
+mod common;
+
+use covtrack::engine::CpuEngine;
+use covtrack::runner::{run_sequence, RunOptions};
+use covtrack::sequence::Sequence;
+use covtrack::tracker::TrackerConfig;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn crossing() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/Crossing")
+}
+
+fn run(args: &[&str]) -> (bool, String, String) {
+    let o = Command::new(common::bin()).args(args).output().unwrap();
+    (o.status.success(), String::from_utf8_lossy(&o.stdout).into(), String::from_utf8_lossy(&o.stderr).into())
+}
+
+/// A copy of the first `n` frames of Crossing (with ground truth) to damage in a test.
+fn crossing_copy(tag: &str, n: usize) -> PathBuf {
+    let dir = common::tmpdir(tag);
+    std::fs::create_dir_all(dir.join("img")).unwrap();
+    for i in 1..=n {
+        let f = format!("{i:04}.jpg");
+        std::fs::copy(crossing().join("img").join(&f), dir.join("img").join(&f)).unwrap();
+    }
+    let gt = std::fs::read_to_string(crossing().join("groundtruth_rect.txt")).unwrap();
+    let lines: Vec<&str> = gt.lines().take(n).collect();
+    std::fs::write(dir.join("groundtruth_rect.txt"), lines.join("\n") + "\n").unwrap();
+    dir
+}
+
+#[test]
+fn track_cli_writes_boxes_report_and_overlay() {
+    let dir = common::tmpdir("track");
+    let out = dir.join("boxes.txt");
+    let json = dir.join("report.json");
+    let ov = dir.join("overlay");
+    let seq = crossing_copy("track-seq", 30);
+    let (ok, stdout, stderr) = run(&[
+        "track",
+        seq.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+        "--overlay",
+        ov.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("frames/s") && stdout.contains("precision@20"), "{stdout}");
+    let boxes = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(boxes.lines().count(), 30);
+    // first line is the initial box
+    assert_eq!(boxes.lines().next().unwrap(), "205,151,17,50");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for k in ["frames", "fps", "mct_seconds", "decode_seconds", "backend", "per_frame", "metrics"] {
+        assert!(r.get(k).is_some(), "report lacks {k}");
+    }
+    assert_eq!(r["frames"], 30);
+    assert_eq!(r["backend"], "cpu");
+    assert_eq!(r["complete"], true);
+    assert!(r["fps"].as_f64().unwrap() > 0.0);
+    assert_eq!(r["per_frame"].as_array().unwrap().len(), 30);
+    assert!(r["metrics"]["precision_at_20"].as_f64().unwrap() > 0.5, "tracker lost the target in 30 frames");
+    assert_eq!(std::fs::read_dir(&ov).unwrap().count(), 30);
+    // eval of the written boxes against the ground truth agrees with the report
+    let (ok, stdout, stderr) = run(&["eval", "--gt", seq.join("groundtruth_rect.txt").to_str().unwrap(), "--results", out.to_str().unwrap()]);
+    assert!(ok, "{stderr}");
+    let m: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let auc_eval = m["success_auc"].as_f64().unwrap();
+    let auc_report = r["metrics"]["success_auc"].as_f64().unwrap();
+    assert!((auc_eval - auc_report).abs() < 1e-9, "{auc_eval} vs {auc_report}");
+}
+
+#[test]
+fn parallel_equals_single_thread_and_is_deterministic() {
+    let seq = Sequence::open(&crossing()).unwrap();
+    let cfg = TrackerConfig::default();
+    let mut par = CpuEngine::new();
+    let a = run_sequence(&seq, &cfg, &mut par, RunOptions::default()).unwrap();
+    let mut single = CpuEngine::new();
+    single.single_thread = true;
+    let b = run_sequence(&seq, &cfg, &mut single, RunOptions::default()).unwrap();
+    let c = run_sequence(&seq, &cfg, &mut par, RunOptions { preload: true, ..Default::default() }).unwrap();
+    assert_eq!(a.frames, 120);
+    let boxes = |r: &covtrack::runner::TrackReport| r.per_frame.iter().map(|f| (f.bbox.x, f.bbox.y, f.bbox.w, f.bbox.h, f.distance.to_bits())).collect::<Vec<_>>();
+    assert_eq!(boxes(&a), boxes(&b));
+    assert_eq!(boxes(&a), boxes(&c));
+}
+
+#[test]
+fn predictors_and_distances_all_track() {
+    let seq = crossing_copy("variants", 25);
+    for extra in [["--predict", "poly2"], ["--distance", "logeuclid"], ["--distance", "airm"], ["--features", "R,G,B,X,Y"]] {
+        let (ok, stdout, stderr) = run(&["track", seq.to_str().unwrap(), extra[0], extra[1]]);
+        assert!(ok, "{extra:?}: {stderr}");
+        assert!(stdout.contains("25 frames"), "{stdout}");
+    }
+}
+
+#[test]
+fn bench_prints_table1_sets() {
+    let seq = crossing_copy("bench", 12);
+    let (ok, stdout, stderr) = run(&["bench", seq.to_str().unwrap(), "--repeat", "1"]);
+    assert!(ok, "{stderr}");
+    for set in ["RGBXY", "+Ix,Iy", "+Ixx,Iyy", "+Mag", "+Dir"] {
+        assert!(stdout.contains(set), "bench output lacks {set}: {stdout}");
+    }
+}
+
+#[test]
+fn missing_frame_is_named() {
+    let seq = crossing_copy("gap", 10);
+    std::fs::remove_file(seq.join("img/0005.jpg")).unwrap();
+    let (ok, _, stderr) = run(&["track", seq.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(stderr.contains("frame 5 missing"), "{stderr}");
+}
+
+#[test]
+fn corrupt_frame_stops_with_partial_report() {
+    let seq = crossing_copy("corrupt", 10);
+    std::fs::write(seq.join("img/0007.jpg"), b"this is not a jpeg").unwrap();
+    let dir = common::tmpdir("corrupt-out");
+    let out = dir.join("b.txt");
+    let json = dir.join("r.json");
+    let (ok, _, stderr) = run(&["track", seq.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    assert!(!ok, "a corrupt frame must fail the run");
+    assert!(stderr.contains("0007.jpg"), "error must name the frame: {stderr}");
+    // nothing already computed is lost: the 6 good frames are written, marked incomplete
+    assert_eq!(std::fs::read_to_string(&out).unwrap().lines().count(), 6);
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r["complete"], false);
+    assert!(r["error"].as_str().unwrap().contains("0007.jpg"));
+}
+
+#[test]
+fn bad_ground_truth_is_named_with_line() {
+    let seq = crossing_copy("gt-short", 10);
+    let gt = seq.join("groundtruth_rect.txt");
+    let text = std::fs::read_to_string(&gt).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    std::fs::write(&gt, lines[..8].join("\n")).unwrap();
+    let (ok, _, stderr) = run(&["track", seq.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(stderr.contains("groundtruth_rect.txt") && stderr.contains("8 ground-truth lines for 10 frames"), "{stderr}");
+
+    let mut bad: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+    bad[3] = "12,abc,4,5".into();
+    std::fs::write(&gt, bad.join("\n")).unwrap();
+    let (ok, _, stderr) = run(&["track", seq.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(stderr.contains("groundtruth_rect.txt:4") && stderr.contains("'abc'"), "{stderr}");
+}
+
+#[test]
+fn bad_boxes_are_rejected_clearly() {
+    let seq = crossing_copy("boxes", 5);
+    let s = seq.to_str().unwrap();
+    let (ok, _, e) = run(&["track", s, "--init", "10,10,0,20"]);
+    assert!(!ok && e.contains("zero or negative size"), "{e}");
+    let (ok, _, e) = run(&["track", s, "--init", "1000,1000,20,20"]);
+    assert!(!ok && e.contains("outside the 360x240 image"), "{e}");
+    let (ok, _, e) = run(&["track", s, "--init", "10,10,3,3"]);
+    assert!(!ok && e.contains("too small for a descriptor of 11 features"), "{e}");
+    // a box partly outside the image is clipped and tracked
+    let (ok, _, e) = run(&["track", s, "--init", "-5,100,30,40"]);
+    assert!(ok, "{e}");
+    let (ok, _, e) = run(&["track", s, "--features", "R,Foo"]);
+    assert!(!ok && e.contains("unknown feature 'Foo'"), "{e}");
+}
+
+#[test]
+fn missing_inputs_are_named() {
+    let (ok, _, e) = run(&["track", "/nonexistent/seq"]);
+    assert!(!ok && e.contains("/nonexistent/seq") && e.contains("no such file"), "{e}");
+    // a folder of frames without ground truth needs --init
+    let dir = common::tmpdir("plain");
+    for i in 1..=3 {
+        std::fs::copy(crossing().join(format!("img/{i:04}.jpg")), dir.join(format!("{i:04}.jpg"))).unwrap();
+    }
+    let (ok, _, e) = run(&["track", dir.to_str().unwrap()]);
+    assert!(!ok && e.contains("--init"), "{e}");
+    let (ok, out, e) = run(&["track", dir.to_str().unwrap(), "--init", "205,151,17,50"]);
+    assert!(ok, "{e}");
+    assert!(out.contains("3 frames"), "{out}");
+}
+
+#[test]
+fn video_input_uses_ffmpeg_or_says_it_is_missing() {
+    let dir = common::tmpdir("video");
+    let has_ffmpeg = Command::new("ffmpeg").arg("-version").output().is_ok();
+    let vid = dir.join("clip.mp4");
+    if has_ffmpeg {
+        let st = Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-framerate", "25", "-i"])
+            .arg(crossing().join("img/%04d.jpg"))
+            .args(["-frames:v", "15", "-c:v", "libx264", "-pix_fmt", "yuv444p", "-qp", "0"])
+            .arg(&vid)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let (ok, out, e) = run(&["track", vid.to_str().unwrap(), "--init", "205,151,17,50"]);
+        assert!(ok, "{e}");
+        assert!(out.contains("15 frames"), "{out}");
+    } else {
+        std::fs::write(&vid, b"not really a video").unwrap();
+        let (ok, _, e) = run(&["track", vid.to_str().unwrap(), "--init", "205,151,17,50"]);
+        assert!(!ok && e.contains("ffprobe") && e.contains("ffmpeg"), "{e}");
+    }
+}
+
+#[test]
+fn interpolation_reports_error_against_dense() {
+    let dir = common::tmpdir("interp");
+    let out = dir.join("filled.txt");
+    let gt = crossing().join("groundtruth_rect.txt");
+    let (ok, stdout, e) = run(&["annotate-interpolate", "--dense", gt.to_str().unwrap(), "--every", "5", "--out", out.to_str().unwrap()]);
+    assert!(ok, "{e}");
+    assert_eq!(std::fs::read_to_string(&out).unwrap().lines().count(), 120);
+    let j: serde_json::Value = serde_json::from_str(&stdout[stdout.find('{').unwrap()..]).unwrap();
+    let mce = j["mean_centre_error"].as_f64().unwrap();
+    assert!(mce > 0.0 && mce < 5.0, "interpolating every 5th frame of a walking person: {mce}");
+    assert!(j["mean_iou"].as_f64().unwrap() > 0.7);
+}
+
+/// Every shared sequence (when present): tracks to the end, metrics over all labelled
+/// frames, memory bounded (frames are streamed).
+#[test]
+fn shared_sequences_track_to_the_end() {
+    for name in ["Crossing", "Couple", "Tiger1", "Girl", "Woman", "Dog1", "Subway", "vot15_bag"] {
+        let Some(p) = common::dataset(name) else { continue };
+        let seq = Sequence::open(&p).unwrap();
+        let n = seq.len().unwrap();
+        let cfg = TrackerConfig { features: "R,G,B,X,Y,Ix,Iy".parse().unwrap(), ..Default::default() };
+        let r = run_sequence(&seq, &cfg, &mut CpuEngine::new(), RunOptions::default()).unwrap();
+        assert!(r.complete, "{name}: {:?}", r.error);
+        assert_eq!(r.frames, n);
+        let m = r.metrics.unwrap();
+        let labelled = seq.ground_truth.as_ref().unwrap().iter().filter(|b| b.is_some()).count();
+        assert_eq!(m.frames, labelled, "{name}");
+        if name == "Dog1" {
+            let rss = r.peak_rss_mb.unwrap();
+            assert!(rss < 200.0, "peak memory {rss:.0} MB on Dog1's {n} frames");
+        }
+    }
+}
+
+#[allow(dead_code)]
+fn _uses(_: &Path) {}
