@@ -344,41 +344,6 @@ impl Default for Scratch {
     }
 }
 
-/// Cholesky of the lower triangle of the leading `D x D` block, in place; returns the
-/// log-determinant (one logarithm of the product of pivots; the sum of logarithms
-/// when the product would leave the normal range).
-#[inline(always)]
-fn chol_logdet_scratch<const D: usize>(l: &mut [[f64; MAX_FEATURES]; MAX_FEATURES]) -> Option<f64> {
-    let mut prod = 1.0f64;
-    let mut piv = [0.0f64; MAX_FEATURES];
-    for j in 0..D {
-        let mut s = l[j][j];
-        for k in 0..j {
-            s -= l[j][k] * l[j][k];
-        }
-        if !(s > 0.0) || !s.is_finite() {
-            return None;
-        }
-        piv[j] = s;
-        prod *= s;
-        let ljj = s.sqrt();
-        l[j][j] = ljj;
-        let inv = 1.0 / ljj;
-        for i in j + 1..D {
-            let mut t = l[i][j];
-            for k in 0..j {
-                t -= l[i][k] * l[j][k];
-            }
-            l[i][j] = t * inv;
-        }
-    }
-    if prod.is_normal() {
-        Some(prod.ln())
-    } else {
-        Some(piv[..D].iter().map(|p| p.ln()).sum())
-    }
-}
-
 /// JBLD divergence between the regularised covariance of window sums (`p` then `q`,
 /// packed, in `sc.sums`, over `n` pixels) and a model (packed upper `m`, cached
 /// log-determinant `ld_m`). Also leaves the candidate's packed covariance in `sc.c`.
@@ -401,15 +366,67 @@ pub fn jbld_from_sums<const D: usize>(n: f64, m: &[f64], ld_m: f64, sc: &mut Scr
         }
     }
     let t = D * (D + 1) / 2;
-    let ldc = match chol_logdet_scratch::<D>(&mut sc.lc) {
+    let (ldc, ldmix) = ldl2_logdet::<D>(&mut sc.lc, &mut sc.lm);
+    let ldc = match ldc {
         Some(v) => v,
         None => SymMat::from_upper(D, &sc.c[..t]).logdet_robust(),
     };
-    let ldmix = match chol_logdet_scratch::<D>(&mut sc.lm) {
+    let ldmix = match ldmix {
         Some(v) => v,
         None => SymMat::from_upper(D, &sc.c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust(),
     };
     (ldmix - 0.5 * (ldc + ld_m)).max(0.0)
+}
+
+/// Log-determinants of two SPD matrices (lower triangles of the leading `D x D` blocks,
+/// overwritten) by square-root-free LDL^T factorisations run in one loop, so their two
+/// dependency chains overlap. `None` for a matrix that is not positive definite.
+#[inline(always)]
+fn ldl2_logdet<const D: usize>(
+    a: &mut [[f64; MAX_FEATURES]; MAX_FEATURES],
+    b: &mut [[f64; MAX_FEATURES]; MAX_FEATURES],
+) -> (Option<f64>, Option<f64>) {
+    let mut da = [0.0f64; MAX_FEATURES];
+    let mut db = [0.0f64; MAX_FEATURES];
+    let mut wa = [0.0f64; MAX_FEATURES];
+    let mut wb = [0.0f64; MAX_FEATURES];
+    let (mut pa, mut pb) = (1.0f64, 1.0f64);
+    let (mut oka, mut okb) = (true, true);
+    for j in 0..D {
+        let (mut sa, mut sb) = (a[j][j], b[j][j]);
+        for k in 0..j {
+            wa[k] = a[j][k] * da[k];
+            wb[k] = b[j][k] * db[k];
+            sa -= a[j][k] * wa[k];
+            sb -= b[j][k] * wb[k];
+        }
+        oka &= sa > 0.0 && sa.is_finite();
+        okb &= sb > 0.0 && sb.is_finite();
+        da[j] = sa;
+        db[j] = sb;
+        pa *= sa;
+        pb *= sb;
+        let (ra, rb) = (1.0 / sa, 1.0 / sb);
+        for i in j + 1..D {
+            let (mut ta, mut tb) = (a[i][j], b[i][j]);
+            for k in 0..j {
+                ta -= a[i][k] * wa[k];
+                tb -= b[i][k] * wb[k];
+            }
+            a[i][j] = ta * ra;
+            b[i][j] = tb * rb;
+        }
+    }
+    let ld = |ok: bool, p: f64, d: &[f64]| {
+        if !ok {
+            None
+        } else if p.is_normal() {
+            Some(p.ln())
+        } else {
+            Some(d.iter().map(|v| v.ln()).sum())
+        }
+    };
+    (ld(oka, pa, &da[..D]), ld(okb, pb, &db[..D]))
 }
 
 /// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`).

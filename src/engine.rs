@@ -101,6 +101,11 @@ impl CpuEngine {
 
 const PAR_MIN: usize = 64;
 
+thread_local! {
+    /// Per-thread scratch of the distance hot path (allocated once per thread).
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
 impl CovEngine for CpuEngine {
     fn backend(&self) -> &'static str {
         "cpu"
@@ -137,12 +142,23 @@ impl CovEngine for CpuEngine {
         self.prepare(frame, batch.region, set);
         let it = &self.integral;
         let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
-        let f = |sc: &mut Scratch, w: &IRect| model.distance_window(it, &w.relative_to(&batch.region), si.as_ref(), sc);
-        Ok(if self.single_thread || batch.windows.len() < PAR_MIN {
-            let mut sc = Scratch::default();
-            batch.windows.iter().map(|w| f(&mut sc, w)).collect()
+        let n = batch.windows.len();
+        let mut out = vec![0.0; n];
+        let work = |(ds, ws): (&mut [f64], &[IRect])| {
+            SCRATCH.with(|sc| {
+                let sc = &mut *sc.borrow_mut();
+                for (d, w) in ds.iter_mut().zip(ws) {
+                    *d = model.distance_window(it, &w.relative_to(&batch.region), si.as_ref(), sc);
+                }
+            })
+        };
+        if self.single_thread || n < PAR_MIN {
+            work((&mut out[..], &batch.windows[..]));
         } else {
-            batch.windows.par_iter().with_min_len(32).map_init(Scratch::default, f).collect()
-        })
+            // a few large chunks per thread: enough for balance, little scheduling
+            let chunk = n.div_ceil(4 * rayon::current_num_threads()).max(16);
+            out.par_chunks_mut(chunk).zip(batch.windows.par_chunks(chunk)).for_each(work);
+        }
+        Ok(out)
     }
 }
