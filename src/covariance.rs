@@ -349,17 +349,12 @@ impl Default for Scratch {
 /// log-determinant `ld_m`). Also leaves the candidate's packed covariance in `sc.c`.
 #[inline(always)]
 pub fn jbld_from_sums<const D: usize>(n: f64, m: &[f64], ld_m: f64, sc: &mut Scratch) -> f64 {
-    let inv_n = 1.0 / n;
-    let inv_n1 = 1.0 / (n - 1.0);
     let (p, q) = sc.sums.split_at(D);
+    packed_cov_from_sums::<D>(p, q, n, &mut sc.c);
     let mut k = 0;
     for i in 0..D {
         for j in i..D {
-            let mut v = (q[k] - p[i] * p[j] * inv_n) * inv_n1;
-            if i == j {
-                v = v * (1.0 + REL_EPS) + ABS_EPS;
-            }
-            sc.c[k] = v;
+            let v = sc.c[k];
             sc.lc[j][i] = v;
             sc.lm[j][i] = 0.5 * (v + m[k]);
             k += 1;

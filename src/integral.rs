@@ -150,50 +150,18 @@ impl IntegralTensor {
     /// Regularised covariance of window `r` (region-local) over all `d` features.
     #[inline]
     pub fn covariance(&self, r: &IRect, out: &mut SymMat) {
-        let d = self.d;
-        let s = self.stride;
-        let mut sums = [0.0f64; crate::features::MAX_FEATURES * (crate::features::MAX_FEATURES + 3) / 2];
-        self.sums_at(r, 0..s, &mut sums[..s]);
-        let n = r.area() as f64;
-        out.d = d;
-        let (p, q) = sums[..s].split_at(d);
-        let inv_n = 1.0 / n;
-        let inv_n1 = 1.0 / (n - 1.0);
-        let mut k = 0;
-        for i in 0..d {
-            for j in i..d {
-                let v = (q[k] - p[i] * p[j] * inv_n) * inv_n1;
-                out.a[i * d + j] = v;
-                out.a[j * d + i] = v;
-                k += 1;
-            }
-        }
-        out.regularise();
+        let mut u = [0.0f64; MAX_FEATURES * (MAX_FEATURES + 1) / 2];
+        self.window_packed(r, None, &mut u);
+        *out = SymMat::from_upper(self.d, &u);
     }
 
     /// Regularised covariance of window `r` for a sub-descriptor (principal sub-matrix),
     /// reading only the sums it needs.
     #[inline]
     pub fn covariance_sub(&self, r: &IRect, sub: &SubIndex, out: &mut SymMat) {
-        let d = sub.d;
-        let mut p = [0.0f64; crate::features::MAX_FEATURES];
-        let mut q = [0.0f64; crate::features::MAX_FEATURES * (crate::features::MAX_FEATURES + 1) / 2];
-        self.sums_at(r, sub.p.iter().copied(), &mut p[..d]);
-        self.sums_at(r, sub.q.iter().copied(), &mut q[..sub.q.len()]);
-        let n = r.area() as f64;
-        out.d = d;
-        let inv_n = 1.0 / n;
-        let inv_n1 = 1.0 / (n - 1.0);
-        let mut k = 0;
-        for i in 0..d {
-            for j in i..d {
-                let v = (q[k] - p[i] * p[j] * inv_n) * inv_n1;
-                out.a[i * d + j] = v;
-                out.a[j * d + i] = v;
-                k += 1;
-            }
-        }
-        out.regularise();
+        let mut u = [0.0f64; MAX_FEATURES * (MAX_FEATURES + 1) / 2];
+        self.window_packed(r, Some(sub), &mut u);
+        *out = SymMat::from_upper(sub.d, &u);
     }
 }
 
