@@ -144,27 +144,40 @@ pub fn validate_box(b: &BBox, frame: &Frame, d: usize) -> Result<IRect> {
 
 /// Candidate windows for a search: a grid of `step` px at each scale, inside `region`
 /// (expanded if needed so that at least one window of each scale fits), clipped to the
-/// frame. Returns the region the windows span and the windows in scan order.
+/// frame. Returns the region the windows span, the windows in scan order, and each
+/// window's scale factor. Scales that round to the same window size are searched once,
+/// attributed to the factor closest to 1 (so small boxes do not drift in size).
 pub fn candidate_windows(
     frame: &IRect,
     centre: (f64, f64),
     size: (f64, f64),
     cfg: &TrackerConfig,
     d: usize,
-) -> (IRect, Vec<IRect>) {
+) -> (IRect, Vec<IRect>, Vec<f64>) {
     let (w, h) = size;
     let sw = (w * cfg.search_factor).round().max(1.0);
     let sh = (h * cfg.search_factor).round().max(1.0);
     let search = BBox::from_centre(centre.0, centre.1, sw, sh).to_irect().intersect(frame);
     let mut windows = Vec::new();
+    let mut win_scales = Vec::new();
     let mut span: Option<IRect> = None;
     let step = cfg.step.max(1) as i32;
-    for &s in &cfg.scales {
+    let size_of = |s: f64| {
         let mut ww = ((w * s).round() as i32).clamp(2, frame.w);
         let mut wh = ((h * s).round() as i32).clamp(2, frame.h);
         if !min_window_ok(ww, wh, d) {
             ww = ww.max(((d + 2) as f64).sqrt().ceil() as i32).min(frame.w);
             wh = wh.max(((d + 2) as f64).sqrt().ceil() as i32).min(frame.h);
+        }
+        (ww, wh)
+    };
+    for (si, &s) in cfg.scales.iter().enumerate() {
+        let (ww, wh) = size_of(s);
+        let dup = cfg.scales.iter().enumerate().any(|(sj, &t)| {
+            sj != si && size_of(t) == (ww, wh) && ((t - 1.0).abs() < (s - 1.0).abs() || ((t - 1.0).abs() == (s - 1.0).abs() && sj < si))
+        });
+        if dup {
+            continue;
         }
         // region for this scale: the search region grown to hold one window, in frame
         let mut r = search;
@@ -186,6 +199,7 @@ pub fn candidate_windows(
         for j in 0..ny {
             for i in 0..nx {
                 windows.push(IRect::new(ox + i * step, oy + j * step, ww, wh));
+                win_scales.push(s);
             }
         }
         span = Some(match span {
@@ -193,7 +207,7 @@ pub fn candidate_windows(
             Some(s) => s.union(&r),
         });
     }
-    (span.unwrap(), windows)
+    (span.unwrap(), windows, win_scales)
 }
 
 /// Index and value of the smallest finite distance; ties to the lowest index.
@@ -246,22 +260,13 @@ impl Tracker {
         let mut c = predict_centre(&self.centres, self.cfg.predict);
         c.0 = c.0.clamp(1.0, frame.width as f64);
         c.1 = c.1.clamp(1.0, frame.height as f64);
-        let (region, windows) = candidate_windows(&bounds, c, self.size, &self.cfg, d);
+        let (region, windows, scales) = candidate_windows(&bounds, c, self.size, &self.cfg, d);
         let batch = WindowBatch { region, windows, sub: self.cfg.features };
         let ds = engine.score(frame, self.cfg.features, &batch, &self.model)?;
         let (bi, bd) = argmin(&ds).ok_or_else(|| Error::Other("no candidate window could be scored".into()))?;
         let win = batch.windows[bi];
-        // which scale won: keep the unrounded size
-        let (mut sw, mut sh) = self.size;
-        if let Some(s) = self.cfg.scales.iter().find(|&&s| {
-            ((self.size.0 * s).round() as i32).clamp(2, bounds.w) == win.w && ((self.size.1 * s).round() as i32).clamp(2, bounds.h) == win.h
-        }) {
-            sw *= s;
-            sh *= s;
-        } else {
-            sw = win.w as f64;
-            sh = win.h as f64;
-        }
+        // keep the unrounded size of the winning scale
+        let (sw, sh) = (self.size.0 * scales[bi], self.size.1 * scales[bi]);
         self.size = (sw.min(bounds.w as f64), sh.min(bounds.h as f64));
         self.bbox = BBox::from_irect(&win);
         self.centres.push(self.bbox.centre());
@@ -291,7 +296,8 @@ mod tests {
     fn candidates_inside_region_and_frame() {
         let frame = IRect::new(0, 0, 100, 80);
         let cfg = TrackerConfig::default();
-        let (region, ws) = candidate_windows(&frame, (10.0, 10.0), (20.0, 30.0), &cfg, 11);
+        let (region, ws, sc) = candidate_windows(&frame, (10.0, 10.0), (20.0, 30.0), &cfg, 11);
+        assert_eq!(ws.len(), sc.len());
         assert!(!ws.is_empty());
         assert!(frame.contains_rect(&region));
         for w in &ws {
@@ -300,6 +306,13 @@ mod tests {
         // three scales present
         let sizes: std::collections::BTreeSet<(i32, i32)> = ws.iter().map(|w| (w.w, w.h)).collect();
         assert_eq!(sizes.len(), 3);
+        // a small box: 0.95 and 1.0 round to the same width; searched once, as scale 1
+        // (10 x 0.95 = 9.5 rounds to 10, 10 x 1.05 = 10.5 to 11)
+        let (_, ws, sc) = candidate_windows(&frame, (50.0, 40.0), (10.0, 10.0), &cfg, 3);
+        assert!(ws.iter().any(|w| w.w == 10));
+        assert!(ws.iter().zip(&sc).all(|(w, &s)| w.w != 10 || s == 1.0));
+        let sizes: std::collections::BTreeSet<(i32, i32)> = ws.iter().map(|w| (w.w, w.h)).collect();
+        assert_eq!(sizes.len(), 2, "{sizes:?}");
     }
 
     #[test]
