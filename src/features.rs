@@ -365,7 +365,7 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
             }
         }
     };
-    if w * h >= PAR_PIXELS {
+    if w * h * (d + if need_grad { 8 } else { 0 }) >= PAR_WORK {
         use rayon::prelude::*;
         out.data.par_chunks_mut(w * d).enumerate().for_each(row_fn);
     } else {
@@ -373,8 +373,9 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
     }
 }
 
-/// Regions of at least this many pixels are processed by rows in parallel.
-pub const PAR_PIXELS: usize = 1500;
+/// Regions whose feature work (pixels x (features + gradient cost)) reaches this are
+/// processed by rows on all threads; below it a fork-join costs more than it saves.
+pub const PAR_WORK: usize = 40_000;
 
 pub fn compute_features(frame: &Frame, region: IRect, set: FeatureSet) -> FeatureStack {
     let mut out = FeatureStack { set, region, d: 0, data: Vec::new() };

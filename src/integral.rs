@@ -165,6 +165,9 @@ impl IntegralTensor {
     }
 }
 
+/// Integral tensors of at least this many values are built with two threads.
+pub const PAR_VALUES: usize = 150_000;
+
 /// Prefix sums for a fixed dimension `D`, in two passes that can each run in parallel
 /// and give the same bits as a single pass: (1) every row's running sums of features
 /// and products, written into that row; (2) each row adds the finished row above it.
@@ -172,7 +175,8 @@ fn build_fixed<const D: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64
     use rayon::prelude::*;
     let s = D + D * (D + 1) / 2;
     let row = (w + 1) * s;
-    let par = w * h >= crate::features::PAR_PIXELS;
+    // parallel only where the work outweighs a fork-join (~10 us)
+    let par = w * h * s >= PAR_VALUES;
     let row_pass = |(y, here_row): (usize, &mut [f64])| {
         let mut acc = [0.0f64; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2];
         let acc = &mut acc[..s];
