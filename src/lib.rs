@@ -13,6 +13,7 @@ pub mod engine;
 pub mod error;
 pub mod features;
 pub mod geometry;
+pub mod gpu;
 pub mod integral;
 pub mod metrics;
 pub mod overlay;

@@ -1,0 +1,312 @@
+//! GPU engine against its CPU twin (on lavapipe in CI): feature images, exact integral
+//! tensors, window covariances (bound `REL_FROBENIUS_BOUND` per window size), whole-frame
+//! parity, batching of sub-descriptors, errors, backend selection and tracking parity.
+//! Without an adapter every test prints a loud SKIP note, except under `CI=true`, where
+//! a missing adapter fails. All tests share the one process-wide device.
+
+mod common;
+
+use covtrack::covariance::{covariance_direct, SymMat};
+use covtrack::engine::{CovEngine, CpuEngine, WindowBatch};
+use covtrack::features::{compute_features, Feature, FeatureSet, Frame};
+use covtrack::geometry::IRect;
+use covtrack::gpu::{feature_scale, GpuEngine, REL_FROBENIUS_BOUND};
+use covtrack::runner::{run_sequence, RunOptions};
+use covtrack::sequence::Sequence;
+use covtrack::tracker::TrackerConfig;
+use covtrack::Error;
+use std::path::Path;
+
+fn gpu() -> Option<GpuEngine> {
+    match GpuEngine::new() {
+        Ok(g) => Some(g),
+        Err(e) => {
+            if std::env::var("CI").as_deref() == Ok("true") {
+                panic!("no GPU adapter under CI=true: {e}");
+            }
+            eprintln!("\n!!!!! SKIP: GPU test not run: {e} !!!!!\n");
+            None
+        }
+    }
+}
+
+fn noise_frame(w: u32, h: u32, seed: u64) -> Frame {
+    let mut s = seed;
+    let mut rgb = Vec::new();
+    for i in 0..w * h * 3 {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        // noise on a ramp, so windows have both texture and large means
+        rgb.push((((s >> 58) as u32) + (i / 3 % w) / 2 + 100).min(255) as u8);
+    }
+    Frame::new(w, h, rgb)
+}
+
+fn crossing_frame(i: usize) -> Frame {
+    let seq = Sequence::open(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing"))).unwrap();
+    seq.frame(i).unwrap()
+}
+
+#[test]
+fn feature_images_match_cpu() {
+    let Some(mut g) = gpu() else { return };
+    let f = noise_frame(40, 30, 3);
+    // one region touching the frame's corner (border clamping), one inside
+    for region in [IRect::new(0, 0, 17, 12), IRect::new(21, 9, 19, 21)] {
+        let set = FeatureSet::all();
+        let q = g.features_q(&f, region, set).unwrap();
+        let cpu = compute_features(&f, region, set);
+        let (w, h) = (region.w as usize, region.h as usize);
+        for (k, feat) in set.features().into_iter().enumerate() {
+            let tol = match feat {
+                Feature::Mag => 1e-4,
+                Feature::Dir => 1e-5,
+                _ => 1e-9,
+            };
+            for y in 0..h {
+                for x in 0..w {
+                    let gv = q[k * w * h + y * w + x] as f64 / feature_scale(feat);
+                    let cv = cpu.pixel(x, y)[k];
+                    assert!((gv - cv).abs() <= tol, "{} at ({x},{y}) of {region:?}: gpu {gv} cpu {cv}", feat.name());
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn integral_tensors_are_exact() {
+    let Some(mut g) = gpu() else { return };
+    let f = noise_frame(50, 40, 5);
+    let region = IRect::new(4, 3, 37, 29);
+    let set = FeatureSet::parse("R,X,Ix,Ixx,Dir").unwrap();
+    let q = g.features_q(&f, region, set).unwrap();
+    let it = g.integral_q(&f, region, set).unwrap();
+    let (w, h, d) = (region.w as usize, region.h as usize, set.len());
+    let (w1, h1) = (w + 1, h + 1);
+    let mut terms: Vec<(usize, Option<usize>)> = (0..d).map(|i| (i, None)).collect();
+    for i in 0..d {
+        for j in i..d {
+            terms.push((i, Some(j)));
+        }
+    }
+    assert_eq!(it.len(), terms.len() * w1 * h1);
+    let mut nonzero = 0;
+    for (k, (i, j)) in terms.iter().enumerate() {
+        // reference: straightforward 2-D prefix sum
+        let mut ref_ = vec![0i64; w1 * h1];
+        for y in 1..=h {
+            for x in 1..=w {
+                let a = q[i * w * h + (y - 1) * w + x - 1] as i64;
+                let v = match j {
+                    None => a,
+                    Some(j) => a * q[j * w * h + (y - 1) * w + x - 1] as i64,
+                };
+                ref_[y * w1 + x] = v + ref_[(y - 1) * w1 + x] + ref_[y * w1 + x - 1] - ref_[(y - 1) * w1 + x - 1];
+            }
+        }
+        for (n, (&a, &b)) in it[k * w1 * h1..(k + 1) * w1 * h1].iter().zip(&ref_).enumerate() {
+            assert_eq!(a, b, "term {k} at corner ({}, {})", n % w1, n / w1);
+            nonzero += (a != 0) as usize;
+        }
+    }
+    assert!(nonzero > 0);
+}
+
+/// Windows of several sizes at several positions of `region`.
+fn windows_of(region: IRect, sizes: &[(i32, i32)]) -> Vec<IRect> {
+    let mut v = Vec::new();
+    for &(ww, wh) in sizes {
+        let (ww, wh) = (ww.min(region.w), wh.min(region.h));
+        for (fx, fy) in [(0, 0), (1, 3), (2, 1), (3, 3)] {
+            let x = region.x + (region.w - ww) * fx / 3;
+            let y = region.y + (region.h - wh) * fy / 3;
+            v.push(IRect::new(x, y, ww, wh));
+        }
+    }
+    v
+}
+
+fn direct(frame: &Frame, region: IRect, w: &IRect, set: FeatureSet) -> SymMat {
+    let st = compute_features(frame, region, set);
+    let r = w.relative_to(&region);
+    let samples: Vec<&[f64]> = (r.y..r.y + r.h)
+        .flat_map(|y| (r.x..r.x + r.w).map(move |x| (x as usize, y as usize)))
+        .map(|(x, y)| st.pixel(x, y))
+        .collect();
+    let mut c = covariance_direct(&samples);
+    c.regularise();
+    c
+}
+
+#[test]
+fn window_covariances_within_bound_for_every_size() {
+    let Some(mut g) = gpu() else { return };
+    let mut cpu = CpuEngine::new();
+    let sizes = [(3, 3), (4, 4), (8, 8), (16, 16), (32, 24), (1000, 1000)];
+    for (name, frame, region) in [
+        ("noise", noise_frame(120, 90, 9), IRect::new(30, 20, 80, 64)),
+        ("Crossing#1", crossing_frame(0), IRect::new(186, 125, 60, 100)),
+    ] {
+        let set = FeatureSet::all();
+        let windows = windows_of(region, &sizes);
+        let b = WindowBatch { region, windows: windows.clone(), sub: set };
+        let gc = g.covariances(&frame, set, std::slice::from_ref(&b)).unwrap().pop().unwrap();
+        let cc = cpu.covariances(&frame, set, std::slice::from_ref(&b)).unwrap().pop().unwrap();
+        assert_eq!(gc.len(), windows.len());
+        for (si, &(ww, wh)) in sizes.iter().enumerate() {
+            let mut worst = 0.0f64;
+            for k in si * 4..si * 4 + 4 {
+                let e = gc.get(k).rel_frobenius(&cc.get(k));
+                worst = worst.max(e);
+                assert!(e < REL_FROBENIUS_BOUND, "{name}: window {:?}: relative Frobenius error {e:.2e}", windows[k]);
+            }
+            eprintln!("{name}: windows {ww}x{wh}: worst relative Frobenius error {worst:.2e} (bound {REL_FROBENIUS_BOUND:.0e})");
+        }
+        // and the CPU path is the two-pass direct covariance (so the GPU is too)
+        let w0 = windows[8];
+        assert!(cc.get(8).rel_frobenius(&direct(&frame, region, &w0, set)) < 1e-9);
+    }
+}
+
+#[test]
+fn whole_frame_parity() {
+    let Some(mut g) = gpu() else { return };
+    let mut cpu = CpuEngine::new();
+    let frame = crossing_frame(60);
+    let region = frame.bounds();
+    let set = FeatureSet::parse("R,G,B,X,Y,Ix,Iy").unwrap();
+    let mut windows = Vec::new();
+    for (ww, wh) in [(18, 50), (36, 100)] {
+        for y in (0..=region.h - wh).step_by(23) {
+            for x in (0..=region.w - ww).step_by(17) {
+                windows.push(IRect::new(x, y, ww, wh));
+            }
+        }
+    }
+    let b = WindowBatch { region, windows, sub: set };
+    let gc = g.covariances(&frame, set, std::slice::from_ref(&b)).unwrap().pop().unwrap();
+    let cc = cpu.covariances(&frame, set, std::slice::from_ref(&b)).unwrap().pop().unwrap();
+    assert_eq!((gc.d, gc.len()), (cc.d, cc.len()));
+    let worst = (0..gc.len()).map(|i| gc.get(i).rel_frobenius(&cc.get(i))).fold(0.0, f64::max);
+    eprintln!("whole 360x240 frame, {} windows: worst relative Frobenius error {worst:.2e}", gc.len());
+    assert!(worst < REL_FROBENIUS_BOUND);
+}
+
+#[test]
+fn batches_of_sub_descriptors_and_regions() {
+    let Some(mut g) = gpu() else { return };
+    let mut cpu = CpuEngine::new();
+    let frame = noise_frame(100, 80, 11);
+    let set = FeatureSet::parse("R,G,X,Y,Iy,Ixx,Mag,Dir").unwrap();
+    let r1 = IRect::new(10, 10, 40, 30);
+    let r2 = IRect::new(45, 35, 50, 40);
+    let mk = |region: IRect, sub: &str| WindowBatch { region, windows: windows_of(region, &[(6, 5), (20, 12)]), sub: FeatureSet::parse(sub).unwrap() };
+    let batches = vec![mk(r1, "R,G,X,Y,Iy,Ixx,Mag,Dir"), mk(r1, "G,Dir"), mk(r2, "X,Iy,Mag"), mk(r2, "R"), mk(r1, "Y,Ixx")];
+    let gc = g.covariances(&frame, set, &batches).unwrap();
+    let cc = cpu.covariances(&frame, set, &batches).unwrap();
+    assert_eq!(gc.len(), batches.len());
+    for (bi, (a, b)) in gc.iter().zip(&cc).enumerate() {
+        assert_eq!(a.d, batches[bi].sub.len());
+        assert_eq!(a.len(), batches[bi].windows.len());
+        for i in 0..a.len() {
+            let e = a.get(i).rel_frobenius(&b.get(i));
+            assert!(e < REL_FROBENIUS_BOUND, "batch {bi} window {i}: {e:.2e}");
+        }
+    }
+    // a batch with no windows gives an empty result, not an error
+    let empty = WindowBatch { region: r1, windows: vec![], sub: set };
+    let r = g.covariances(&frame, set, &[empty]).unwrap();
+    assert!(r[0].is_empty());
+}
+
+#[test]
+fn bad_requests_are_clear_errors() {
+    let Some(mut g) = gpu() else { return };
+    let frame = noise_frame(60, 40, 1);
+    let set = FeatureSet::parse("R,G,B").unwrap();
+    let region = IRect::new(5, 5, 30, 20);
+    let call = |g: &mut GpuEngine, b: WindowBatch, s: FeatureSet| g.covariances(&frame, s, &[b]).unwrap_err().to_string();
+    let e = call(&mut g, WindowBatch { region, windows: vec![IRect::new(30, 5, 10, 10)], sub: set }, set);
+    assert!(e.contains("window 0") && e.contains("not inside the region"), "{e}");
+    let e = call(&mut g, WindowBatch { region, windows: vec![], sub: FeatureSet::parse("X").unwrap() }, set);
+    assert!(e.contains("not a non-empty subset"), "{e}");
+    let e = call(&mut g, WindowBatch { region: IRect::new(50, 30, 20, 20), windows: vec![], sub: set }, set);
+    assert!(e.contains("not inside the 60x40 frame"), "{e}");
+    let e = call(&mut g, WindowBatch { region, windows: vec![IRect::new(6, 6, 1, 1)], sub: set }, set);
+    assert!(e.contains("fewer than 2 pixels"), "{e}");
+    // too large for the device memory allowed: an Error::Gpu naming the sizes
+    g.set_memory_cap(Some(1 << 20));
+    let big = WindowBatch { region: frame.bounds(), windows: vec![IRect::new(0, 0, 8, 8)], sub: FeatureSet::all() };
+    match g.covariances(&frame, FeatureSet::all(), &[big]) {
+        Err(Error::Gpu(m)) => assert!(m.contains("integral tensors") && m.contains("MiB"), "{m}"),
+        other => panic!("expected a GPU error, got {other:?}"),
+    }
+    g.set_memory_cap(None);
+    // the engine still works after the errors
+    let ok = WindowBatch { region, windows: vec![IRect::new(6, 6, 8, 8)], sub: set };
+    assert_eq!(g.covariances(&frame, set, &[ok]).unwrap()[0].len(), 1);
+}
+
+#[test]
+fn auto_backend_picks_real_gpus_only() {
+    let Some(g) = gpu() else { return };
+    let real = covtrack::gpu::context::is_real_gpu(&g.context().info);
+    let e = covtrack::backend::make_engine(covtrack::backend::Backend::Auto).unwrap();
+    assert_eq!(e.backend(), if real { "gpu" } else { "cpu" });
+    let e = covtrack::backend::make_engine(covtrack::backend::Backend::Gpu).unwrap();
+    assert_eq!(e.backend(), "gpu");
+    assert!(e.device().contains(&g.context().info.name), "{}", e.device());
+}
+
+fn same_boxes(a: &[Option<covtrack::geometry::BBox>], b: &[Option<covtrack::geometry::BBox>]) -> usize {
+    a.iter().zip(b).filter(|(x, y)| x == y).count()
+}
+
+fn parity_on(seq_path: &Path, frames: Option<usize>) {
+    let Some(mut g) = gpu() else { return };
+    let mut seq = Sequence::open(seq_path).unwrap();
+    if frames.is_some() {
+        seq.truncate(0, frames);
+    }
+    let cfg = TrackerConfig::default();
+    let rc = run_sequence(&seq, &cfg, &mut CpuEngine::new(), RunOptions::default()).unwrap();
+    let rg = run_sequence(&seq, &cfg, &mut g, RunOptions::default()).unwrap();
+    assert!(rc.complete && rg.complete, "{:?} {:?}", rc.error, rg.error);
+    let same = same_boxes(&rc.boxes(), &rg.boxes());
+    let n = rc.frames;
+    eprintln!("{}: gpu and cpu boxes agree on {same}/{n} frames", seq.name);
+    assert!(same as f64 >= 0.98 * n as f64, "{}: only {same}/{n} frames agree", seq.name);
+}
+
+#[test]
+fn tracking_parity_crossing_cli() {
+    if gpu().is_none() {
+        return;
+    }
+    let dir = common::tmpdir("gpu-parity");
+    let seq = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing");
+    let mut outs = Vec::new();
+    for be in ["cpu", "gpu"] {
+        let out = dir.join(format!("{be}.txt"));
+        let o = std::process::Command::new(common::bin()).args(["track", seq, "--backend", be, "--out"]).arg(&out).output().unwrap();
+        assert!(o.status.success(), "track --backend {be}: {}", String::from_utf8_lossy(&o.stderr));
+        if be == "gpu" {
+            let so = String::from_utf8_lossy(&o.stdout);
+            assert!(so.contains("backend gpu"), "{so}");
+        }
+        outs.push(covtrack::sequence::parse_ground_truth(&out).unwrap());
+    }
+    assert_eq!(outs[0].len(), 120);
+    let same = same_boxes(&outs[0], &outs[1]);
+    eprintln!("Crossing (CLI): gpu and cpu boxes agree on {same}/120 frames");
+    assert!(same as f64 >= 0.98 * 120.0, "only {same}/120 frames agree");
+}
+
+#[test]
+fn tracking_parity_shared_prefixes() {
+    for name in ["Woman", "Dog1"] {
+        if let Some(p) = common::dataset(name) {
+            parity_on(&p, Some(40));
+        }
+    }
+}
