@@ -47,7 +47,7 @@ pub fn describe(info: &wgpu::AdapterInfo) -> String {
     }
     s.push(')');
     if info.backend == wgpu::Backend::Gl {
-        s.push_str(" [GL fallback: no Vulkan adapter found]");
+        s.push_str(if gl_requested() { " [GL, as WGPU_BACKEND asks]" } else { " [GL fallback: no Vulkan adapter found]" });
     }
     s
 }
@@ -55,6 +55,11 @@ pub fn describe(info: &wgpu::AdapterInfo) -> String {
 /// The adapter the GPU engine would use, if any (creates the shared context).
 pub fn adapter_available() -> Option<wgpu::AdapterInfo> {
     GpuContext::shared().ok().map(|c| c.info.clone())
+}
+
+/// Whether `WGPU_BACKEND` names the GL backend (then GL is no silent fallback).
+fn gl_requested() -> bool {
+    std::env::var("WGPU_BACKEND").is_ok_and(|v| v.to_lowercase().contains("gl"))
 }
 
 fn gpu_err(what: &str, e: impl std::fmt::Display) -> Error {
@@ -81,7 +86,7 @@ impl GpuContext {
         let instance = wgpu::Instance::new(desc);
         let adapter = pollster::block_on(pick_adapter(&instance, backends))?;
         let info = adapter.get_info();
-        if info.backend == wgpu::Backend::Gl {
+        if info.backend == wgpu::Backend::Gl && !gl_requested() {
             eprintln!(
                 "note: wgpu chose the GL backend for '{}' (no Vulkan adapter found; install a Vulkan driver, e.g. mesa-vulkan-drivers, or set WGPU_BACKEND)",
                 info.name
