@@ -310,3 +310,27 @@ fn tracking_parity_shared_prefixes() {
         }
     }
 }
+
+#[test]
+fn missing_adapter_is_an_error_under_gpu_and_a_fallback_under_auto() {
+    // No adapter can exist for the Metal backend on this platform: runs everywhere.
+    if cfg!(target_os = "macos") {
+        return;
+    }
+    let seq = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing");
+    let run = |be: &str| {
+        std::process::Command::new(common::bin())
+            .args(["track", seq, "--frames", "3", "--backend", be])
+            .env("WGPU_BACKEND", "metal")
+            .output()
+            .unwrap()
+    };
+    let o = run("gpu");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("GPU: no GPU adapter found"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let o = run("auto");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("backend cpu"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("using the CPU engine"));
+}
