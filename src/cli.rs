@@ -38,6 +38,8 @@ pub enum Cmd {
     AnnotateInterpolate(InterpArgs),
     /// Print the feature catalogue (names, bits, meaning).
     Features,
+    /// GPU figures: per-stage kernel times, windows/s, integral bandwidth vs buffer copy.
+    GpuBench(crate::gpu::bench::GpuBenchArgs),
 }
 
 #[derive(Args, Clone)]
@@ -364,6 +366,7 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::GpuBench(a) => crate::gpu::bench::run(a),
     }
 }
 
