@@ -91,13 +91,14 @@ pub struct GpuEngine {
     /// Per-stage times of the last call made with [`GpuEngine::set_profiling`] on.
     pub last_times: StageTimes,
     profile: bool,
+    bind_groups: Option<[wgpu::BindGroup; 4]>,
 }
 
 impl GpuEngine {
     /// An engine on the shared device (created on first use).
     pub fn new() -> Result<GpuEngine> {
         let ctx = GpuContext::shared()?;
-        Ok(GpuEngine { ctx, bufs: Buffers::default(), mem_cap: None, last_times: StageTimes::default(), profile: false })
+        Ok(GpuEngine { ctx, bufs: Buffers::default(), mem_cap: None, last_times: StageTimes::default(), profile: false, bind_groups: None })
     }
 
     pub fn context(&self) -> &Arc<GpuContext> {
@@ -294,16 +295,18 @@ impl GpuEngine {
         })
     }
 
-    fn ensure(&self, slot: &mut Option<Buf>, bytes: u64, usage: wgpu::BufferUsages, label: &str) {
+    /// Makes `slot` hold at least `bytes`; true when it was (re)allocated.
+    fn ensure(&self, slot: &mut Option<Buf>, bytes: u64, usage: wgpu::BufferUsages, label: &str) -> bool {
         let need = bytes.max(16).next_multiple_of(16);
         if slot.as_ref().is_some_and(|b| b.cap >= need) {
-            return;
+            return false;
         }
         // grow geometrically, within the device limit
         let cap = need.next_power_of_two().min(self.ctx.limits.max_buffer_size.max(need)).max(need);
         let cap = if usage.contains(wgpu::BufferUsages::STORAGE) { cap.min(self.ctx.max_binding().max(need)) } else { cap };
         let buf = self.ctx.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: cap, usage, mapped_at_creation: false });
         *slot = Some(Buf { buf, cap });
+        true
     }
 
     /// Runs the kernels for `plan` and returns the words read back (`what`).
@@ -336,14 +339,15 @@ impl GpuEngine {
         let (dev, queue) = (&ctx.device, &ctx.queue);
         let mut bufs = std::mem::take(&mut self.bufs);
         let st = U::STORAGE | U::COPY_DST;
-        self.ensure(&mut bufs.info, bytes_of(&plan.info), st, "info");
-        self.ensure(&mut bufs.regions, bytes_of(&plan.region_recs), st, "regions");
-        self.ensure(&mut bufs.batches, bytes_of(&plan.batch_recs), st, "batches");
-        self.ensure(&mut bufs.windows, bytes_of(&plan.window_recs), st, "windows");
-        self.ensure(&mut bufs.rgb, bytes_of(&plan.rgb), st, "rgb");
-        self.ensure(&mut bufs.feats, plan.feat_words * 4, U::STORAGE | U::COPY_SRC, "features");
-        self.ensure(&mut bufs.integ, plan.integ_words * 8, U::STORAGE | U::COPY_SRC, "integral");
-        self.ensure(&mut bufs.out, plan.out_words * 4, U::STORAGE | U::COPY_SRC, "covariances");
+        let mut grown = false;
+        grown |= self.ensure(&mut bufs.info, bytes_of(&plan.info), st, "info");
+        grown |= self.ensure(&mut bufs.regions, bytes_of(&plan.region_recs), st, "regions");
+        grown |= self.ensure(&mut bufs.batches, bytes_of(&plan.batch_recs), st, "batches");
+        grown |= self.ensure(&mut bufs.windows, bytes_of(&plan.window_recs), st, "windows");
+        grown |= self.ensure(&mut bufs.rgb, bytes_of(&plan.rgb), st, "rgb");
+        grown |= self.ensure(&mut bufs.feats, plan.feat_words * 4, U::STORAGE | U::COPY_SRC, "features");
+        grown |= self.ensure(&mut bufs.integ, plan.integ_words * 8, U::STORAGE | U::COPY_SRC, "integral");
+        grown |= self.ensure(&mut bufs.out, plan.out_words * 4, U::STORAGE | U::COPY_SRC, "covariances");
         let read_bytes = match what {
             Readback::Covs => plan.out_words * 4,
             Readback::Features => plan.feat_words * 4,
@@ -384,10 +388,16 @@ impl GpuEngine {
                 bufs.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() }).collect();
             dev.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries })
         };
-        let bg_feat = bg(0, &[&info, &regions, &rgb, &feats]);
-        let bg_cols = bg(1, &[&info, &regions, &feats, &integ]);
-        let bg_rows = bg(2, &[&info, &regions, &integ]);
-        let bg_win = bg(3, &[&info, &regions, &batches, &windows, &integ, &out]);
+        // bind groups live as long as the buffers they name
+        if grown || self.bind_groups.is_none() {
+            self.bind_groups = Some([
+                bg(0, &[&info, &regions, &rgb, &feats]),
+                bg(1, &[&info, &regions, &feats, &integ]),
+                bg(2, &[&info, &regions, &integ]),
+                bg(3, &[&info, &regions, &batches, &windows, &integ, &out]),
+            ]);
+        }
+        let [bg_feat, bg_cols, bg_rows, bg_win] = self.bind_groups.clone().unwrap();
         let groups = (plan.nwin as u64).div_ceil(64);
         let (gx, gy) = if groups <= WG_LIMIT as u64 { (groups as u32, 1) } else { (WG_LIMIT, groups.div_ceil(WG_LIMIT as u64) as u32) };
         let s = plan.s as u32;
