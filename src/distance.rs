@@ -198,7 +198,7 @@ mod tests {
         }
 
         #[test]
-        fn log_euclid_invariant_under_rotation_and_scaling(va in prop::collection::vec(-2.0f64..2.0, 9), vb in prop::collection::vec(-2.0f64..2.0, 9), theta in 0.0f64..6.28, s in 0.1f64..10.0) {
+        fn log_euclid_invariant_under_rotation_and_scaling(va in prop::collection::vec(-2.0f64..2.0, 9), vb in prop::collection::vec(-2.0f64..2.0, 9), theta in 0.0f64..std::f64::consts::TAU, s in 0.1f64..10.0) {
             let a = spd_from(&va, 3);
             let b = spd_from(&vb, 3);
             let r = nalgebra::Rotation3::from_euler_angles(theta, 0.3 * theta, 0.7).into_inner();
