@@ -10,7 +10,7 @@ use crate::geometry::BBox;
 use crate::metrics::{centre_error, evaluate};
 use crate::runner::{run_sequence, RunOptions, TrackReport};
 use crate::sequence::{interpolate, parse_ground_truth, write_boxes, Sequence};
-use crate::tracker::{Predict, TrackerConfig};
+use crate::tracker::{ImprovedConfig, Mode, Predict, TrackerConfig};
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
@@ -36,6 +36,8 @@ pub enum Cmd {
     Bench(BenchArgs),
     /// Fill a sparse annotation (every k-th frame labelled) by linear interpolation.
     AnnotateInterpolate(InterpArgs),
+    /// Track several sequences and print a per-sequence accuracy/speed table.
+    EvalAll(crate::tracker::eval::EvalAllArgs),
 }
 
 #[derive(Args, Clone)]
@@ -58,6 +60,31 @@ pub struct TrackerOpts {
     pub search_factor: f64,
     #[arg(long, default_value = "cpu")]
     pub backend: Backend,
+    /// Tracker: `improved` (model update, parts, multi-scale, re-detection) or
+    /// `original` (the original work's reference tracker).
+    #[arg(long, default_value = "improved")]
+    pub mode: Mode,
+    /// Improved mode: accepted descriptors averaged into the model (0: fixed model).
+    #[arg(long)]
+    pub model_window: Option<usize>,
+    /// Improved mode: part-based distance (whole box + 4 halves, worst dropped).
+    #[arg(long)]
+    pub parts: Option<bool>,
+    /// Improved mode: number of scales tried per frame.
+    #[arg(long)]
+    pub scale_steps: Option<usize>,
+    /// Improved mode: ratio between neighbouring scales.
+    #[arg(long)]
+    pub scale_ratio: Option<f64>,
+    /// Lost when the match distance exceeds this multiple of the recent median.
+    #[arg(long)]
+    pub lost_ratio: Option<f64>,
+    /// Improved mode: largest search region (x box) while re-detecting.
+    #[arg(long)]
+    pub max_search_factor: Option<f64>,
+    /// Any tracker gene NAME=VALUE (repeatable), see `tracker::improved::GENES`.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    pub set: Vec<String>,
 }
 
 impl TrackerOpts {
@@ -70,14 +97,41 @@ impl TrackerOpts {
         if !(self.search_factor >= 1.0) {
             return Err(Error::input(format!("--search-factor {} must be at least 1", self.search_factor)));
         }
-        Ok(TrackerConfig {
+        let mut improved = ImprovedConfig::default();
+        let named = [
+            ("model_window", self.model_window.map(|v| v as f64)),
+            ("parts", self.parts.map(|b| if b { 1.0 } else { 0.0 })),
+            ("scale_steps", self.scale_steps.map(|v| v as f64)),
+            ("scale_ratio", self.scale_ratio),
+            ("lost_ratio", self.lost_ratio),
+            ("max_search_factor", self.max_search_factor),
+        ];
+        for (n, v) in named {
+            if let Some(v) = v {
+                improved.set_gene(n, v).map_err(|e| Error::input(format!("--{}: {e}", n.replace('_', "-"))))?;
+            }
+        }
+        for kv in &self.set {
+            let (n, v) = kv.split_once('=').ok_or_else(|| Error::input(format!("--set '{kv}': expected NAME=VALUE")))?;
+            let v: f64 = match v.trim() {
+                "true" => 1.0,
+                "false" => 0.0,
+                t => t.parse().map_err(|_| Error::input(format!("--set '{kv}': '{t}' is not a number")))?,
+            };
+            improved.set_gene(n.trim(), v).map_err(|e| Error::input(format!("--set '{kv}': {e}")))?;
+        }
+        let cfg = TrackerConfig {
             features: FeatureSet::parse(&self.features)?,
             metric: self.distance,
             step: self.step.max(1),
             predict: self.predict,
             scales,
             search_factor: self.search_factor,
-        })
+            mode: self.mode,
+            improved,
+        };
+        cfg.validate()?;
+        Ok(cfg)
     }
 }
 
@@ -355,6 +409,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Cmd::Eval { gt, results } => cmd_eval(gt, results),
         Cmd::Bench(a) => cmd_bench(a),
         Cmd::AnnotateInterpolate(a) => cmd_interp(a),
+        Cmd::EvalAll(a) => crate::tracker::eval::cmd_eval_all(a),
     }
 }
 

@@ -202,3 +202,54 @@ mod tests {
         assert!(distance(Metric::Airm, &z, &a).is_finite());
     }
 }
+
+/// Weighted log-Euclidean mean of SPD matrices given by their matrix logarithms
+/// (`spd_log`): `exp(sum_i w_i log C_i / sum_i w_i)` (Arsigny et al. 2007). Used by the
+/// tracker's model update; callers cache the logs, so a new mean costs one
+/// eigendecomposition. Returns `None` for no input or non-positive total weight.
+pub fn log_euclidean_mean_of_logs(logs: &[&DMatrix<f64>], weights: &[f64]) -> Option<SymMat> {
+    if logs.is_empty() || logs.len() != weights.len() {
+        return None;
+    }
+    let total: f64 = weights.iter().sum();
+    if !(total > 0.0) {
+        return None;
+    }
+    let mut acc = logs[0] * (weights[0] / total);
+    for (l, w) in logs.iter().zip(weights).skip(1) {
+        acc += *l * (*w / total);
+    }
+    Some(SymMat::from_dmatrix(&sym_exp(&acc)))
+}
+
+/// Weighted log-Euclidean mean of SPD matrices (see [`log_euclidean_mean_of_logs`]).
+pub fn log_euclidean_mean(mats: &[SymMat], weights: &[f64]) -> Option<SymMat> {
+    let logs: Vec<DMatrix<f64>> = mats.iter().map(spd_log).collect();
+    let refs: Vec<&DMatrix<f64>> = logs.iter().collect();
+    log_euclidean_mean_of_logs(&refs, weights)
+}
+
+#[cfg(test)]
+mod mean_tests {
+    use super::*;
+
+    #[test]
+    fn log_euclidean_mean_of_commuting_matrices_is_geometric() {
+        // diagonal matrices: the mean is the element-wise weighted geometric mean
+        let a = SymMat::from_rows(&[vec![1.0, 0.0], vec![0.0, 4.0]]);
+        let b = SymMat::from_rows(&[vec![4.0, 0.0], vec![0.0, 1.0]]);
+        let m = log_euclidean_mean(&[a, b], &[1.0, 1.0]).unwrap();
+        assert!((m.get(0, 0) - 2.0).abs() < 1e-9 && (m.get(1, 1) - 2.0).abs() < 1e-9, "{m:?}");
+        assert!(m.get(0, 1).abs() < 1e-9);
+        let m = log_euclidean_mean(&[a, b], &[3.0, 1.0]).unwrap();
+        assert!((m.get(0, 0) - 4f64.powf(0.25)).abs() < 1e-9, "{m:?}");
+        // mean of copies is the matrix itself; it lies between its inputs in JBLD
+        let c = SymMat::from_rows(&[vec![2.0, 0.5], vec![0.5, 1.0]]);
+        let m = log_euclidean_mean(&[c, c, c], &[1.0, 2.0, 3.0]).unwrap();
+        assert!(m.rel_frobenius(&c) < 1e-9);
+        let mab = log_euclidean_mean(&[a, c], &[1.0, 1.0]).unwrap();
+        assert!(distance(Metric::Jbld, &mab, &a) < distance(Metric::Jbld, &c, &a));
+        assert!(log_euclidean_mean(&[], &[]).is_none());
+        assert!(log_euclidean_mean(&[a], &[0.0]).is_none());
+    }
+}

@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::geometry::BBox;
 use crate::metrics::{evaluate, Metrics};
 use crate::sequence::Sequence;
-use crate::tracker::{Tracker, TrackerConfig};
+use crate::tracker::{TrackState, Tracker, TrackerConfig};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -20,6 +20,19 @@ pub struct FrameRecord {
     pub decode_seconds: f64,
     pub distance: f64,
     pub candidates: usize,
+    /// match quality in (0, 1] (1 on the initial frame), see `tracker::Confidence`
+    #[serde(default = "one")]
+    pub confidence: f64,
+    /// tracking / lost / recovered
+    #[serde(default)]
+    pub state: TrackState,
+    /// whether this frame's descriptor was taken into the model
+    #[serde(default)]
+    pub model_updated: bool,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -41,6 +54,15 @@ pub struct TrackReport {
     pub metrics: Option<Metrics>,
     pub complete: bool,
     pub error: Option<String>,
+    /// frames marked lost
+    #[serde(default)]
+    pub lost_frames: usize,
+    /// lost -> recovered transitions
+    #[serde(default)]
+    pub recoveries: usize,
+    /// mean per-frame confidence over the tracked frames
+    #[serde(default)]
+    pub mean_confidence: f64,
     pub per_frame: Vec<FrameRecord>,
 }
 
@@ -82,6 +104,9 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
         decode_seconds: first.decode_seconds,
         distance: 0.0,
         candidates: 1,
+        confidence: 1.0,
+        state: TrackState::Tracking,
+        model_updated: false,
     }];
     if let Some(cb) = opts.on_frame.as_mut() {
         cb(0, &first.frame, &tracker.bbox)?;
@@ -106,6 +131,9 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
                     decode_seconds: df.decode_seconds,
                     distance: r.distance,
                     candidates: r.candidates,
+                    confidence: r.confidence,
+                    state: r.state,
+                    model_updated: r.model_updated,
                 });
                 if let Some(cb) = opts.on_frame.as_mut() {
                     if let Err(e) = cb(df.index, &df.frame, &r.bbox) {
@@ -144,6 +172,9 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
         metrics,
         complete,
         error,
+        lost_frames: tracked.iter().filter(|r| r.state == TrackState::Lost).count(),
+        recoveries: tracked.iter().filter(|r| r.state == TrackState::Recovered).count(),
+        mean_confidence: if tracked.is_empty() { 1.0 } else { tracked.iter().map(|r| r.confidence).sum::<f64>() / tracked.len() as f64 },
         per_frame,
     })
 }

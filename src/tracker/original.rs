@@ -1,4 +1,4 @@
-//! The region-covariance tracker. Reference mode (`Mode::Original`), as in the original
+//! The reference tracker (`Mode::Original`), as in the original
 //! work: the model is the descriptor of the initial box, kept forever; the next centre
 //! is predicted from past centres (linear from the last two, or a 2nd-order polynomial
 //! fit of the last four); a search region of `search_factor` x the last box is laid
@@ -6,75 +6,12 @@
 //! (smaller, same, larger) are compared with the model and the closest one wins.
 //! Ties go to the first candidate in scan order, so results do not depend on threads.
 
-use crate::distance::{Metric, Model};
+use super::{Predict, TrackerConfig};
+use crate::distance::Model;
 use crate::engine::{CovEngine, WindowBatch};
 use crate::error::{Error, Result};
-use crate::features::{FeatureSet, Frame};
+use crate::features::Frame;
 use crate::geometry::{BBox, IRect};
-use serde::{Deserialize, Serialize};
-use std::str::FromStr;
-use std::time::Instant;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum Predict {
-    /// no motion model: search around the last centre
-    None,
-    /// `c_{t+1} = 2 c_t - c_{t-1}`
-    #[default]
-    Linear,
-    /// least-squares quadratic through the last 4 centres, extrapolated one step
-    Poly2,
-}
-
-impl FromStr for Predict {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "none" => Ok(Predict::None),
-            "linear" => Ok(Predict::Linear),
-            "poly2" => Ok(Predict::Poly2),
-            _ => Err(format!("unknown predictor '{s}' (none, linear, poly2)")),
-        }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TrackerConfig {
-    pub features: FeatureSet,
-    pub metric: Metric,
-    /// grid step of candidate positions, px
-    pub step: u32,
-    pub predict: Predict,
-    /// size factors of the candidate windows relative to the last box
-    pub scales: Vec<f64>,
-    /// search region = this factor x the last box, around the prediction
-    pub search_factor: f64,
-}
-
-impl Default for TrackerConfig {
-    fn default() -> Self {
-        TrackerConfig {
-            features: FeatureSet::all(),
-            metric: Metric::Jbld,
-            step: 2,
-            predict: Predict::Linear,
-            scales: vec![0.95, 1.0, 1.05],
-            search_factor: 2.0,
-        }
-    }
-}
-
-/// Result of one tracked frame.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct StepResult {
-    pub bbox: BBox,
-    /// distance of the chosen window to the model
-    pub distance: f64,
-    pub candidates: usize,
-    /// tracking time of this frame (features, integrals, search, distances), s
-    pub seconds: f64,
-}
 
 /// Predicts the next centre from past centres (oldest first).
 pub fn predict_centre(hist: &[(f64, f64)], p: Predict) -> (f64, f64) {
@@ -210,50 +147,49 @@ pub fn argmin(ds: &[f64]) -> Option<(usize, f64)> {
     best
 }
 
-/// The reference covariance tracker.
-pub struct Tracker {
-    pub cfg: TrackerConfig,
-    pub model: Model,
+/// State of the reference tracker (the original algorithm, kept bit for bit).
+pub(crate) struct OriginalState {
+    pub(crate) model: Model,
     centres: Vec<(f64, f64)>,
     /// current box size (kept unrounded across scale steps)
     size: (f64, f64),
-    pub bbox: BBox,
+    pub(crate) bbox: BBox,
 }
 
-impl Tracker {
+/// One frame's outcome of the reference tracker.
+pub(crate) struct OriginalStep {
+    pub(crate) bbox: BBox,
+    pub(crate) distance: f64,
+    pub(crate) candidates: usize,
+}
+
+impl OriginalState {
     /// Builds the model from `init` on the first frame.
-    pub fn new(cfg: TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame, init: BBox) -> Result<Tracker> {
+    pub(crate) fn new(cfg: &TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame, init: BBox) -> Result<OriginalState> {
         let d = cfg.features.len();
-        if d == 0 {
-            return Err(Error::input("empty feature set"));
-        }
-        if cfg.scales.is_empty() || cfg.scales.iter().any(|s| !(*s > 0.0)) {
-            return Err(Error::input(format!("invalid scales {:?}", cfg.scales)));
-        }
         let r = validate_box(&init, frame, d)?;
         let batch = WindowBatch { region: r, windows: vec![r], sub: cfg.features };
         let cov = engine.covariances(frame, cfg.features, &[batch])?.pop().unwrap().get(0);
         let model = Model::new(cfg.metric, cov);
         let bbox = BBox::from_irect(&r);
-        Ok(Tracker { cfg, model, centres: vec![bbox.centre()], size: (r.w as f64, r.h as f64), bbox })
+        Ok(OriginalState { model, centres: vec![bbox.centre()], size: (r.w as f64, r.h as f64), bbox })
     }
 
     /// Tracks one frame.
-    pub fn step(&mut self, engine: &mut dyn CovEngine, frame: &Frame) -> Result<StepResult> {
-        let t0 = Instant::now();
-        let d = self.cfg.features.len();
+    pub(crate) fn step(&mut self, cfg: &TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame) -> Result<OriginalStep> {
+        let d = cfg.features.len();
         let bounds = frame.bounds();
-        let mut c = predict_centre(&self.centres, self.cfg.predict);
+        let mut c = predict_centre(&self.centres, cfg.predict);
         c.0 = c.0.clamp(1.0, frame.width as f64);
         c.1 = c.1.clamp(1.0, frame.height as f64);
-        let (region, windows) = candidate_windows(&bounds, c, self.size, &self.cfg, d);
-        let batch = WindowBatch { region, windows, sub: self.cfg.features };
-        let ds = engine.score(frame, self.cfg.features, &batch, &self.model)?;
+        let (region, windows) = candidate_windows(&bounds, c, self.size, cfg, d);
+        let batch = WindowBatch { region, windows, sub: cfg.features };
+        let ds = engine.score(frame, cfg.features, &batch, &self.model)?;
         let (bi, bd) = argmin(&ds).ok_or_else(|| Error::Other("no candidate window could be scored".into()))?;
         let win = batch.windows[bi];
         // which scale won: keep the unrounded size
         let (mut sw, mut sh) = self.size;
-        if let Some(s) = self.cfg.scales.iter().find(|&&s| {
+        if let Some(s) = cfg.scales.iter().find(|&&s| {
             ((self.size.0 * s).round() as i32).clamp(2, bounds.w) == win.w && ((self.size.1 * s).round() as i32).clamp(2, bounds.h) == win.h
         }) {
             sw *= s;
@@ -268,7 +204,7 @@ impl Tracker {
         if self.centres.len() > 8 {
             self.centres.remove(0);
         }
-        Ok(StepResult { bbox: self.bbox, distance: bd, candidates: batch.windows.len(), seconds: t0.elapsed().as_secs_f64() })
+        Ok(OriginalStep { bbox: self.bbox, distance: bd, candidates: batch.windows.len() })
     }
 }
 

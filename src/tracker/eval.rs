@@ -1,0 +1,125 @@
+//! `covtrack eval-all SEQ...`: tracks each sequence with the same settings and prints a
+//! per-sequence table (success AUC, precision@20, frames/s, lost frames, confidence)
+//! with the mean AUC/P@20 and median frames/s, optionally as JSON. Used for the figures
+//! of the improved tracker (see `scripts/eval_tracker.sh`).
+
+use crate::backend::make_engine;
+use crate::cli::TrackerOpts;
+use crate::error::{Error, Result};
+use crate::runner::{run_sequence, RunOptions};
+use crate::sequence::Sequence;
+use clap::Args;
+use serde::Serialize;
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct EvalAllArgs {
+    /// Sequences (OTB folders with ground truth).
+    #[arg(required = true)]
+    pub seqs: Vec<PathBuf>,
+    #[command(flatten)]
+    pub tracker: TrackerOpts,
+    /// Runs per sequence; the fastest is reported (boxes are identical across runs).
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
+    /// Write the table as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalRow {
+    pub sequence: String,
+    pub frames: usize,
+    pub success_auc: f64,
+    pub precision_at_20: f64,
+    pub fps: f64,
+    pub lost_frames: usize,
+    pub recoveries: usize,
+    pub mean_confidence: f64,
+    pub candidates_per_frame: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalSummary {
+    pub mode: String,
+    pub backend: String,
+    pub device: String,
+    pub rows: Vec<EvalRow>,
+    pub mean_success_auc: f64,
+    pub mean_precision_at_20: f64,
+    pub median_fps: f64,
+}
+
+pub fn median(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    }
+}
+
+pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
+    let cfg = a.tracker.config()?;
+    let mut engine = make_engine(a.tracker.backend)?;
+    let mut rows = Vec::new();
+    println!("mode {:?}, features {}, backend {} ({})", cfg.mode, cfg.features, engine.backend(), engine.device());
+    println!("{:<12} {:>6} {:>7} {:>7} {:>9} {:>6} {:>5} {:>6} {:>8}", "sequence", "frames", "AUC", "P@20", "frames/s", "lost", "recov", "conf", "cand/fr");
+    for p in &a.seqs {
+        let seq = Sequence::open(p)?;
+        if seq.ground_truth.is_none() {
+            return Err(Error::input(format!("{}: no ground truth (groundtruth_rect.txt) to evaluate against", p.display())));
+        }
+        let mut best = None;
+        for _ in 0..a.repeat.max(1) {
+            let r = run_sequence(&seq, &cfg, engine.as_mut(), RunOptions::default())?;
+            if let Some(e) = &r.error {
+                return Err(Error::Other(format!("{}: {e}", p.display())));
+            }
+            if best.as_ref().map_or(true, |b: &crate::runner::TrackReport| r.fps > b.fps) {
+                best = Some(r);
+            }
+        }
+        let r = best.unwrap();
+        let m = r.metrics.clone().unwrap_or_default();
+        let cand = r.per_frame.iter().skip(1).map(|f| f.candidates as f64).sum::<f64>() / (r.frames.max(2) - 1) as f64;
+        let row = EvalRow {
+            sequence: r.sequence.clone(),
+            frames: r.frames,
+            success_auc: m.success_auc,
+            precision_at_20: m.precision_at_20,
+            fps: r.fps,
+            lost_frames: r.lost_frames,
+            recoveries: r.recoveries,
+            mean_confidence: r.mean_confidence,
+            candidates_per_frame: cand,
+        };
+        println!(
+            "{:<12} {:>6} {:>7.3} {:>7.3} {:>9.1} {:>6} {:>5} {:>6.3} {:>8.0}",
+            row.sequence, row.frames, row.success_auc, row.precision_at_20, row.fps, row.lost_frames, row.recoveries, row.mean_confidence, row.candidates_per_frame
+        );
+        rows.push(row);
+    }
+    let n = rows.len().max(1) as f64;
+    let s = EvalSummary {
+        mode: format!("{:?}", cfg.mode).to_lowercase(),
+        backend: engine.backend().to_string(),
+        device: engine.device(),
+        mean_success_auc: rows.iter().map(|r| r.success_auc).sum::<f64>() / n,
+        mean_precision_at_20: rows.iter().map(|r| r.precision_at_20).sum::<f64>() / n,
+        median_fps: median(&rows.iter().map(|r| r.fps).collect::<Vec<_>>()),
+        rows,
+    };
+    println!("{:<12} {:>6} {:>7.3} {:>7.3} {:>9.1}  (mean AUC, mean P@20, median frames/s)", "MEAN", "", s.mean_success_auc, s.mean_precision_at_20, s.median_fps);
+    if let Some(p) = &a.json {
+        let text = serde_json::to_string_pretty(&s).map_err(|e| Error::Other(e.to_string()))?;
+        std::fs::write(p, text).map_err(|e| Error::io(p, e))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,628 @@
+//! The improved tracker (`Mode::Improved`, the default). Per frame:
+//! 1. **Prediction**: smoothed constant velocity (`velocity_gain`); while lost, the
+//!    search stays on the last accepted centre.
+//! 2. **Coarse search**: whole-box windows on a grid of `coarse_frac` x the box side
+//!    over `search_factor` x the box (grown by `search_grow` per lost frame up to
+//!    `max_search_factor`: re-detection); the step grows so there are at most
+//!    `max_coarse` windows, so a large region stays cheap.
+//! 3. **Fine search** around the `top_k` best coarse windows on a `step` px grid,
+//!    then `scale_steps` scales (ratio `scale_ratio`) at the best position; size
+//!    follows the winning scale with rate `scale_lr`.
+//! 4. **Part-based distance** (`parts`): whole box + top/bottom/left/right halves,
+//!    each with its own model; the distance is the sum over parts minus the worst
+//!    part (Tuzel, Porikli, Meer 2006), so a partly hidden target still matches.
+//! 5. **Model update on the SPD manifold** (Porikli, Tuzel, Meer 2006): the model of
+//!    each part is the weighted log-Euclidean mean of the first frame's descriptor
+//!    (weight `anchor_weight`, against drift) and the last `model_window` accepted
+//!    descriptors; frames whose match is poor (see [`super::Confidence`]) are not
+//!    taken in, so an occluder does not become the model.
+//! 6. **Size-normalised coordinates** (`normalise_xy`): the X, Y features' rows and
+//!    columns are divided by the window's width/height, so descriptors of windows of
+//!    different sizes are comparable (X's variance otherwise grows with w^2 and pins
+//!    the scale).
+//!
+//! All covariances come from the [`CovEngine`] (`score` for the coarse grid,
+//! `covariances` for the part windows), so the mode runs on every backend.
+
+use super::{min_window_ok, validate_box, Assessment, Confidence, TrackerConfig};
+use crate::covariance::SymMat;
+use crate::distance::{log_euclidean_mean_of_logs, spd_log, Model};
+use crate::engine::{CovEngine, PackedCovs, WindowBatch};
+use crate::error::{Error, Result};
+use crate::features::{Feature, FeatureSet, Frame};
+use crate::geometry::{BBox, IRect};
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// Settings of the improved mode (and of the confidence / lost state, used by both
+/// modes). Every numeric field is a gene the optimiser may vary: see [`GENES`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ImprovedConfig {
+    /// whole box + 4 halves, worst part discarded
+    pub parts: bool,
+    /// T: accepted descriptors kept for the model mean (0: fixed first-frame model)
+    pub model_window: usize,
+    /// weight of the first frame's descriptor in the model mean, 0..=1
+    pub anchor_weight: f64,
+    /// accept (update model/reference) when distance <= this x reference
+    pub accept_ratio: f64,
+    /// lost when distance > this x reference
+    pub lost_ratio: f64,
+    /// while lost, recovered when distance <= this x reference
+    pub recover_ratio: f64,
+    /// accepted distances whose median is the reference
+    pub ref_window: usize,
+    /// scales tried in the fine stage (odd numbers keep the current size)
+    pub scale_steps: usize,
+    /// ratio between neighbouring scales (> 1)
+    pub scale_ratio: f64,
+    /// rate at which the size follows the winning scale, 0..=1
+    pub scale_lr: f64,
+    /// search factor multiplier per lost frame (re-detection)
+    pub search_grow: f64,
+    /// largest search factor while lost
+    pub max_search_factor: f64,
+    /// coarse grid step as a fraction of the box side
+    pub coarse_frac: f64,
+    /// most coarse windows per frame (the step grows beyond)
+    pub max_coarse: usize,
+    /// coarse maxima refined in the fine stage
+    pub top_k: usize,
+    /// divide X, Y by the window size
+    pub normalise_xy: bool,
+    /// weight of the newest displacement in the smoothed velocity, 0..=1 (0: no motion model)
+    pub velocity_gain: f64,
+}
+
+impl Default for ImprovedConfig {
+    fn default() -> Self {
+        ImprovedConfig {
+            parts: true,
+            model_window: 10,
+            anchor_weight: 0.3,
+            accept_ratio: 1.5,
+            lost_ratio: 3.0,
+            recover_ratio: 1.5,
+            ref_window: 20,
+            scale_steps: 5,
+            scale_ratio: 1.03,
+            scale_lr: 0.5,
+            search_grow: 1.5,
+            max_search_factor: 5.0,
+            coarse_frac: 0.2,
+            max_coarse: 300,
+            top_k: 2,
+            normalise_xy: true,
+            velocity_gain: 0.5,
+        }
+    }
+}
+
+/// Kind of a gene.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum GeneKind {
+    Bool,
+    Int,
+    Real,
+}
+
+/// One optimisable setting: field name in [`ImprovedConfig`], kind and sensible range.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Gene {
+    pub name: &'static str,
+    pub kind: GeneKind,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// The improved mode's optimisable settings with their ranges (the optimiser's genes,
+/// next to the feature bits and `TrackerConfig::{step, search_factor, metric}`).
+pub const GENES: &[Gene] = &[
+    Gene { name: "parts", kind: GeneKind::Bool, min: 0.0, max: 1.0 },
+    Gene { name: "model_window", kind: GeneKind::Int, min: 0.0, max: 30.0 },
+    Gene { name: "anchor_weight", kind: GeneKind::Real, min: 0.0, max: 1.0 },
+    Gene { name: "accept_ratio", kind: GeneKind::Real, min: 1.0, max: 4.0 },
+    Gene { name: "lost_ratio", kind: GeneKind::Real, min: 1.5, max: 8.0 },
+    Gene { name: "recover_ratio", kind: GeneKind::Real, min: 1.0, max: 4.0 },
+    Gene { name: "ref_window", kind: GeneKind::Int, min: 3.0, max: 60.0 },
+    Gene { name: "scale_steps", kind: GeneKind::Int, min: 1.0, max: 9.0 },
+    Gene { name: "scale_ratio", kind: GeneKind::Real, min: 1.005, max: 1.15 },
+    Gene { name: "scale_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
+    Gene { name: "search_grow", kind: GeneKind::Real, min: 1.0, max: 3.0 },
+    Gene { name: "max_search_factor", kind: GeneKind::Real, min: 1.0, max: 10.0 },
+    Gene { name: "coarse_frac", kind: GeneKind::Real, min: 0.05, max: 0.5 },
+    Gene { name: "max_coarse", kind: GeneKind::Int, min: 50.0, max: 2000.0 },
+    Gene { name: "top_k", kind: GeneKind::Int, min: 1.0, max: 5.0 },
+    Gene { name: "normalise_xy", kind: GeneKind::Bool, min: 0.0, max: 1.0 },
+    Gene { name: "velocity_gain", kind: GeneKind::Real, min: 0.0, max: 1.0 },
+];
+
+impl ImprovedConfig {
+    /// Sets a gene by name (booleans: value >= 0.5; integers rounded).
+    pub fn set_gene(&mut self, name: &str, v: f64) -> Result<()> {
+        if !v.is_finite() {
+            return Err(Error::input(format!("gene {name}: value {v} is not finite")));
+        }
+        let u = v.round().max(0.0) as usize;
+        let b = v >= 0.5;
+        let mut c = self.clone();
+        let s = &mut c;
+        match name {
+            "parts" => s.parts = b,
+            "model_window" => s.model_window = u,
+            "anchor_weight" => s.anchor_weight = v,
+            "accept_ratio" => s.accept_ratio = v,
+            "lost_ratio" => s.lost_ratio = v,
+            "recover_ratio" => s.recover_ratio = v,
+            "ref_window" => s.ref_window = u,
+            "scale_steps" => s.scale_steps = u,
+            "scale_ratio" => s.scale_ratio = v,
+            "scale_lr" => s.scale_lr = v,
+            "search_grow" => s.search_grow = v,
+            "max_search_factor" => s.max_search_factor = v,
+            "coarse_frac" => s.coarse_frac = v,
+            "max_coarse" => s.max_coarse = u,
+            "top_k" => s.top_k = u,
+            "normalise_xy" => s.normalise_xy = b,
+            "velocity_gain" => s.velocity_gain = v,
+            _ => {
+                let names: Vec<&str> = GENES.iter().map(|g| g.name).collect();
+                return Err(Error::input(format!("unknown tracker gene '{name}' (known: {})", names.join(", "))));
+            }
+        }
+        c.validate()?;
+        *self = c;
+        Ok(())
+    }
+
+    /// Checks ranges; errors name the setting and its value.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |n: &str, v: f64, why: &str| Err(Error::input(format!("tracker setting {n} = {v}: {why}")));
+        let unit = [("anchor_weight", self.anchor_weight), ("scale_lr", self.scale_lr), ("velocity_gain", self.velocity_gain)];
+        for (n, v) in unit {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(n, v, "must be in 0..=1");
+            }
+        }
+        for (n, v) in [("accept_ratio", self.accept_ratio), ("lost_ratio", self.lost_ratio), ("recover_ratio", self.recover_ratio), ("search_grow", self.search_grow), ("max_search_factor", self.max_search_factor)] {
+            if !(v >= 1.0) || !v.is_finite() {
+                return bad(n, v, "must be a finite number >= 1");
+            }
+        }
+        if !(self.scale_ratio > 1.0) || !self.scale_ratio.is_finite() {
+            return bad("scale_ratio", self.scale_ratio, "must be > 1");
+        }
+        if !(self.coarse_frac > 0.0 && self.coarse_frac <= 1.0) {
+            return bad("coarse_frac", self.coarse_frac, "must be in (0, 1]");
+        }
+        for (n, v) in [("scale_steps", self.scale_steps), ("max_coarse", self.max_coarse), ("top_k", self.top_k), ("ref_window", self.ref_window)] {
+            if v == 0 {
+                return bad(n, 0.0, "must be at least 1");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Sub-windows of `r`: the whole window, then (with `parts`) top, bottom, left and
+/// right halves.
+pub fn part_rects(r: &IRect, parts: bool) -> Vec<IRect> {
+    if !parts {
+        return vec![*r];
+    }
+    let (hw, hh) = (r.w / 2, r.h / 2);
+    vec![
+        *r,
+        IRect::new(r.x, r.y, r.w, hh),
+        IRect::new(r.x, r.y + hh, r.w, r.h - hh),
+        IRect::new(r.x, r.y, hw, r.h),
+        IRect::new(r.x + hw, r.y, r.w - hw, r.h),
+    ]
+}
+
+/// Whether every part of a `w x h` window is a valid window for `d` features.
+pub fn parts_fit(w: i32, h: i32, d: usize) -> bool {
+    min_window_ok(w / 2, h, d) && min_window_ok(w, h / 2, d)
+}
+
+/// Combined part distance: the sum over parts minus the worst (one part: itself).
+pub fn combine_parts(ds: &[f64]) -> f64 {
+    if ds.len() <= 1 {
+        return ds.first().copied().unwrap_or(f64::INFINITY);
+    }
+    if ds.iter().any(|d| !d.is_finite()) {
+        return f64::INFINITY;
+    }
+    let worst = ds.iter().cloned().fold(f64::MIN, f64::max);
+    ds.iter().sum::<f64>() - worst
+}
+
+/// Scales X by `sx` and Y by `sy` (rows and columns): `C <- S C S`, `S = diag(s)`.
+pub fn scale_xy(c: &mut SymMat, xy: (Option<usize>, Option<usize>), sx: f64, sy: f64) {
+    let d = c.d;
+    let mut s = [1.0f64; crate::features::MAX_FEATURES];
+    if let Some(i) = xy.0 {
+        s[i] = sx;
+    }
+    if let Some(i) = xy.1 {
+        s[i] = sy;
+    }
+    for i in 0..d {
+        for j in 0..d {
+            c.a[i * d + j] *= s[i] * s[j];
+        }
+    }
+}
+
+/// Positions of X and Y in the ordered feature list of `set`.
+pub fn xy_indices(set: FeatureSet) -> (Option<usize>, Option<usize>) {
+    let fs = set.features();
+    (fs.iter().position(|f| *f == Feature::X), fs.iter().position(|f| *f == Feature::Y))
+}
+
+fn rect_centre(r: &IRect) -> (f64, f64) {
+    (r.x as f64 + r.w as f64 / 2.0, r.y as f64 + r.h as f64 / 2.0)
+}
+
+/// Window of size `ww x wh` centred (as near as integers allow) at `c`, inside `frame`.
+fn window_at(frame: &IRect, c: (f64, f64), ww: i32, wh: i32) -> IRect {
+    let ww = ww.clamp(2, frame.w);
+    let wh = wh.clamp(2, frame.h);
+    let x = ((c.0 - ww as f64 / 2.0).round() as i32).clamp(0, frame.w - ww);
+    let y = ((c.1 - wh as f64 / 2.0).round() as i32).clamp(0, frame.h - wh);
+    IRect::new(x, y, ww, wh)
+}
+
+/// Grid of `ww x wh` windows with steps `sx, sy` centred in `region` (which holds one).
+fn grid(region: &IRect, ww: i32, wh: i32, sx: i32, sy: i32) -> Vec<IRect> {
+    let nx = (region.w - ww) / sx + 1;
+    let ny = (region.h - wh) / sy + 1;
+    let ox = region.x + (region.w - ww - (nx - 1) * sx) / 2;
+    let oy = region.y + (region.h - wh - (ny - 1) * sy) / 2;
+    let mut v = Vec::with_capacity((nx * ny) as usize);
+    for j in 0..ny {
+        for i in 0..nx {
+            v.push(IRect::new(ox + i * sx, oy + j * sy, ww, wh));
+        }
+    }
+    v
+}
+
+fn union_all(ws: &[IRect]) -> IRect {
+    ws.iter().skip(1).fold(ws[0], |a, b| a.union(b))
+}
+
+/// One frame's outcome of the improved tracker.
+pub(crate) struct ImprovedStep {
+    pub(crate) bbox: BBox,
+    pub(crate) distance: f64,
+    pub(crate) candidates: usize,
+    pub(crate) assessment: Assessment,
+    pub(crate) model_updated: bool,
+}
+
+pub(crate) struct ImprovedState {
+    set: FeatureSet,
+    d: usize,
+    xy: (Option<usize>, Option<usize>),
+    use_parts: bool,
+    /// per part: log of the first frame's (normalised) descriptor
+    anchor_logs: Vec<DMatrix<f64>>,
+    /// per accepted frame, per part: logs of the descriptors
+    recent: VecDeque<Vec<DMatrix<f64>>>,
+    /// per part: current model (normalised coordinates)
+    models: Vec<Model>,
+    size: (f64, f64),
+    min_size: (f64, f64),
+    /// continuous 0-based centre of the last box
+    centre: (f64, f64),
+    /// last accepted centre (search anchor while lost)
+    anchor_centre: (f64, f64),
+    velocity: (f64, f64),
+    pub(crate) bbox: BBox,
+}
+
+/// Scored candidate: window and combined distance, plus its part covariances.
+struct Scored {
+    win: IRect,
+    dist: f64,
+    covs: Vec<SymMat>,
+}
+
+impl ImprovedState {
+    pub(crate) fn new(cfg: &TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame, init: BBox) -> Result<ImprovedState> {
+        let set = cfg.features;
+        let d = set.len();
+        let r = validate_box(&init, frame, d)?;
+        let ic = &cfg.improved;
+        let use_parts = ic.parts && parts_fit(r.w, r.h, d);
+        let xy = if ic.normalise_xy { xy_indices(set) } else { (None, None) };
+        let mut st = ImprovedState {
+            set,
+            d,
+            xy,
+            use_parts,
+            anchor_logs: Vec::new(),
+            recent: VecDeque::new(),
+            models: Vec::new(),
+            size: (r.w as f64, r.h as f64),
+            min_size: (0.0, 0.0),
+            centre: rect_centre(&r),
+            anchor_centre: rect_centre(&r),
+            velocity: (0.0, 0.0),
+            bbox: BBox::from_irect(&r),
+        };
+        // smallest size: parts (if used) stay valid windows, and at most 4x shrinkage
+        let side = |k: f64| ((d + 2) as f64).sqrt().ceil() * k;
+        let k = if use_parts { 2.0 } else { 1.0 };
+        st.min_size = ((r.w as f64 / 4.0).max(side(k)).max(2.0 * k), (r.h as f64 / 4.0).max(side(k)).max(2.0 * k));
+        let covs = st.part_covs(engine, frame, &[r])?;
+        let parts = part_rects(&r, use_parts);
+        for (k, pr) in parts.iter().enumerate() {
+            let mut c = covs.get(k);
+            st.normalise(&mut c, pr);
+            st.anchor_logs.push(spd_log(&c));
+            st.models.push(Model::new(cfg.metric, c));
+        }
+        Ok(st)
+    }
+
+    pub(crate) fn whole_model(&self) -> &Model {
+        &self.models[0]
+    }
+
+    fn normalise(&self, c: &mut SymMat, r: &IRect) {
+        if self.xy != (None, None) {
+            scale_xy(c, self.xy, 1.0 / r.w as f64, 1.0 / r.h as f64);
+        }
+    }
+
+    /// Covariances of every part of every window, one engine call, one region.
+    fn part_covs(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect]) -> Result<PackedCovs> {
+        let windows: Vec<IRect> = wins.iter().flat_map(|w| part_rects(w, self.use_parts)).collect();
+        let region = union_all(&windows);
+        let batch = WindowBatch { region, windows, sub: self.set };
+        let mut out = engine.covariances(frame, self.set, std::slice::from_ref(&batch))?;
+        out.pop().ok_or_else(|| Error::Other("backend returned no covariances".into()))
+    }
+
+    /// Scores windows with the part models; returns them in input order.
+    fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect]) -> Result<Vec<Scored>> {
+        let covs = self.part_covs(engine, frame, wins)?;
+        let np = if self.use_parts { 5 } else { 1 };
+        if covs.len() != wins.len() * np {
+            return Err(Error::Other(format!("backend returned {} covariances for {} windows", covs.len(), wins.len() * np)));
+        }
+        Ok(wins
+            .par_iter()
+            .enumerate()
+            .map(|(i, w)| {
+                let parts = part_rects(w, self.use_parts);
+                let mut cs = Vec::with_capacity(np);
+                let mut ds = [0.0f64; 5];
+                for (k, pr) in parts.iter().enumerate() {
+                    let mut c = covs.get(i * np + k);
+                    self.normalise(&mut c, pr);
+                    ds[k] = self.models[k].distance(&c);
+                    cs.push(c);
+                }
+                Scored { win: *w, dist: combine_parts(&ds[..np]), covs: cs }
+            })
+            .collect())
+    }
+
+    fn best(scored: Vec<Scored>) -> Option<Scored> {
+        let mut best: Option<Scored> = None;
+        for s in scored {
+            if s.dist.is_nan() {
+                continue;
+            }
+            if best.as_ref().map_or(true, |b| s.dist < b.dist) {
+                best = Some(s);
+            }
+        }
+        best
+    }
+
+    pub(crate) fn step(&mut self, cfg: &TrackerConfig, conf: &mut Confidence, engine: &mut dyn CovEngine, frame: &Frame) -> Result<ImprovedStep> {
+        let ic = &cfg.improved;
+        let bounds = frame.bounds();
+        let fs = cfg.step.max(1) as i32;
+        let lost = conf.lost_frames;
+        // 1. prediction and search region
+        let pred = if lost > 0 { self.anchor_centre } else { (self.centre.0 + self.velocity.0, self.centre.1 + self.velocity.1) };
+        let pred = (pred.0.clamp(0.0, bounds.w as f64), pred.1.clamp(0.0, bounds.h as f64));
+        let factor = if lost > 0 { (cfg.search_factor * ic.search_grow.powi(lost.min(64) as i32)).min(ic.max_search_factor.max(cfg.search_factor)) } else { cfg.search_factor };
+        let ww = (self.size.0.round() as i32).clamp(2, bounds.w);
+        let wh = (self.size.1.round() as i32).clamp(2, bounds.h);
+        let sw = (self.size.0 * factor).round().max(ww as f64);
+        let sh = (self.size.1 * factor).round().max(wh as f64);
+        let mut region = IRect::new((pred.0 - sw / 2.0).round() as i32, (pred.1 - sh / 2.0).round() as i32, sw as i32, sh as i32).intersect(&bounds);
+        if region.w < ww {
+            region.x = (pred.0.round() as i32 - ww / 2).clamp(0, bounds.w - ww);
+            region.w = ww;
+        }
+        if region.h < wh {
+            region.y = (pred.1.round() as i32 - wh / 2).clamp(0, bounds.h - wh);
+            region.h = wh;
+        }
+        // 2. coarse grid, whole-box model at this window size
+        let mut sx = ((ww as f64 * ic.coarse_frac).round() as i32).max(fs);
+        let mut sy = ((wh as f64 * ic.coarse_frac).round() as i32).max(fs);
+        loop {
+            let n = (((region.w - ww) / sx + 1) * ((region.h - wh) / sy + 1)) as usize;
+            if n <= ic.max_coarse.max(1) {
+                break;
+            }
+            let k = (n as f64 / ic.max_coarse.max(1) as f64).sqrt();
+            sx = ((sx as f64 * k).ceil() as i32).max(sx + 1);
+            sy = ((sy as f64 * k).ceil() as i32).max(sy + 1);
+        }
+        let coarse = grid(&region, ww, wh, sx, sy);
+        let mut cm = self.models[0].cov;
+        if self.xy != (None, None) {
+            scale_xy(&mut cm, self.xy, ww as f64, wh as f64);
+        }
+        let cmodel = Model::new(cfg.metric, cm);
+        let batch = WindowBatch { region, windows: coarse, sub: self.set };
+        let ds = engine.score(frame, self.set, &batch, &cmodel)?;
+        let mut order: Vec<usize> = (0..ds.len()).filter(|&i| !ds[i].is_nan()).collect();
+        order.sort_by(|&a, &b| ds[a].total_cmp(&ds[b]).then(a.cmp(&b)));
+        let mut tops: Vec<IRect> = Vec::new();
+        for &i in &order {
+            let w = batch.windows[i];
+            if tops.iter().all(|t| (t.x - w.x).abs() > sx || (t.y - w.y).abs() > sy) {
+                tops.push(w);
+                if tops.len() >= ic.top_k.max(1) {
+                    break;
+                }
+            }
+        }
+        if tops.is_empty() {
+            return Err(Error::Other("no candidate window could be scored".into()));
+        }
+        // 3a. fine positions around the coarse maxima, with parts
+        let mut fine: Vec<IRect> = Vec::new();
+        let (kx, ky) = (sx / fs, sy / fs);
+        for t in &tops {
+            for j in -ky..=ky {
+                for i in -kx..=kx {
+                    let x = (t.x + i * fs).clamp(0, bounds.w - ww);
+                    let y = (t.y + j * fs).clamp(0, bounds.h - wh);
+                    fine.push(IRect::new(x, y, ww, wh));
+                }
+            }
+        }
+        fine.sort_by_key(|r| (r.y, r.x));
+        fine.dedup();
+        let mut candidates = batch.windows.len() + fine.len();
+        let best1 = Self::best(self.score_parts(engine, frame, &fine)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
+        // 3b. scales at the best position
+        let c1 = rect_centre(&best1.win);
+        let m = (ic.scale_steps.max(1) as i32 - 1) / 2;
+        let mut scaled: Vec<(f64, IRect)> = Vec::new();
+        for k in 0..ic.scale_steps.max(1) as i32 {
+            if k == m && ic.scale_steps % 2 == 1 {
+                continue; // scale 1 is best1 itself
+            }
+            let s = ic.scale_ratio.powf((k - m) as f64 - if ic.scale_steps % 2 == 0 { 0.5 } else { 0.0 });
+            let w = (self.size.0 * s).max(self.min_size.0).round() as i32;
+            let h = (self.size.1 * s).max(self.min_size.1).round() as i32;
+            let r = window_at(&bounds, c1, w, h);
+            if (r.w, r.h) != (ww, wh) && (!self.use_parts || parts_fit(r.w, r.h, self.d)) && min_window_ok(r.w, r.h, self.d) {
+                scaled.push((s, r));
+            }
+        }
+        let mut best = best1;
+        let mut best_scale = 1.0;
+        if !scaled.is_empty() {
+            let wins: Vec<IRect> = scaled.iter().map(|s| s.1).collect();
+            candidates += wins.len();
+            for (sc, (s, _)) in self.score_parts(engine, frame, &wins)?.into_iter().zip(&scaled) {
+                if sc.dist < best.dist {
+                    best = sc;
+                    best_scale = *s;
+                }
+            }
+        }
+        // 4. confidence, state, model update
+        let a = conf.assess(best.dist);
+        let new_centre = rect_centre(&best.win);
+        let old = self.centre;
+        if a.state != super::TrackState::Lost {
+            let s = best_scale.powf(ic.scale_lr);
+            self.size = ((self.size.0 * s).clamp(self.min_size.0, bounds.w as f64), (self.size.1 * s).clamp(self.min_size.1, bounds.h as f64));
+        }
+        self.centre = new_centre;
+        if a.accept {
+            let g = ic.velocity_gain;
+            self.velocity = (g * (new_centre.0 - old.0) + (1.0 - g) * self.velocity.0, g * (new_centre.1 - old.1) + (1.0 - g) * self.velocity.1);
+            self.anchor_centre = new_centre;
+        } else if a.state == super::TrackState::Lost {
+            self.velocity = (0.0, 0.0);
+        } else {
+            self.velocity = (0.5 * self.velocity.0, 0.5 * self.velocity.1);
+        }
+        let mut updated = false;
+        if a.accept && ic.model_window > 0 {
+            // descriptors in the model's coordinates: normalised by their window size
+            self.recent.push_back(best.covs.iter().map(spd_log).collect());
+            while self.recent.len() > ic.model_window {
+                self.recent.pop_front();
+            }
+            let n = self.recent.len() as f64;
+            let mut w = vec![ic.anchor_weight];
+            w.extend(std::iter::repeat((1.0 - ic.anchor_weight) / n).take(self.recent.len()));
+            for k in 0..self.models.len() {
+                let mut logs: Vec<&DMatrix<f64>> = vec![&self.anchor_logs[k]];
+                logs.extend(self.recent.iter().map(|r| &r[k]));
+                if let Some(mean) = log_euclidean_mean_of_logs(&logs, &w) {
+                    self.models[k] = Model::new(cfg.metric, mean);
+                }
+            }
+            updated = true;
+        }
+        let (w, h) = self.size;
+        self.bbox = BBox::new(new_centre.0 - w / 2.0 + 1.0, new_centre.1 - h / 2.0 + 1.0, w, h);
+        Ok(ImprovedStep { bbox: self.bbox, distance: best.dist, candidates, assessment: a, model_updated: updated })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parts_cover_the_window() {
+        let r = IRect::new(3, 4, 11, 9);
+        let p = part_rects(&r, true);
+        assert_eq!(p.len(), 5);
+        assert_eq!(p[0], r);
+        // top + bottom and left + right tile the window exactly
+        assert_eq!(p[1].area() + p[2].area(), r.area());
+        assert_eq!(p[3].area() + p[4].area(), r.area());
+        assert_eq!(p[1].union(&p[2]), r);
+        assert_eq!(p[3].union(&p[4]), r);
+        assert_eq!(part_rects(&r, false), vec![r]);
+        assert!(parts_fit(20, 20, 11) && !parts_fit(4, 4, 11));
+    }
+
+    #[test]
+    fn worst_part_is_discarded() {
+        // one occluded part (large distance) does not change the ranking
+        let clean = combine_parts(&[1.0, 1.0, 1.0, 1.0, 1.0]);
+        let occluded = combine_parts(&[1.0, 1.0, 1.0, 1.0, 50.0]);
+        assert_eq!(clean, 4.0);
+        assert_eq!(occluded, 4.0);
+        assert_eq!(combine_parts(&[2.5]), 2.5);
+        assert_eq!(combine_parts(&[1.0, f64::NAN]), f64::INFINITY);
+    }
+
+    #[test]
+    fn xy_normalisation_is_a_congruence() {
+        let set = FeatureSet::parse("R,X,Y").unwrap();
+        let xy = xy_indices(set);
+        assert_eq!(xy, (Some(1), Some(2)));
+        let mut c = SymMat::from_rows(&[vec![4.0, 2.0, 1.0], vec![2.0, 9.0, 0.5], vec![1.0, 0.5, 16.0]]);
+        scale_xy(&mut c, xy, 1.0 / 3.0, 0.25);
+        assert!((c.get(1, 1) - 1.0).abs() < 1e-12 && (c.get(2, 2) - 1.0).abs() < 1e-12);
+        assert!((c.get(0, 1) - 2.0 / 3.0).abs() < 1e-12 && (c.get(0, 0) - 4.0).abs() < 1e-12);
+        assert_eq!(xy_indices(FeatureSet::parse("R,G").unwrap()), (None, None));
+    }
+
+    #[test]
+    fn genes_round_trip_and_reject_bad_values() {
+        let mut c = ImprovedConfig::default();
+        for g in GENES {
+            let v = if g.kind == GeneKind::Bool { 0.0 } else { g.max };
+            c.set_gene(g.name, v).unwrap();
+        }
+        assert!(!c.parts && !c.normalise_xy);
+        assert_eq!(c.model_window, 30);
+        assert!(c.set_gene("anchor_weight", 1.5).unwrap_err().to_string().contains("1.5"));
+        assert!(c.set_gene("bogus", 1.0).unwrap_err().to_string().contains("bogus"));
+    }
+}

@@ -1,0 +1,154 @@
+//! Tracker tests: the original mode's boxes are unchanged (regression baseline in
+//! testdata/regression), the improved mode beats it on testdata/Crossing, and the
+//! confidence / lost / recovered fields are present and sensible.
+mod common;
+
+use covtrack::engine::CpuEngine;
+use covtrack::features::Frame;
+use covtrack::geometry::BBox;
+use covtrack::runner::{run_sequence, RunOptions};
+use covtrack::sequence::Sequence;
+use covtrack::tracker::{Mode, TrackState, Tracker, TrackerConfig};
+use std::path::{Path, PathBuf};
+
+fn crossing() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/Crossing")
+}
+
+fn baseline() -> Vec<String> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("testdata/regression/original_crossing.txt");
+    std::fs::read_to_string(p).unwrap().lines().map(|l| l.trim().to_string()).collect()
+}
+
+#[test]
+fn original_mode_reproduces_the_regression_boxes() {
+    let seq = Sequence::open(&crossing()).unwrap();
+    let mut e = CpuEngine::new();
+    let r = run_sequence(&seq, &TrackerConfig::original(), &mut e, RunOptions::default()).unwrap();
+    let got: Vec<String> = r.per_frame.iter().map(|f| f.bbox.format()).collect();
+    let want = baseline();
+    assert_eq!(got.len(), 120);
+    assert_eq!(got, want, "original mode's boxes changed");
+}
+
+#[test]
+fn cli_mode_original_reproduces_the_regression_file() {
+    let dir = common::tmpdir("trk-regress");
+    let out = dir.join("boxes.txt");
+    let json = dir.join("report.json");
+    let st = std::process::Command::new(common::bin())
+        .args(["track", crossing().to_str().unwrap(), "--mode", "original", "--out", out.to_str().unwrap(), "--json", json.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let got: Vec<String> = std::fs::read_to_string(&out).unwrap().lines().map(|l| l.trim().to_string()).collect();
+    assert_eq!(got, baseline());
+    // report.json carries confidence and state per frame
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let pf = v["per_frame"].as_array().unwrap();
+    assert_eq!(pf.len(), 120);
+    for f in pf {
+        let c = f["confidence"].as_f64().unwrap();
+        assert!(c > 0.0 && c <= 1.0, "confidence {c}");
+        assert!(["tracking", "lost", "recovered"].contains(&f["state"].as_str().unwrap()));
+    }
+    assert_eq!(v["config"]["mode"], "original");
+    assert!(v["lost_frames"].as_u64().is_some() && v["mean_confidence"].as_f64().is_some());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn improved_mode_beats_original_on_crossing() {
+    let seq = Sequence::open(&crossing()).unwrap();
+    let mut e = CpuEngine::new();
+    let orig = run_sequence(&seq, &TrackerConfig::original(), &mut e, RunOptions::default()).unwrap();
+    let cfg = TrackerConfig::default();
+    assert_eq!(cfg.mode, Mode::Improved);
+    let imp = run_sequence(&seq, &cfg, &mut e, RunOptions::default()).unwrap();
+    let (mo, mi) = (orig.metrics.unwrap(), imp.metrics.unwrap());
+    eprintln!("Crossing AUC original {:.3} improved {:.3}; P@20 {:.3} -> {:.3}", mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20);
+    assert!(mi.success_auc >= mo.success_auc + MARGIN_AUC, "improved AUC {} vs original {}", mi.success_auc, mo.success_auc);
+    assert!(mi.precision_at_20 >= mo.precision_at_20 + MARGIN_P20, "improved P@20 {} vs original {}", mi.precision_at_20, mo.precision_at_20);
+    // deterministic: same inputs, same boxes
+    let again = run_sequence(&seq, &cfg, &mut e, RunOptions::default()).unwrap();
+    let a: Vec<BBox> = imp.per_frame.iter().map(|f| f.bbox).collect();
+    let b: Vec<BBox> = again.per_frame.iter().map(|f| f.bbox).collect();
+    assert_eq!(a, b);
+}
+
+const MARGIN_AUC: f64 = 0.15;
+const MARGIN_P20: f64 = 0.3;
+
+/// A 160x120 frame: smooth gradient background, a textured target (checker of two
+/// colours) at `pos`, and optionally a flat grey occluder over `occ`.
+fn synth(pos: (i32, i32), occ: Option<(i32, i32, i32, i32)>) -> Frame {
+    let (w, h) = (160u32, 120u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    for y in 0..h as i32 {
+        for x in 0..w as i32 {
+            let i = ((y as u32 * w + x as u32) * 3) as usize;
+            let mut px = [(40 + x / 4) as u8, (60 + y / 4) as u8, 90u8];
+            let (tx, ty) = (x - pos.0, y - pos.1);
+            if (0..24).contains(&tx) && (0..32).contains(&ty) {
+                px = if ((tx / 4) + (ty / 4)) % 2 == 0 { [230, 40, 30] } else { [20, 200, 240] };
+                if ty >= 16 {
+                    px = if (tx / 3) % 2 == 0 { [250, 250, 20] } else { [10, 10, 120] };
+                }
+            }
+            if let Some((ox, oy, ow, oh)) = occ {
+                if x >= ox && x < ox + ow && y >= oy && y < oy + oh {
+                    px = [128, 128, 128];
+                }
+            }
+            rgb[i..i + 3].copy_from_slice(&px);
+        }
+    }
+    Frame::new(w, h, rgb)
+}
+
+#[test]
+fn synthetic_occlusion_is_marked_lost_then_recovered() {
+    // the target moves right 1 px/frame; frames 12..20 a grey block covers it fully
+    let pos = |t: i32| (40 + t, 40);
+    let mut e = CpuEngine::new();
+    let init = BBox::new(41.0, 41.0, 24.0, 32.0);
+    let mut tr = Tracker::new(TrackerConfig::default(), &mut e, &synth(pos(0), None), init).unwrap();
+    let mut states = Vec::new();
+    let mut confs = Vec::new();
+    for t in 1..36 {
+        let occ = (12..20).contains(&t).then_some((30 + t - 12, 30, 60, 60));
+        let r = tr.step(&mut e, &synth(pos(t), occ)).unwrap();
+        assert!(r.confidence > 0.0 && r.confidence <= 1.0);
+        states.push(r.state);
+        confs.push(r.confidence);
+        if occ.is_some() {
+            assert!(!r.model_updated || r.state != TrackState::Lost, "frame {t}: model updated while lost");
+        }
+    }
+    eprintln!("states {states:?}");
+    // before the occlusion: tracking, confident
+    assert!(states[..10].iter().all(|s| *s == TrackState::Tracking), "{states:?}");
+    // during: lost, low confidence
+    let during: Vec<TrackState> = states[11..19].to_vec();
+    assert!(during.iter().filter(|s| **s == TrackState::Lost).count() >= 6, "{states:?}");
+    assert!(confs[11..19].iter().all(|c| *c < 0.5), "{confs:?}");
+    // after: recovered once, then tracking, and the box is back on the target
+    assert!(states[18..].contains(&TrackState::Recovered), "{states:?}");
+    assert_eq!(*states.last().unwrap(), TrackState::Tracking);
+    let (cx, cy) = tr.bbox.centre();
+    let (gx, gy) = BBox::new(pos(35).0 as f64 + 1.0, 41.0, 24.0, 32.0).centre();
+    assert!((cx - gx).abs() < 4.0 && (cy - gy).abs() < 4.0, "box {:?} vs target at {gx},{gy}", tr.bbox);
+}
+
+#[test]
+fn bad_settings_give_clear_errors() {
+    let mut e = CpuEngine::new();
+    let f = synth((40, 40), None);
+    let mut cfg = TrackerConfig::default();
+    cfg.improved.scale_ratio = 0.5;
+    let err = Tracker::new(cfg, &mut e, &f, BBox::new(41.0, 41.0, 24.0, 32.0)).err().unwrap().to_string();
+    assert!(err.contains("scale_ratio") && err.contains("0.5"), "{err}");
+    let st = std::process::Command::new(common::bin()).args(["track", crossing().to_str().unwrap(), "--set", "top_k=abc"]).output().unwrap();
+    assert!(!st.status.success());
+    assert!(String::from_utf8_lossy(&st.stderr).contains("top_k=abc"));
+}
