@@ -53,8 +53,10 @@ pub struct ImprovedConfig {
     pub lost_ratio: f64,
     /// while lost, recovered when distance <= this x reference
     pub recover_ratio: f64,
-    /// accepted distances whose median is the reference
+    /// recent (not lost) distances whose median is the reference
     pub ref_window: usize,
+    /// lost frames in a row after which the reference is rebuilt (0: never)
+    pub lost_timeout: usize,
     /// scales tried in the fine stage (odd numbers keep the current size)
     pub scale_steps: usize,
     /// ratio between neighbouring scales (> 1)
@@ -75,6 +77,14 @@ pub struct ImprovedConfig {
     pub normalise_xy: bool,
     /// weight of the newest displacement in the smoothed velocity, 0..=1 (0: no motion model)
     pub velocity_gain: f64,
+    /// search region = `TrackerConfig::search_factor` x this x the box
+    pub search_scale: f64,
+    /// spatial prior: costs are distances x (1 + this x ((dx/w)^2 + (dy/h)^2)), with
+    /// (dx, dy) the offset from the predicted centre (0: flat prior)
+    pub motion_weight: f64,
+    /// working resolution: frames are box-filtered down by an integer factor so the
+    /// initial box's geometric-mean side is at most about this many px (0: full size)
+    pub work_side: f64,
 }
 
 impl Default for ImprovedConfig {
@@ -87,16 +97,20 @@ impl Default for ImprovedConfig {
             lost_ratio: 3.0,
             recover_ratio: 1.5,
             ref_window: 20,
-            scale_steps: 5,
+            lost_timeout: 30,
+            scale_steps: 3,
             scale_ratio: 1.03,
-            scale_lr: 0.5,
+            scale_lr: 0.25,
             search_grow: 1.5,
             max_search_factor: 5.0,
             coarse_frac: 0.2,
             max_coarse: 300,
             top_k: 2,
-            normalise_xy: true,
+            normalise_xy: false,
             velocity_gain: 0.5,
+            search_scale: 1.5,
+            motion_weight: 0.5,
+            work_side: 32.0,
         }
     }
 }
@@ -128,6 +142,7 @@ pub const GENES: &[Gene] = &[
     Gene { name: "lost_ratio", kind: GeneKind::Real, min: 1.5, max: 8.0 },
     Gene { name: "recover_ratio", kind: GeneKind::Real, min: 1.0, max: 4.0 },
     Gene { name: "ref_window", kind: GeneKind::Int, min: 3.0, max: 60.0 },
+    Gene { name: "lost_timeout", kind: GeneKind::Int, min: 0.0, max: 200.0 },
     Gene { name: "scale_steps", kind: GeneKind::Int, min: 1.0, max: 9.0 },
     Gene { name: "scale_ratio", kind: GeneKind::Real, min: 1.005, max: 1.15 },
     Gene { name: "scale_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
@@ -138,6 +153,9 @@ pub const GENES: &[Gene] = &[
     Gene { name: "top_k", kind: GeneKind::Int, min: 1.0, max: 5.0 },
     Gene { name: "normalise_xy", kind: GeneKind::Bool, min: 0.0, max: 1.0 },
     Gene { name: "velocity_gain", kind: GeneKind::Real, min: 0.0, max: 1.0 },
+    Gene { name: "search_scale", kind: GeneKind::Real, min: 1.0, max: 3.0 },
+    Gene { name: "motion_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
+    Gene { name: "work_side", kind: GeneKind::Real, min: 0.0, max: 128.0 },
 ];
 
 impl ImprovedConfig {
@@ -158,6 +176,7 @@ impl ImprovedConfig {
             "lost_ratio" => s.lost_ratio = v,
             "recover_ratio" => s.recover_ratio = v,
             "ref_window" => s.ref_window = u,
+            "lost_timeout" => s.lost_timeout = u,
             "scale_steps" => s.scale_steps = u,
             "scale_ratio" => s.scale_ratio = v,
             "scale_lr" => s.scale_lr = v,
@@ -168,6 +187,9 @@ impl ImprovedConfig {
             "top_k" => s.top_k = u,
             "normalise_xy" => s.normalise_xy = b,
             "velocity_gain" => s.velocity_gain = v,
+            "search_scale" => s.search_scale = v,
+            "motion_weight" => s.motion_weight = v,
+            "work_side" => s.work_side = v,
             _ => {
                 let names: Vec<&str> = GENES.iter().map(|g| g.name).collect();
                 return Err(Error::input(format!("unknown tracker gene '{name}' (known: {})", names.join(", "))));
@@ -191,6 +213,15 @@ impl ImprovedConfig {
             if !(v >= 1.0) || !v.is_finite() {
                 return bad(n, v, "must be a finite number >= 1");
             }
+        }
+        if !(self.motion_weight >= 0.0) || !self.motion_weight.is_finite() {
+            return bad("motion_weight", self.motion_weight, "must be a finite number >= 0");
+        }
+        if !(self.search_scale >= 1.0) || !self.search_scale.is_finite() {
+            return bad("search_scale", self.search_scale, "must be a finite number >= 1");
+        }
+        if !(self.work_side >= 0.0) || !self.work_side.is_finite() {
+            return bad("work_side", self.work_side, "must be a finite number >= 0");
         }
         if !(self.scale_ratio > 1.0) || !self.scale_ratio.is_finite() {
             return bad("scale_ratio", self.scale_ratio, "must be > 1");
@@ -263,6 +294,36 @@ pub fn xy_indices(set: FeatureSet) -> (Option<usize>, Option<usize>) {
     (fs.iter().position(|f| *f == Feature::X), fs.iter().position(|f| *f == Feature::Y))
 }
 
+/// Box-filter downscale by an integer factor `k` (the last partial row/column dropped).
+pub fn downscale(frame: &Frame, k: u32) -> Frame {
+    if k <= 1 {
+        return frame.clone();
+    }
+    let (w, h) = ((frame.width / k).max(1), (frame.height / k).max(1));
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    let n = (k * k) as u32;
+    let fw = frame.width as usize;
+    for y in 0..h as usize {
+        for x in 0..w as usize {
+            let mut acc = [0u32; 3];
+            for yy in 0..k as usize {
+                let row = ((y * k as usize + yy).min(frame.height as usize - 1)) * fw;
+                for xx in 0..k as usize {
+                    let i = (row + (x * k as usize + xx).min(fw - 1)) * 3;
+                    acc[0] += frame.rgb[i] as u32;
+                    acc[1] += frame.rgb[i + 1] as u32;
+                    acc[2] += frame.rgb[i + 2] as u32;
+                }
+            }
+            let o = (y * w as usize + x) * 3;
+            for c in 0..3 {
+                rgb[o + c] = ((acc[c] + n / 2) / n) as u8;
+            }
+        }
+    }
+    Frame::new(w, h, rgb)
+}
+
 fn rect_centre(r: &IRect) -> (f64, f64) {
     (r.x as f64 + r.w as f64 / 2.0, r.y as f64 + r.h as f64 / 2.0)
 }
@@ -322,6 +383,8 @@ pub(crate) struct ImprovedState {
     /// last accepted centre (search anchor while lost)
     anchor_centre: (f64, f64),
     velocity: (f64, f64),
+    /// working-resolution factor (frames are downscaled by it)
+    k: u32,
     pub(crate) bbox: BBox,
 }
 
@@ -329,15 +392,27 @@ pub(crate) struct ImprovedState {
 struct Scored {
     win: IRect,
     dist: f64,
+    /// distance with the spatial prior (what is minimised)
+    cost: f64,
     covs: Vec<SymMat>,
 }
 
 impl ImprovedState {
-    pub(crate) fn new(cfg: &TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame, init: BBox) -> Result<ImprovedState> {
+    pub(crate) fn new(cfg: &TrackerConfig, engine: &mut dyn CovEngine, full: &Frame, init: BBox) -> Result<ImprovedState> {
         let set = cfg.features;
         let d = set.len();
-        let r = validate_box(&init, frame, d)?;
         let ic = &cfg.improved;
+        let r0 = validate_box(&init, full, d)?;
+        let side = ((r0.w as f64) * (r0.h as f64)).sqrt();
+        let mut k = if ic.work_side > 0.0 { (side / ic.work_side).floor().max(1.0) as u32 } else { 1 };
+        // never so small that the parts (or the window) stop being valid
+        while k > 1 && !parts_fit(r0.w / k as i32, r0.h / k as i32, d) {
+            k -= 1;
+        }
+        let frame = &downscale(full, k);
+        let kf = k as f64;
+        let winit = BBox::new((r0.x as f64) / kf + 1.0, (r0.y as f64) / kf + 1.0, r0.w as f64 / kf, r0.h as f64 / kf);
+        let r = validate_box(&winit, frame, d)?;
         let use_parts = ic.parts && parts_fit(r.w, r.h, d);
         let xy = if ic.normalise_xy { xy_indices(set) } else { (None, None) };
         let mut st = ImprovedState {
@@ -353,7 +428,8 @@ impl ImprovedState {
             centre: rect_centre(&r),
             anchor_centre: rect_centre(&r),
             velocity: (0.0, 0.0),
-            bbox: BBox::from_irect(&r),
+            k,
+            bbox: BBox::from_irect(&r0),
         };
         // smallest size: parts (if used) stay valid windows, and at most 4x shrinkage
         let side = |k: f64| ((d + 2) as f64).sqrt().ceil() * k;
@@ -390,7 +466,7 @@ impl ImprovedState {
     }
 
     /// Scores windows with the part models; returns them in input order.
-    fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect]) -> Result<Vec<Scored>> {
+    fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
         let covs = self.part_covs(engine, frame, wins)?;
         let np = if self.use_parts { 5 } else { 1 };
         if covs.len() != wins.len() * np {
@@ -409,7 +485,8 @@ impl ImprovedState {
                     ds[k] = self.models[k].distance(&c);
                     cs.push(c);
                 }
-                Scored { win: *w, dist: combine_parts(&ds[..np]), covs: cs }
+                let dist = combine_parts(&ds[..np]);
+                Scored { win: *w, dist, cost: dist * prior(w), covs: cs }
             })
             .collect())
     }
@@ -417,25 +494,34 @@ impl ImprovedState {
     fn best(scored: Vec<Scored>) -> Option<Scored> {
         let mut best: Option<Scored> = None;
         for s in scored {
-            if s.dist.is_nan() {
+            if s.cost.is_nan() {
                 continue;
             }
-            if best.as_ref().map_or(true, |b| s.dist < b.dist) {
+            if best.as_ref().map_or(true, |b| s.cost < b.cost) {
                 best = Some(s);
             }
         }
         best
     }
 
-    pub(crate) fn step(&mut self, cfg: &TrackerConfig, conf: &mut Confidence, engine: &mut dyn CovEngine, frame: &Frame) -> Result<ImprovedStep> {
+    pub(crate) fn step(&mut self, cfg: &TrackerConfig, conf: &mut Confidence, engine: &mut dyn CovEngine, full: &Frame) -> Result<ImprovedStep> {
         let ic = &cfg.improved;
+        let scaled_frame;
+        let frame = if self.k > 1 {
+            scaled_frame = downscale(full, self.k);
+            &scaled_frame
+        } else {
+            full
+        };
         let bounds = frame.bounds();
-        let fs = cfg.step.max(1) as i32;
+        // fine step in working pixels (a downscaled frame is searched at 1 px)
+        let fs = ((cfg.step.max(1) as f64 / self.k as f64).round() as i32).max(1);
         let lost = conf.lost_frames;
         // 1. prediction and search region
         let pred = if lost > 0 { self.anchor_centre } else { (self.centre.0 + self.velocity.0, self.centre.1 + self.velocity.1) };
         let pred = (pred.0.clamp(0.0, bounds.w as f64), pred.1.clamp(0.0, bounds.h as f64));
-        let factor = if lost > 0 { (cfg.search_factor * ic.search_grow.powi(lost.min(64) as i32)).min(ic.max_search_factor.max(cfg.search_factor)) } else { cfg.search_factor };
+        let base = cfg.search_factor * ic.search_scale;
+        let factor = if lost > 0 { (base * ic.search_grow.powi(lost.min(64) as i32)).min(ic.max_search_factor.max(base)) } else { base };
         let ww = (self.size.0.round() as i32).clamp(2, bounds.w);
         let wh = (self.size.1.round() as i32).clamp(2, bounds.h);
         let sw = (self.size.0 * factor).round().max(ww as f64);
@@ -468,7 +554,13 @@ impl ImprovedState {
         }
         let cmodel = Model::new(cfg.metric, cm);
         let batch = WindowBatch { region, windows: coarse, sub: self.set };
-        let ds = engine.score(frame, self.set, &batch, &cmodel)?;
+        let mw = ic.motion_weight;
+        let (pw, ph) = (self.size.0.max(1.0), self.size.1.max(1.0));
+        let prior = move |r: &IRect| {
+            let c = rect_centre(r);
+            1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2))
+        };
+        let ds: Vec<f64> = engine.score(frame, self.set, &batch, &cmodel)?.iter().zip(&batch.windows).map(|(d, w)| d * prior(w)).collect();
         let mut order: Vec<usize> = (0..ds.len()).filter(|&i| !ds[i].is_nan()).collect();
         order.sort_by(|&a, &b| ds[a].total_cmp(&ds[b]).then(a.cmp(&b)));
         let mut tops: Vec<IRect> = Vec::new();
@@ -486,7 +578,8 @@ impl ImprovedState {
         }
         // 3a. fine positions around the coarse maxima, with parts
         let mut fine: Vec<IRect> = Vec::new();
-        let (kx, ky) = (sx / fs, sy / fs);
+        // the best position lies within half a coarse step of a coarse maximum
+        let (kx, ky) = ((sx + 1) / 2 / fs, (sy + 1) / 2 / fs);
         for t in &tops {
             for j in -ky..=ky {
                 for i in -kx..=kx {
@@ -499,7 +592,7 @@ impl ImprovedState {
         fine.sort_by_key(|r| (r.y, r.x));
         fine.dedup();
         let mut candidates = batch.windows.len() + fine.len();
-        let best1 = Self::best(self.score_parts(engine, frame, &fine)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
+        let best1 = Self::best(self.score_parts(engine, frame, &fine, &prior)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
         // 3b. scales at the best position
         let c1 = rect_centre(&best1.win);
         let m = (ic.scale_steps.max(1) as i32 - 1) / 2;
@@ -521,8 +614,8 @@ impl ImprovedState {
         if !scaled.is_empty() {
             let wins: Vec<IRect> = scaled.iter().map(|s| s.1).collect();
             candidates += wins.len();
-            for (sc, (s, _)) in self.score_parts(engine, frame, &wins)?.into_iter().zip(&scaled) {
-                if sc.dist < best.dist {
+            for (sc, (s, _)) in self.score_parts(engine, frame, &wins, &prior)?.into_iter().zip(&scaled) {
+                if sc.cost < best.cost {
                     best = sc;
                     best_scale = *s;
                 }
@@ -565,8 +658,10 @@ impl ImprovedState {
             }
             updated = true;
         }
-        let (w, h) = self.size;
-        self.bbox = BBox::new(new_centre.0 - w / 2.0 + 1.0, new_centre.1 - h / 2.0 + 1.0, w, h);
+        let kf = self.k as f64;
+        let (w, h) = (self.size.0 * kf, self.size.1 * kf);
+        let c = (new_centre.0 * kf, new_centre.1 * kf);
+        self.bbox = BBox::new(c.0 - w / 2.0 + 1.0, c.1 - h / 2.0 + 1.0, w, h);
         Ok(ImprovedStep { bbox: self.bbox, distance: best.dist, candidates, assessment: a, model_updated: updated })
     }
 }
@@ -611,6 +706,20 @@ mod tests {
         assert!((c.get(1, 1) - 1.0).abs() < 1e-12 && (c.get(2, 2) - 1.0).abs() < 1e-12);
         assert!((c.get(0, 1) - 2.0 / 3.0).abs() < 1e-12 && (c.get(0, 0) - 4.0).abs() < 1e-12);
         assert_eq!(xy_indices(FeatureSet::parse("R,G").unwrap()), (None, None));
+    }
+
+    #[test]
+    fn downscale_averages_blocks() {
+        let mut rgb = vec![0u8; 4 * 2 * 3];
+        for (i, v) in rgb.iter_mut().enumerate() {
+            *v = if (i / 3) % 4 < 2 { 100 } else { 200 };
+        }
+        let f = Frame::new(4, 2, rgb);
+        let g = downscale(&f, 2);
+        assert_eq!((g.width, g.height), (2, 1));
+        assert_eq!(g.pixel(0, 0), [100, 100, 100]);
+        assert_eq!(g.pixel(1, 0), [200, 200, 200]);
+        assert_eq!(downscale(&f, 1).rgb, f.rgb);
     }
 
     #[test]

@@ -171,10 +171,12 @@ pub struct StepResult {
 }
 
 /// Per-frame confidence and lost/recovered state from the match distance: the ratio
-/// `r = distance / reference`, with the reference the median of the last `ref_window`
-/// accepted distances (the first `warmup` frames are accepted as they come).
-/// `r <= accept_ratio`: accepted (may update the model); `r > lost_ratio`: lost; while
-/// lost, `r <= recover_ratio` recovers. Confidence = `min(1, 1 / r)`.
+/// `r = distance / reference`, with the reference the median of the best distances of
+/// the last `ref_window` frames that were not lost (the first frames are accepted as
+/// they come). `r <= accept_ratio`: accepted (may update the model); `r > lost_ratio`:
+/// lost; while lost, `r <= recover_ratio` recovers. After `lost_timeout` lost frames in
+/// a row the reference is rebuilt from the frames that follow (the appearance has
+/// changed for good, or the target is gone). Confidence = `min(1, 1 / r)`.
 #[derive(Clone, Debug)]
 pub struct Confidence {
     hist: VecDeque<f64>,
@@ -182,6 +184,7 @@ pub struct Confidence {
     accept_ratio: f64,
     lost_ratio: f64,
     recover_ratio: f64,
+    lost_timeout: usize,
     /// consecutive lost frames so far
     pub lost_frames: usize,
 }
@@ -208,6 +211,7 @@ impl Confidence {
             accept_ratio: c.accept_ratio,
             lost_ratio: c.lost_ratio,
             recover_ratio: c.recover_ratio,
+            lost_timeout: c.lost_timeout,
             lost_frames: 0,
         }
     }
@@ -250,11 +254,16 @@ impl Confidence {
         };
         if state == TrackState::Lost {
             self.lost_frames += 1;
+            if self.lost_timeout > 0 && self.lost_frames >= self.lost_timeout {
+                // give up on the old reference: rebuild it from the next frames
+                self.hist.clear();
+                self.lost_frames = 0;
+            }
         } else {
             self.lost_frames = 0;
         }
         let accept = state != TrackState::Lost && ratio <= self.accept_ratio;
-        if accept && distance.is_finite() {
+        if state != TrackState::Lost && distance.is_finite() {
             self.hist.push_back(distance.max(0.0));
             if self.hist.len() > self.ref_window {
                 self.hist.pop_front();
