@@ -95,7 +95,7 @@ fn improved_mode_beats_original_on_couple() {
 
 /// A 160x120 frame: smooth gradient background, a textured target (checker of two
 /// colours) at `pos`, and optionally a flat grey occluder over `occ`.
-fn synth(pos: (i32, i32), occ: Option<(i32, i32, i32, i32)>) -> Frame {
+fn synth(pos: (i32, i32), occ: Option<(i32, i32, i32, i32)>, seed: u32) -> Frame {
     let (w, h) = (160u32, 120u32);
     let mut rgb = vec![0u8; (w * h * 3) as usize];
     for y in 0..h as i32 {
@@ -108,6 +108,11 @@ fn synth(pos: (i32, i32), occ: Option<(i32, i32, i32, i32)>) -> Frame {
                 if ty >= 16 {
                     px = if (tx / 3) % 2 == 0 { [250, 250, 20] } else { [10, 10, 120] };
                 }
+            }
+            // deterministic sensor noise, +-6 grey levels
+            let n = ((x as u32).wrapping_mul(73_856_093) ^ (y as u32).wrapping_mul(19_349_663) ^ seed.wrapping_mul(83_492_791)) % 13;
+            for c in px.iter_mut() {
+                *c = (*c as i32 + n as i32 - 6).clamp(0, 255) as u8;
             }
             if let Some((ox, oy, ow, oh)) = occ {
                 if x >= ox && x < ox + ow && y >= oy && y < oy + oh {
@@ -123,15 +128,16 @@ fn synth(pos: (i32, i32), occ: Option<(i32, i32, i32, i32)>) -> Frame {
 #[test]
 fn synthetic_occlusion_is_marked_lost_then_recovered() {
     // the target moves right 1 px/frame; frames 12..20 a grey block covers it fully
+    // (sensor noise on every frame, as in real footage)
     let pos = |t: i32| (40 + t, 40);
     let mut e = CpuEngine::new();
     let init = BBox::new(41.0, 41.0, 24.0, 32.0);
-    let mut tr = Tracker::new(TrackerConfig::default(), &mut e, &synth(pos(0), None), init).unwrap();
+    let mut tr = Tracker::new(TrackerConfig::default(), &mut e, &synth(pos(0), None, 0), init).unwrap();
     let mut states = Vec::new();
     let mut confs = Vec::new();
     for t in 1..36 {
         let occ = (12..20).contains(&t).then_some((30 + t - 12, 30, 60, 60));
-        let r = tr.step(&mut e, &synth(pos(t), occ)).unwrap();
+        let r = tr.step(&mut e, &synth(pos(t), occ, t as u32)).unwrap();
         assert!(r.confidence > 0.0 && r.confidence <= 1.0);
         states.push(r.state);
         confs.push(r.confidence);
@@ -157,7 +163,7 @@ fn synthetic_occlusion_is_marked_lost_then_recovered() {
 #[test]
 fn bad_settings_give_clear_errors() {
     let mut e = CpuEngine::new();
-    let f = synth((40, 40), None);
+    let f = synth((40, 40), None, 0);
     let mut cfg = TrackerConfig::default();
     cfg.improved.scale_ratio = 0.5;
     let err = Tracker::new(cfg, &mut e, &f, BBox::new(41.0, 41.0, 24.0, 32.0)).err().unwrap().to_string();

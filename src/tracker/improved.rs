@@ -356,6 +356,10 @@ fn union_all(ws: &[IRect]) -> IRect {
     ws.iter().skip(1).fold(ws[0], |a, b| a.union(b))
 }
 
+/// Fraction of the median coarse distance below which the confidence reference never
+/// falls.
+const REF_FLOOR_FRAC: f64 = 0.02;
+
 /// One frame's outcome of the improved tracker.
 pub(crate) struct ImprovedStep {
     pub(crate) bbox: BBox,
@@ -560,7 +564,13 @@ impl ImprovedState {
             let c = rect_centre(r);
             1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2))
         };
-        let ds: Vec<f64> = engine.score(frame, self.set, &batch, &cmodel)?.iter().zip(&batch.windows).map(|(d, w)| d * prior(w)).collect();
+        let raw = engine.score(frame, self.set, &batch, &cmodel)?;
+        // reference floor: 2% of the median coarse distance (background vs model)
+        let finite: Vec<f64> = raw.iter().copied().filter(|d| d.is_finite()).collect();
+        if !finite.is_empty() {
+            conf.set_floor(REF_FLOOR_FRAC * crate::tracker::eval::median(&finite));
+        }
+        let ds: Vec<f64> = raw.iter().zip(&batch.windows).map(|(d, w)| d * prior(w)).collect();
         let mut order: Vec<usize> = (0..ds.len()).filter(|&i| !ds[i].is_nan()).collect();
         order.sort_by(|&a, &b| ds[a].total_cmp(&ds[b]).then(a.cmp(&b)));
         let mut tops: Vec<IRect> = Vec::new();

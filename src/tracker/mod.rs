@@ -185,6 +185,9 @@ pub struct Confidence {
     lost_ratio: f64,
     recover_ratio: f64,
     lost_timeout: usize,
+    /// lower bound on the reference set by the tracker from the frame's distance
+    /// spread (so a noise-free match does not make every later change look lost)
+    floor: f64,
     /// consecutive lost frames so far
     pub lost_frames: usize,
 }
@@ -212,6 +215,7 @@ impl Confidence {
             lost_ratio: c.lost_ratio,
             recover_ratio: c.recover_ratio,
             lost_timeout: c.lost_timeout,
+            floor: REF_FLOOR,
             lost_frames: 0,
         }
     }
@@ -225,7 +229,15 @@ impl Confidence {
         v.sort_by(|a, b| a.total_cmp(b));
         let n = v.len();
         let m = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
-        Some(m.max(REF_FLOOR))
+        Some(m.max(self.floor))
+    }
+
+    /// Sets the reference's lower bound (e.g. a small fraction of the median distance
+    /// of the frame's candidates: how far "background" is from the model).
+    pub fn set_floor(&mut self, floor: f64) {
+        if floor.is_finite() {
+            self.floor = floor.max(REF_FLOOR);
+        }
     }
 
     /// Ratio to the reference without changing any state.
