@@ -137,7 +137,12 @@ fn synthetic_occlusion_is_marked_lost_then_recovered() {
     let mut confs = Vec::new();
     for t in 1..36 {
         let occ = (12..20).contains(&t).then_some((30 + t - 12, 30, 60, 60));
+        let before = tr.model.cov;
         let r = tr.step(&mut e, &synth(pos(t), occ, t as u32)).unwrap();
+        if r.state == TrackState::Lost {
+            // the occluder never becomes the model
+            assert!(!r.model_updated && tr.model.cov == before, "frame {t}: model changed while lost");
+        }
         assert!(r.confidence > 0.0 && r.confidence <= 1.0);
         states.push(r.state);
         confs.push(r.confidence);
@@ -158,6 +163,58 @@ fn synthetic_occlusion_is_marked_lost_then_recovered() {
     let (cx, cy) = tr.bbox.centre();
     let (gx, gy) = BBox::new(pos(35).0 as f64 + 1.0, 41.0, 24.0, 32.0).centre();
     assert!((cx - gx).abs() < 4.0 && (cy - gy).abs() < 4.0, "box {:?} vs target at {gx},{gy}", tr.bbox);
+}
+
+#[test]
+fn model_update_follows_gradual_appearance_change() {
+    // the target darkens 1% per frame; a fixed model drifts away from it, the updated
+    // model (log-Euclidean mean of recent accepted descriptors) follows
+    let frame = |t: i32| {
+        let f = synth((40 + t, 40), None, t as u32);
+        let g = 1.0 - 0.01 * t as f64;
+        let mut rgb = f.rgb.clone();
+        for y in 40..72usize {
+            for x in (40 + t as usize)..(64 + t as usize) {
+                for c in 0..3 {
+                    let i = (y * 160 + x) * 3 + c;
+                    rgb[i] = (rgb[i] as f64 * g).round() as u8;
+                }
+            }
+        }
+        Frame::new(160, 120, rgb)
+    };
+    let init = BBox::new(41.0, 41.0, 24.0, 32.0);
+    let mut at12 = Vec::new();
+    let mut held = Vec::new();
+    for mw in [0usize, 10] {
+        let mut e = CpuEngine::new();
+        let mut cfg = TrackerConfig::default();
+        cfg.improved.model_window = mw;
+        let mut tr = Tracker::new(cfg, &mut e, &frame(0), init).unwrap();
+        let first = tr.model.cov;
+        let mut updates = 0;
+        let mut not_lost = 0;
+        for t in 1..25 {
+            let r = tr.step(&mut e, &frame(t)).unwrap();
+            updates += r.model_updated as usize;
+            not_lost += (r.state != TrackState::Lost) as usize;
+            if t == 12 {
+                at12.push(r.distance);
+            }
+        }
+        if mw == 0 {
+            assert_eq!(updates, 0);
+            assert!(tr.model.cov == first, "fixed model changed");
+        } else {
+            assert!(updates >= 10, "only {updates} updates");
+            assert!(tr.model.cov != first);
+        }
+        held.push(not_lost);
+    }
+    // measured: frame 12 distance fixed 0.82 vs updated 0.20; 11 vs 19 frames not lost
+    eprintln!("frame 12 distance fixed {:.3} updated {:.3}; frames not lost {:?}", at12[0], at12[1], held);
+    assert!(at12[1] < 0.5 * at12[0], "updated model {} not closer than fixed {}", at12[1], at12[0]);
+    assert!(held[1] >= held[0] + 5, "frames not lost: fixed {} updated {}", held[0], held[1]);
 }
 
 #[test]

@@ -93,7 +93,7 @@ impl Default for ImprovedConfig {
             parts: true,
             model_window: 10,
             anchor_weight: 0.3,
-            accept_ratio: 1.5,
+            accept_ratio: 2.0,
             lost_ratio: 3.0,
             recover_ratio: 1.5,
             ref_window: 20,
