@@ -76,13 +76,13 @@ fn improved_mode_beats_original_on_crossing() {
     assert_eq!(a, b);
 }
 
-// measured (release, this box): original AUC 0.376 / P@20 0.367, improved 0.390 / 0.392
+// measured (release, this box): original AUC 0.376 / P@20 0.367, improved 0.385 / 0.392
 const MARGIN_AUC: f64 = 0.005;
 const MARGIN_P20: f64 = 0.01;
 
 #[test]
 fn improved_mode_beats_original_on_couple() {
-    // measured: original AUC 0.275 / P@20 0.393, improved 0.673 / 0.986
+    // measured: original AUC 0.275 / P@20 0.393, improved 0.669 / 0.986
     let Some(p) = common::dataset("Couple") else { return };
     let seq = Sequence::open(&p).unwrap();
     let mut e = CpuEngine::new();
