@@ -15,6 +15,7 @@ pub mod features;
 pub mod geometry;
 pub mod integral;
 pub mod metrics;
+pub mod optimiser;
 pub mod overlay;
 pub mod runner;
 pub mod sequence;

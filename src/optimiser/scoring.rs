@@ -1,0 +1,523 @@
+//! Scoring chromosomes: running the tracker with a descriptor over the study's
+//! sequences and turning the tracks into a [`Record`].
+//!
+//! *Population-parallel* scoring (CPU backend) tracks all chromosomes of a batch in one
+//! pass over each sequence: frames are decoded once (held in memory), and per frame
+//! the feature images of the batch's union feature set are computed once per distinct
+//! search region (a [`FrameShared`] cache). Each chromosome's own [`Tracker`] talks to
+//! a [`SharedEngine`], which selects its features' columns from the shared images,
+//! builds its integral tensors and scores its windows; the trackers run in parallel
+//! (rayon). Feature values are per-pixel functions of the frame (X/Y relative to the
+//! region, and a region is shared only when identical), and integral sums are built
+//! from the chromosome's own columns in the same order as [`CpuEngine`] does, so every
+//! distance, hence every track, is bit-identical to a standalone run (tested).
+//!
+//! *Independent* scoring runs each chromosome alone on the engine of `--backend`
+//! (`crate::backend::make_engine`), e.g. the GPU engine.
+//!
+//! MCT (cost mode `measured`) is the standalone per-frame tracking time on the chosen
+//! backend: at `mct_samples` frames spread over each sequence a fresh tracker is set
+//! on the chromosome's own box of the previous frame and one step is timed; the MCT is
+//! the median over `mct_repeats` repeats of the mean over samples, measured one
+//! chromosome at a time (never concurrently with other work of the optimiser), and
+//! cached per genotype. Cost mode `counted` uses counted work instead (deterministic).
+
+use super::chromosome::Record;
+use crate::backend::{make_engine, Backend};
+use crate::covariance::SymMat;
+use crate::distance::Model;
+use crate::engine::{CovEngine, PackedCovs, WindowBatch};
+use crate::error::{Error, Result};
+use crate::features::{compute_features_into, FeatureSet, FeatureStack, Frame};
+use crate::geometry::{BBox, IRect};
+use crate::integral::{IntegralTensor, SubIndex};
+use crate::metrics::evaluate;
+use crate::sequence::Sequence;
+use crate::tracker::{Tracker, TrackerConfig};
+use rayon::prelude::*;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// A sequence decoded into memory with its ground truth and initial box.
+pub struct LoadedSeq {
+    pub name: String,
+    pub path: PathBuf,
+    pub frames: Vec<Frame>,
+    pub gt: Vec<Option<BBox>>,
+    pub init: BBox,
+}
+
+/// Opens and decodes a sequence (first `frames` frames when given); it must have
+/// ground truth with a labelled first frame.
+pub fn load_sequence(path: &Path, frames: Option<usize>) -> Result<LoadedSeq> {
+    let mut seq = Sequence::open(path)?;
+    if frames.is_some() {
+        seq.truncate(0, frames);
+    }
+    let gt = seq.ground_truth.clone().ok_or_else(|| {
+        Error::file(path, None, "the optimiser needs ground truth (groundtruth_rect.txt) to score descriptors")
+    })?;
+    let init = seq.initial_box().ok_or_else(|| Error::file(path, None, "the first frame has no ground-truth box"))?;
+    let mut out = Vec::new();
+    for f in seq.reader()? {
+        out.push(f?.frame);
+    }
+    if out.len() < 2 {
+        return Err(Error::file(path, None, format!("{} frame(s): need at least 2 to track", out.len())));
+    }
+    let n = out.len().min(gt.len());
+    out.truncate(n);
+    Ok(LoadedSeq { name: seq.name.clone(), path: path.to_path_buf(), frames: out, gt: gt[..n].to_vec(), init })
+}
+
+/// Counted work of scoring `windows` windows of `d` features over a region of
+/// `region_px` pixels.
+#[inline]
+pub fn work_units(windows: usize, region_px: i64, d: usize) -> f64 {
+    (windows * d * d) as f64 + (region_px as f64) * (d * (d + 1) / 2) as f64
+}
+
+/// Per-frame shared state of a population pass: the union feature set's images per
+/// distinct region, built once by whichever tracker asks first.
+pub struct FrameShared {
+    pub union: FeatureSet,
+    map: Mutex<HashMap<IRect, Arc<OnceLock<FeatureStack>>>>,
+}
+
+impl FrameShared {
+    pub fn new(union: FeatureSet) -> FrameShared {
+        FrameShared { union, map: Mutex::new(HashMap::new()) }
+    }
+
+    fn stack(&self, frame: &Frame, region: IRect) -> Arc<OnceLock<FeatureStack>> {
+        let cell = {
+            let mut m = self.map.lock().unwrap_or_else(|e| e.into_inner());
+            m.entry(region).or_insert_with(|| Arc::new(OnceLock::new())).clone()
+        };
+        cell.get_or_init(|| {
+            let mut st = FeatureStack { set: self.union, region, d: 0, data: Vec::new() };
+            compute_features_into(frame, region, self.union, &mut st);
+            st
+        });
+        cell
+    }
+
+    /// Distinct regions whose features were built this frame.
+    pub fn regions(&self) -> usize {
+        self.map.lock().map(|m| m.len()).unwrap_or(0)
+    }
+}
+
+/// One chromosome's view of a population pass (see the module header).
+pub struct SharedEngine {
+    pub shared: Arc<FrameShared>,
+    sub: FeatureStack,
+    integral: IntegralTensor,
+    /// counted work of the `score` calls so far
+    pub work: f64,
+}
+
+impl SharedEngine {
+    pub fn new(shared: Arc<FrameShared>) -> SharedEngine {
+        SharedEngine {
+            shared,
+            sub: FeatureStack { set: FeatureSet::EMPTY, region: IRect::new(0, 0, 0, 0), d: 0, data: Vec::new() },
+            integral: IntegralTensor::default(),
+            work: 0.0,
+        }
+    }
+
+    /// Builds this chromosome's integral tensors of `set` over `region` from the
+    /// shared union images.
+    fn prepare(&mut self, frame: &Frame, region: IRect, set: FeatureSet) {
+        let union = self.shared.union;
+        if !set.is_subset_of(union) {
+            // not part of the pass's union: compute directly (same values)
+            compute_features_into(frame, region, set, &mut self.sub);
+        } else {
+            let cell = self.shared.stack(frame, region);
+            let full = cell.get().expect("initialised by stack()");
+            let idx = set.indices_in(union);
+            let d = idx.len();
+            let n = (region.w as usize) * (region.h as usize);
+            self.sub.set = set;
+            self.sub.region = region;
+            self.sub.d = d;
+            self.sub.data.clear();
+            self.sub.data.reserve(n * d);
+            let du = full.d;
+            for p in 0..n {
+                let px = &full.data[p * du..(p + 1) * du];
+                self.sub.data.extend(idx.iter().map(|&i| px[i]));
+            }
+        }
+        self.integral.rebuild(&self.sub);
+    }
+}
+
+impl CovEngine for SharedEngine {
+    fn backend(&self) -> &'static str {
+        "cpu"
+    }
+
+    fn device(&self) -> String {
+        "CPU, population-parallel, f64".into()
+    }
+
+    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
+        let mut out = Vec::with_capacity(batches.len());
+        for b in batches {
+            self.prepare(frame, b.region, set);
+            let si = SubIndex::new(b.sub, set);
+            let d = si.d;
+            let mut data = Vec::with_capacity(b.windows.len() * d * (d + 1) / 2);
+            let mut c = SymMat::zeros(d);
+            for w in &b.windows {
+                self.integral.covariance_sub(&w.relative_to(&b.region), &si, &mut c);
+                for i in 0..d {
+                    for j in i..d {
+                        data.push(c.get(i, j));
+                    }
+                }
+            }
+            out.push(PackedCovs { d, data });
+        }
+        Ok(out)
+    }
+
+    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
+        self.prepare(frame, batch.region, set);
+        let full = batch.sub == set;
+        let si = SubIndex::new(batch.sub, set);
+        self.work += work_units(batch.windows.len(), batch.region.area(), si.d);
+        let mut c = SymMat::zeros(si.d);
+        Ok(batch
+            .windows
+            .iter()
+            .map(|w| {
+                let r = w.relative_to(&batch.region);
+                if full {
+                    self.integral.covariance(&r, &mut c);
+                } else {
+                    self.integral.covariance_sub(&r, &si, &mut c);
+                }
+                model.distance(&c)
+            })
+            .collect())
+    }
+}
+
+/// Wraps any engine and counts the work of its `score` calls (same formula as the
+/// population pass, so counted costs do not depend on the scoring path).
+pub struct CountingEngine<'a> {
+    pub inner: &'a mut dyn CovEngine,
+    pub work: f64,
+}
+
+impl CovEngine for CountingEngine<'_> {
+    fn backend(&self) -> &'static str {
+        self.inner.backend()
+    }
+    fn device(&self) -> String {
+        self.inner.device()
+    }
+    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
+        self.inner.covariances(frame, set, batches)
+    }
+    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
+        self.work += work_units(batch.windows.len(), batch.region.area(), batch.sub.len());
+        self.inner.score(frame, set, batch, model)
+    }
+}
+
+/// One chromosome's track over one sequence.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track {
+    pub set: FeatureSet,
+    /// one box per frame; `None` after the tracker failed
+    pub boxes: Vec<Option<BBox>>,
+    /// counted work per tracked frame
+    pub work: f64,
+    pub error: Option<String>,
+}
+
+fn tracker_cfg(base: &TrackerConfig, set: FeatureSet) -> TrackerConfig {
+    TrackerConfig { features: set, ..base.clone() }
+}
+
+/// Tracks every set of `sets` over `seq` in one population-parallel pass.
+pub fn track_population(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSet]) -> Result<Vec<Track>> {
+    let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
+    let n = seq.frames.len();
+    let first = Arc::new(FrameShared::new(union));
+    struct State {
+        tracker: Option<Tracker>,
+        engine: SharedEngine,
+        track: Track,
+    }
+    let mut states: Vec<State> = sets
+        .par_iter()
+        .map(|&s| {
+            let mut engine = SharedEngine::new(first.clone());
+            let tracker = Tracker::new(tracker_cfg(base, s), &mut engine, &seq.frames[0], seq.init)
+                .map_err(|e| Error::input(format!("{}: frame 1, features {s}: {e}", seq.path.display())))?;
+            let mut boxes = Vec::with_capacity(n);
+            boxes.push(Some(tracker.bbox));
+            Ok(State { tracker: Some(tracker), engine, track: Track { set: s, boxes, work: 0.0, error: None } })
+        })
+        .collect::<Result<_>>()?;
+    for k in 1..n {
+        let shared = Arc::new(FrameShared::new(union));
+        let frame = &seq.frames[k];
+        states.par_iter_mut().with_max_len(1).for_each(|st| {
+            st.engine.shared = shared.clone();
+            let r = match st.tracker.as_mut() {
+                Some(t) => t.step(&mut st.engine, frame).map(|r| r.bbox),
+                None => {
+                    st.track.boxes.push(None);
+                    return;
+                }
+            };
+            match r {
+                Ok(b) => st.track.boxes.push(Some(b)),
+                Err(e) => {
+                    st.track.error = Some(format!("frame {}: {e}", k + 1));
+                    st.tracker = None;
+                    st.track.boxes.push(None);
+                }
+            }
+        });
+    }
+    Ok(states
+        .into_iter()
+        .map(|mut st| {
+            st.track.work = st.engine.work / (n - 1) as f64;
+            st.track
+        })
+        .collect())
+}
+
+/// Tracks `set` over `seq` alone on `engine`.
+pub fn track_independent(seq: &LoadedSeq, base: &TrackerConfig, set: FeatureSet, engine: &mut dyn CovEngine) -> Result<Track> {
+    let mut ce = CountingEngine { inner: engine, work: 0.0 };
+    let mut tracker = Tracker::new(tracker_cfg(base, set), &mut ce, &seq.frames[0], seq.init)
+        .map_err(|e| Error::input(format!("{}: frame 1, features {set}: {e}", seq.path.display())))?;
+    let mut boxes = vec![Some(tracker.bbox)];
+    let mut error = None;
+    for (k, f) in seq.frames.iter().enumerate().skip(1) {
+        if error.is_some() {
+            boxes.push(None);
+            continue;
+        }
+        match tracker.step(&mut ce, f) {
+            Ok(r) => boxes.push(Some(r.bbox)),
+            Err(e) => {
+                error = Some(format!("frame {}: {e}", k + 1));
+                boxes.push(None);
+            }
+        }
+    }
+    let n = seq.frames.len();
+    Ok(Track { set, boxes, work: ce.work / (n - 1) as f64, error })
+}
+
+/// Standalone per-frame tracking time of `track.set` in ms (see the module header).
+pub fn measure_mct(seq: &LoadedSeq, base: &TrackerConfig, track: &Track, engine: &mut dyn CovEngine, samples: usize, repeats: usize) -> Result<f64> {
+    let n = seq.frames.len();
+    let samples = samples.clamp(1, n - 1);
+    let ks: Vec<usize> = (0..samples).map(|i| 1 + i * (n - 1) / samples).collect();
+    let cfg = tracker_cfg(base, track.set);
+    let mut per_repeat = Vec::new();
+    for _ in 0..repeats.max(1) {
+        let mut total = 0.0;
+        let mut count = 0usize;
+        for &k in &ks {
+            // the chromosome's own box of the previous frame (the initial box after a failure)
+            let b = track.boxes[k - 1].unwrap_or(seq.init);
+            let mut t = match Tracker::new(cfg.clone(), engine, &seq.frames[k - 1], b) {
+                Ok(t) => t,
+                Err(_) => Tracker::new(cfg.clone(), engine, &seq.frames[0], seq.init)?,
+            };
+            if let Ok(r) = t.step(engine, &seq.frames[k]) {
+                total += r.seconds;
+                count += 1;
+            }
+        }
+        if count > 0 {
+            per_repeat.push(total / count as f64 * 1e3);
+        }
+    }
+    if per_repeat.is_empty() {
+        return Ok(f64::NAN);
+    }
+    per_repeat.sort_by(f64::total_cmp);
+    Ok(per_repeat[per_repeat.len() / 2])
+}
+
+/// Accuracy measurements of one track.
+pub struct TrackScore {
+    pub cle: f64,
+    pub p20: f64,
+    pub auc: f64,
+    pub final_area_ratio: f64,
+}
+
+pub fn score_track(seq: &LoadedSeq, t: &Track) -> TrackScore {
+    let m = evaluate(&t.boxes, &seq.gt);
+    let last = t.boxes.iter().rev().flatten().next().copied().unwrap_or(seq.init);
+    TrackScore {
+        cle: m.mean_centre_error,
+        p20: m.precision_at_20,
+        auc: m.success_auc,
+        final_area_ratio: last.area() / seq.init.area().max(1e-9),
+    }
+}
+
+/// Whatever turns chromosomes into records (the tracker, or a precomputed table).
+pub trait Scorer {
+    /// Scores `sets` (all distinct); `progress` is called with finished work units.
+    fn score(&mut self, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> Result<Vec<Record>>;
+    /// Work units [`score`](Self::score) reports for `n` chromosomes.
+    fn units(&self, n: usize) -> u64 {
+        n as u64
+    }
+}
+
+/// Scoring by running the tracker over sequences.
+pub struct Study {
+    pub seqs: Vec<LoadedSeq>,
+    pub base: TrackerConfig,
+    pub backend: Backend,
+    pub measure_mct: bool,
+    pub mct_samples: usize,
+    pub mct_repeats: usize,
+    /// score chromosomes one by one on the backend's engine instead of in a population pass
+    pub independent: bool,
+    /// largest population pass
+    pub chunk: usize,
+    engine: Option<Box<dyn CovEngine>>,
+}
+
+impl Study {
+    pub fn new(seqs: Vec<LoadedSeq>, base: TrackerConfig, backend: Backend, measure_mct: bool) -> Study {
+        Study { seqs, base, backend, measure_mct, mct_samples: 8, mct_repeats: 3, independent: backend != Backend::Cpu, chunk: 128, engine: None }
+    }
+
+    fn engine(&mut self) -> Result<&mut dyn CovEngine> {
+        if self.engine.is_none() {
+            self.engine = Some(make_engine(self.backend)?);
+        }
+        Ok(self.engine.as_mut().unwrap().as_mut())
+    }
+
+    /// Tracks of `sets` on sequence `i` (population pass or independent runs).
+    pub fn tracks(&mut self, i: usize, sets: &[FeatureSet]) -> Result<Vec<Track>> {
+        if self.independent {
+            let mut engine = self.engine.take().map(Ok).unwrap_or_else(|| make_engine(self.backend))?;
+            let r = sets.iter().map(|&s| track_independent(&self.seqs[i], &self.base, s, engine.as_mut())).collect();
+            self.engine = Some(engine);
+            r
+        } else {
+            track_population(&self.seqs[i], &self.base, sets)
+        }
+    }
+}
+
+impl Scorer for Study {
+    fn units(&self, n: usize) -> u64 {
+        (n * self.seqs.len()) as u64
+    }
+
+    fn score(&mut self, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> Result<Vec<Record>> {
+        let ns = self.seqs.len() as f64;
+        let mut recs: Vec<Record> = sets
+            .iter()
+            .map(|&s| Record { set: s, mct_ms: 0.0, work: 0.0, cle: 0.0, p20: 0.0, auc: 0.0, collapsed: false, final_area_ratio: f64::INFINITY })
+            .collect();
+        for i in 0..self.seqs.len() {
+            for (ci, chunk) in sets.chunks(self.chunk.max(1)).enumerate() {
+                let tracks = self.tracks(i, chunk)?;
+                for (j, t) in tracks.iter().enumerate() {
+                    let r = &mut recs[ci * self.chunk.max(1) + j];
+                    let s = score_track(&self.seqs[i], t);
+                    // a missing (infinite) CLE stays infinite in the mean
+                    r.cle += s.cle / ns;
+                    r.p20 += s.p20 / ns;
+                    r.auc += s.auc / ns;
+                    r.work += t.work / ns;
+                    r.final_area_ratio = r.final_area_ratio.min(s.final_area_ratio);
+                    r.collapsed |= s.final_area_ratio < 0.25;
+                    if self.measure_mct {
+                        self.engine()?;
+                        let engine = self.engine.as_mut().unwrap().as_mut();
+                        let m = measure_mct(&self.seqs[i], &self.base, t, engine, self.mct_samples, self.mct_repeats)?;
+                        r.mct_ms += m / ns;
+                    } else {
+                        r.mct_ms = f64::NAN;
+                    }
+                }
+                progress(chunk.len() as u64);
+            }
+        }
+        Ok(recs)
+    }
+}
+
+/// Scoring by looking chromosomes up in a table of precomputed records.
+pub struct TableScorer {
+    pub table: BTreeMap<FeatureSet, Record>,
+    pub source: PathBuf,
+}
+
+impl Scorer for TableScorer {
+    fn score(&mut self, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> Result<Vec<Record>> {
+        let r = sets
+            .iter()
+            .map(|s| {
+                self.table.get(s).cloned().ok_or_else(|| {
+                    Error::file(&self.source, None, format!("descriptor {s} ({}) is not in the objectives table", s.bit_string()))
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        progress(sets.len() as u64);
+        Ok(r)
+    }
+}
+
+/// Every record evaluated so far, with the order of first evaluation (the count of
+/// distinct evaluations is `order.len()`).
+#[derive(Clone, Debug, Default)]
+pub struct Cache {
+    pub map: BTreeMap<FeatureSet, Record>,
+    pub order: Vec<FeatureSet>,
+}
+
+impl Cache {
+    pub fn insert(&mut self, r: Record) {
+        if !self.map.contains_key(&r.set) {
+            self.order.push(r.set);
+        }
+        self.map.insert(r.set, r);
+    }
+
+    /// Records of `sets`, scoring (in one batch) those not cached yet.
+    pub fn evaluate(&mut self, scorer: &mut dyn Scorer, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> Result<Vec<Record>> {
+        let mut todo: Vec<FeatureSet> = Vec::new();
+        for s in sets {
+            if !self.map.contains_key(s) && !todo.contains(s) {
+                todo.push(*s);
+            }
+        }
+        if !todo.is_empty() {
+            for r in scorer.score(&todo, progress)? {
+                self.insert(r);
+            }
+        }
+        Ok(sets.iter().map(|s| self.map[s].clone()).collect())
+    }
+
+    pub fn records(&self) -> Vec<Record> {
+        self.order.iter().map(|s| self.map[s].clone()).collect()
+    }
+}

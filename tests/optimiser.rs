@@ -1,0 +1,193 @@
+//! Optimiser tests: population-parallel scoring equals independent runs, determinism,
+//! resume == uninterrupted, shard + merge == one run, table I/O, comparison mode, CLI.
+mod common;
+
+use covtrack::engine::CpuEngine;
+use covtrack::features::FeatureSet;
+use covtrack::optimiser::chromosome::{all_descriptors, AccuracyKind, CostMode, Objectives, Record, MIN_GENES};
+use covtrack::optimiser::npga::NpgaParams;
+use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population, Cache, Scorer, Study};
+use covtrack::optimiser::{checkpoint, exhaustive, run_ga, table, Algorithm, GaOptions, Settings};
+use covtrack::tracker::TrackerConfig;
+use std::path::{Path, PathBuf};
+
+fn crossing() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/Crossing")
+}
+
+fn counted() -> Objectives {
+    Objectives { accuracy: AccuracyKind::Iou, cost: CostMode::Counted }
+}
+
+fn study_settings(alg: Algorithm, n: usize, gens: usize, frames: usize, seed: u64) -> Settings {
+    let mut s = Settings::for_table(alg, NpgaParams { population: n, elite: 2, ..Default::default() }, gens, seed, counted(), Path::new("unused"));
+    s.table = None;
+    s.seqs = vec![crossing()];
+    s.frames = Some(frames);
+    s
+}
+
+fn sets(names: &[&str]) -> Vec<FeatureSet> {
+    names.iter().map(|n| FeatureSet::parse(n).unwrap()).collect()
+}
+
+#[test]
+fn population_pass_equals_independent_runs() {
+    let seq = load_sequence(&crossing(), Some(25)).unwrap();
+    let cfg = TrackerConfig::default();
+    let ss = sets(&["all", "R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag", "R,Ix,Dir", "B,Y,Ixx,Iyy,Mag"]);
+    let pop = track_population(&seq, &cfg, &ss).unwrap();
+    let mut cpu = CpuEngine::new();
+    for (s, t) in ss.iter().zip(&pop) {
+        let alone = track_independent(&seq, &cfg, *s, &mut cpu).unwrap();
+        assert_eq!(t.boxes.len(), 25);
+        // bit-identical boxes (tracks) and identical counted work
+        assert_eq!(t.boxes, alone.boxes, "features {s}");
+        assert_eq!(t.work.to_bits(), alone.work.to_bits(), "features {s}");
+        assert!(t.work > 0.0);
+    }
+    // a chromosome's track does not depend on which others share its pass
+    let single = track_population(&seq, &cfg, &ss[2..3]).unwrap();
+    assert_eq!(single[0].boxes, pop[2].boxes);
+}
+
+#[test]
+fn same_seed_same_result_and_resume_equals_uninterrupted() {
+    let s = study_settings(Algorithm::Npga, 6, 3, 8, 7);
+    let run = |o: GaOptions| {
+        let mut sc = s.scorer().unwrap();
+        run_ga(&s, sc.as_mut(), o).unwrap()
+    };
+    let a = run(GaOptions::default());
+    let b = run(GaOptions::default());
+    assert_eq!(table::to_csv(&a.cache.records()), table::to_csv(&b.cache.records()));
+    assert_eq!(a.population, b.population);
+    assert_eq!(a.generations, 3);
+    // interrupted after generation 0, then resumed
+    let dir = common::tmpdir("opt-resume");
+    let _ = run(GaOptions { out: Some(&dir), stop_after: Some(0), ..Default::default() });
+    let (cp, cache) = checkpoint::load(&dir).unwrap();
+    assert_eq!(cp.generation, 0);
+    assert!(!cp.finished);
+    assert!(dir.join("gen_000.csv").is_file());
+    let r = run(GaOptions { out: Some(&dir), resume: Some((cp, cache)), ..Default::default() });
+    assert_eq!(table::to_csv(&r.cache.records()), table::to_csv(&a.cache.records()));
+    assert_eq!(r.population, a.population);
+    assert_eq!(r.history, a.history);
+    let (cp, _) = checkpoint::load(&dir).unwrap();
+    assert!(cp.finished);
+    assert_eq!(cp.generation, 2);
+}
+
+/// A deterministic synthetic scorer: cost grows with d, accuracy from a hash of the bits.
+struct Synthetic;
+impl Scorer for Synthetic {
+    fn score(&mut self, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> covtrack::Result<Vec<Record>> {
+        progress(sets.len() as u64);
+        Ok(sets
+            .iter()
+            .map(|s| {
+                let h = (s.0 as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40;
+                Record { set: *s, mct_ms: f64::NAN, work: (s.len() * s.len()) as f64 + (s.0 % 5) as f64, cle: 1.0 + (h % 1000) as f64 / 7.0, p20: 0.5, auc: (h % 997) as f64 / 997.0, collapsed: h % 3 == 0, final_area_ratio: 0.1 * (h % 13) as f64 }
+            })
+            .collect())
+    }
+}
+
+#[test]
+fn shards_merge_to_the_one_run_table() {
+    let s = Settings::for_table(Algorithm::Exhaustive, NpgaParams::default(), 1, 0, counted(), Path::new("x"));
+    let whole = common::tmpdir("opt-whole");
+    let one = exhaustive::run(&s, exhaustive::Shard::whole(), &mut Synthetic, Cache::default(), Some(&whole), 100, false).unwrap();
+    assert_eq!(one.len(), 1981);
+    let mut dirs = Vec::new();
+    for i in 0..3 {
+        let d = common::tmpdir(&format!("opt-shard{i}"));
+        let part = exhaustive::run(&s, exhaustive::Shard::parse(&format!("{i}/3")).unwrap(), &mut Synthetic, Cache::default(), Some(&d), 100, false).unwrap();
+        assert!(part.len() >= 660 && part.len() <= 661);
+        dirs.push(d);
+    }
+    // a missing shard is refused
+    assert!(exhaustive::merge(&dirs[..2]).unwrap_err().to_string().contains("missing"));
+    let (_, merged) = exhaustive::merge(&dirs).unwrap();
+    assert_eq!(table::to_csv(&merged), table::to_csv(&one));
+    assert_eq!(table::to_csv(&merged), std::fs::read_to_string(whole.join("objectives.csv")).unwrap());
+    assert!(exhaustive::Shard::parse("3/3").is_err());
+}
+
+#[test]
+fn table_round_trip_and_errors() {
+    let recs = Synthetic.score(&all_descriptors(MIN_GENES)[..50], &mut |_| {}).unwrap();
+    let csv = table::to_csv(&recs);
+    let back = table::parse(&csv, Path::new("t.csv")).unwrap();
+    // NaN != NaN: compare the text form
+    assert_eq!(table::to_csv(&back), csv);
+    assert_eq!(back.len(), 50);
+    let bad = csv.replacen(",0.5,", ",zero,", 1);
+    let e = table::parse(&bad, Path::new("t.csv")).unwrap_err().to_string();
+    assert!(e.contains("t.csv:2") && e.contains("zero"), "{e}");
+    let e = table::parse("nope\n", Path::new("t.csv")).unwrap_err().to_string();
+    assert!(e.contains("t.csv:1"), "{e}");
+}
+
+#[test]
+fn comparison_on_a_table() {
+    let dir = common::tmpdir("opt-compare");
+    let tpath = dir.join("objectives.csv");
+    let recs = Synthetic.score(&all_descriptors(MIN_GENES), &mut |_| {}).unwrap();
+    table::write(&tpath, &recs).unwrap();
+    let s = Settings::for_table(Algorithm::Npga, NpgaParams { population: 30, elite: 8, ..Default::default() }, 20, 0, counted(), &tpath);
+    let (rows, exact_hv, _rp, nfront) = covtrack::optimiser::compare(&s, 2).unwrap();
+    assert!(nfront >= 1 && exact_hv > 0.0);
+    assert_eq!(rows.len(), 8);
+    for r in &rows {
+        assert!(r.hypervolume_fraction > 0.0 && r.hypervolume_fraction <= 1.0 + 1e-12, "{r:?}");
+        assert!(r.evaluations <= 30 * 40);
+        if let Some(k) = r.evaluations_to_full_front {
+            assert!(k <= r.evaluations && r.front_found == nfront);
+        }
+    }
+    // the exhaustive search over the same table is the exact front: HV fraction 1
+    let all_found = Synthetic.score(&all_descriptors(MIN_GENES), &mut |_| {}).unwrap();
+    let rp = covtrack::optimiser::table_reference(&all_found, &counted());
+    assert!((covtrack::optimiser::front_hypervolume(&all_found, &counted(), rp) - exact_hv).abs() < 1e-9 * exact_hv);
+}
+
+#[test]
+fn study_objectives_are_means_over_sequences() {
+    let seq = || load_sequence(&crossing(), Some(6)).unwrap();
+    let ss = sets(&["R,G,B", "X,Y,Ix,Iy"]);
+    let mut one = Study::new(vec![seq()], TrackerConfig::default(), covtrack::backend::Backend::Cpu, false);
+    let mut two = Study::new(vec![seq(), seq()], TrackerConfig::default(), covtrack::backend::Backend::Cpu, false);
+    let a = one.score(&ss, &mut |_| {}).unwrap();
+    let b = two.score(&ss, &mut |_| {}).unwrap();
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x.auc - y.auc).abs() < 1e-12 && (x.work - y.work).abs() < 1e-9 * x.work);
+        assert!(x.mct_ms.is_nan());
+    }
+}
+
+#[test]
+fn cli_optimize_writes_reports() {
+    let dir = common::tmpdir("opt-cli");
+    let out = std::process::Command::new(common::bin())
+        .args(["optimize", crossing().to_str().unwrap(), "--frames", "6", "--population", "6", "--elite", "2", "--generations", "2", "--cost", "counted", "--out"])
+        .arg(&dir)
+        .args(["--eval", crossing().to_str().unwrap()])
+        .output()
+        .unwrap();
+    let so = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{so}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(so.contains("Pareto front") && so.contains("pick (knee)") && so.contains("evaluation set"), "{so}");
+    for f in ["gen_000.csv", "gen_001.csv", "gen_000.png", "front.csv", "front.png", "summary.json", "checkpoint.json", "cache.csv"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let g = std::fs::read_to_string(dir.join("gen_001.csv")).unwrap();
+    assert_eq!(g.lines().count(), 7);
+    // bad input: a clear error, no panic
+    let out = std::process::Command::new(common::bin()).args(["optimize", crossing().to_str().unwrap(), "--pc", "1.5"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--pc 1.5"));
+    let out = std::process::Command::new(common::bin()).args(["optimize", "--objectives-table", "/nonexistent.csv"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent.csv"));
+}
