@@ -11,7 +11,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let seq = args.first().map(PathBuf::from).unwrap_or_else(|| {
         let t = root.join("../shared/datasets/Tiger1");
@@ -33,11 +36,31 @@ fn main() {
     let tp = t.elapsed().as_secs_f64();
     let mut eng = CpuEngine::new();
     let t = Instant::now();
-    let b: Vec<_> = pop.iter().map(|&s| track_independent(&seq, &cfg, s, &mut eng).unwrap()).collect();
+    let b: Vec<_> = pop
+        .iter()
+        .map(|&s| track_independent(&seq, &cfg, s, &mut eng).unwrap())
+        .collect();
     let ti = t.elapsed().as_secs_f64();
-    assert!(a.iter().zip(&b).all(|(x, y)| x.boxes == y.boxes), "population pass differs from independent runs");
-    println!("{}: {} frames, {} chromosomes, {} threads", seq.name, seq.frames.len(), pop.len(), rayon::current_num_threads());
-    println!("population-parallel: {:.1} s, {:.0} chromosome-frames/s", tp, cf / tp);
-    println!("independent:         {:.1} s, {:.0} chromosome-frames/s", ti, cf / ti);
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x.boxes == y.boxes),
+        "population pass differs from independent runs"
+    );
+    println!(
+        "{}: {} frames, {} chromosomes, {} threads",
+        seq.name,
+        seq.frames.len(),
+        pop.len(),
+        rayon::current_num_threads()
+    );
+    println!(
+        "population-parallel: {:.1} s, {:.0} chromosome-frames/s",
+        tp,
+        cf / tp
+    );
+    println!(
+        "independent:         {:.1} s, {:.0} chromosome-frames/s",
+        ti,
+        cf / ti
+    );
     println!("speed-up {:.2}x (tracks identical)", ti / tp);
 }

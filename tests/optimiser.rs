@@ -4,9 +4,13 @@ mod common;
 
 use covtrack::engine::CpuEngine;
 use covtrack::features::FeatureSet;
-use covtrack::optimiser::chromosome::{all_descriptors, AccuracyKind, CostMode, Objectives, Record, MIN_GENES};
+use covtrack::optimiser::chromosome::{
+    all_descriptors, AccuracyKind, CostMode, Objectives, Record, MIN_GENES,
+};
 use covtrack::optimiser::npga::NpgaParams;
-use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population, Cache, Scorer, Study};
+use covtrack::optimiser::scoring::{
+    load_sequence, track_independent, track_population, Cache, Scorer, Study,
+};
 use covtrack::optimiser::{checkpoint, exhaustive, run_ga, table, Algorithm, GaOptions, Settings};
 use covtrack::tracker::TrackerConfig;
 use std::path::{Path, PathBuf};
@@ -16,11 +20,25 @@ fn crossing() -> PathBuf {
 }
 
 fn counted() -> Objectives {
-    Objectives { accuracy: AccuracyKind::Iou, cost: CostMode::Counted }
+    Objectives {
+        accuracy: AccuracyKind::Iou,
+        cost: CostMode::Counted,
+    }
 }
 
 fn study_settings(alg: Algorithm, n: usize, gens: usize, frames: usize, seed: u64) -> Settings {
-    let mut s = Settings::for_table(alg, NpgaParams { population: n, elite: 2, ..Default::default() }, gens, seed, counted(), Path::new("unused"));
+    let mut s = Settings::for_table(
+        alg,
+        NpgaParams {
+            population: n,
+            elite: 2,
+            ..Default::default()
+        },
+        gens,
+        seed,
+        counted(),
+        Path::new("unused"),
+    );
     s.table = None;
     s.seqs = vec![crossing()];
     s.frames = Some(frames);
@@ -28,14 +46,24 @@ fn study_settings(alg: Algorithm, n: usize, gens: usize, frames: usize, seed: u6
 }
 
 fn sets(names: &[&str]) -> Vec<FeatureSet> {
-    names.iter().map(|n| FeatureSet::parse(n).unwrap()).collect()
+    names
+        .iter()
+        .map(|n| FeatureSet::parse(n).unwrap())
+        .collect()
 }
 
 #[test]
 fn population_pass_equals_independent_runs() {
     let seq = load_sequence(&crossing(), Some(25)).unwrap();
     let cfg = TrackerConfig::default();
-    let ss = sets(&["all", "R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag", "R,Ix,Dir", "B,Y,Ixx,Iyy,Mag"]);
+    let ss = sets(&[
+        "all",
+        "R,G,B,X,Y",
+        "G,Iy,Iyy",
+        "X,Y,Mag",
+        "R,Ix,Dir",
+        "B,Y,Ixx,Iyy,Mag",
+    ]);
     let pop = track_population(&seq, &cfg, &ss).unwrap();
     let mut cpu = CpuEngine::new();
     for (s, t) in ss.iter().zip(&pop) {
@@ -60,18 +88,32 @@ fn same_seed_same_result_and_resume_equals_uninterrupted() {
     };
     let a = run(GaOptions::default());
     let b = run(GaOptions::default());
-    assert_eq!(table::to_csv(&a.cache.records()), table::to_csv(&b.cache.records()));
+    assert_eq!(
+        table::to_csv(&a.cache.records()),
+        table::to_csv(&b.cache.records())
+    );
     assert_eq!(a.population, b.population);
     assert_eq!(a.generations, 3);
     // interrupted after generation 0, then resumed
     let dir = common::tmpdir("opt-resume");
-    let _ = run(GaOptions { out: Some(&dir), stop_after: Some(0), ..Default::default() });
+    let _ = run(GaOptions {
+        out: Some(&dir),
+        stop_after: Some(0),
+        ..Default::default()
+    });
     let (cp, cache) = checkpoint::load(&dir).unwrap();
     assert_eq!(cp.generation, 0);
     assert!(!cp.finished);
     assert!(dir.join("gen_000.csv").is_file());
-    let r = run(GaOptions { out: Some(&dir), resume: Some((cp, cache)), ..Default::default() });
-    assert_eq!(table::to_csv(&r.cache.records()), table::to_csv(&a.cache.records()));
+    let r = run(GaOptions {
+        out: Some(&dir),
+        resume: Some((cp, cache)),
+        ..Default::default()
+    });
+    assert_eq!(
+        table::to_csv(&r.cache.records()),
+        table::to_csv(&a.cache.records())
+    );
     assert_eq!(r.population, a.population);
     assert_eq!(r.history, a.history);
     let (cp, _) = checkpoint::load(&dir).unwrap();
@@ -82,13 +124,26 @@ fn same_seed_same_result_and_resume_equals_uninterrupted() {
 /// A deterministic synthetic scorer: cost grows with d, accuracy from a hash of the bits.
 struct Synthetic;
 impl Scorer for Synthetic {
-    fn score(&mut self, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> covtrack::Result<Vec<Record>> {
+    fn score(
+        &mut self,
+        sets: &[FeatureSet],
+        progress: &mut dyn FnMut(u64),
+    ) -> covtrack::Result<Vec<Record>> {
         progress(sets.len() as u64);
         Ok(sets
             .iter()
             .map(|s| {
                 let h = (s.0 as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40;
-                Record { set: *s, mct_ms: f64::NAN, work: (s.len() * s.len()) as f64 + (s.0 % 5) as f64, cle: 1.0 + (h % 1000) as f64 / 7.0, p20: 0.5, auc: (h % 997) as f64 / 997.0, collapsed: h % 3 == 0, final_area_ratio: 0.1 * (h % 13) as f64 }
+                Record {
+                    set: *s,
+                    mct_ms: f64::NAN,
+                    work: (s.len() * s.len()) as f64 + (s.0 % 5) as f64,
+                    cle: 1.0 + (h % 1000) as f64 / 7.0,
+                    p20: 0.5,
+                    auc: (h % 997) as f64 / 997.0,
+                    collapsed: h % 3 == 0,
+                    final_area_ratio: 0.1 * (h % 13) as f64,
+                }
             })
             .collect())
     }
@@ -96,37 +151,74 @@ impl Scorer for Synthetic {
 
 #[test]
 fn shards_merge_to_the_one_run_table() {
-    let s = Settings::for_table(Algorithm::Exhaustive, NpgaParams::default(), 1, 0, counted(), Path::new("x"));
+    let s = Settings::for_table(
+        Algorithm::Exhaustive,
+        NpgaParams::default(),
+        1,
+        0,
+        counted(),
+        Path::new("x"),
+    );
     let whole = common::tmpdir("opt-whole");
-    let one = exhaustive::run(&s, exhaustive::Shard::whole(), &mut Synthetic, Cache::default(), Some(&whole), 100, false).unwrap();
+    let one = exhaustive::run(
+        &s,
+        exhaustive::Shard::whole(),
+        &mut Synthetic,
+        Cache::default(),
+        Some(&whole),
+        100,
+        false,
+    )
+    .unwrap();
     assert_eq!(one.len(), 1981);
     let mut dirs = Vec::new();
     for i in 0..3 {
         let d = common::tmpdir(&format!("opt-shard{i}"));
-        let part = exhaustive::run(&s, exhaustive::Shard::parse(&format!("{i}/3")).unwrap(), &mut Synthetic, Cache::default(), Some(&d), 100, false).unwrap();
+        let part = exhaustive::run(
+            &s,
+            exhaustive::Shard::parse(&format!("{i}/3")).unwrap(),
+            &mut Synthetic,
+            Cache::default(),
+            Some(&d),
+            100,
+            false,
+        )
+        .unwrap();
         assert!(part.len() >= 660 && part.len() <= 661);
         dirs.push(d);
     }
     // a missing shard is refused
-    assert!(exhaustive::merge(&dirs[..2]).unwrap_err().to_string().contains("missing"));
+    assert!(exhaustive::merge(&dirs[..2])
+        .unwrap_err()
+        .to_string()
+        .contains("missing"));
     let (_, merged) = exhaustive::merge(&dirs).unwrap();
     assert_eq!(table::to_csv(&merged), table::to_csv(&one));
-    assert_eq!(table::to_csv(&merged), std::fs::read_to_string(whole.join("objectives.csv")).unwrap());
+    assert_eq!(
+        table::to_csv(&merged),
+        std::fs::read_to_string(whole.join("objectives.csv")).unwrap()
+    );
     assert!(exhaustive::Shard::parse("3/3").is_err());
 }
 
 #[test]
 fn table_round_trip_and_errors() {
-    let recs = Synthetic.score(&all_descriptors(MIN_GENES)[..50], &mut |_| {}).unwrap();
+    let recs = Synthetic
+        .score(&all_descriptors(MIN_GENES)[..50], &mut |_| {})
+        .unwrap();
     let csv = table::to_csv(&recs);
     let back = table::parse(&csv, Path::new("t.csv")).unwrap();
     // NaN != NaN: compare the text form
     assert_eq!(table::to_csv(&back), csv);
     assert_eq!(back.len(), 50);
     let bad = csv.replacen(",0.5,", ",zero,", 1);
-    let e = table::parse(&bad, Path::new("t.csv")).unwrap_err().to_string();
+    let e = table::parse(&bad, Path::new("t.csv"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("t.csv:2") && e.contains("zero"), "{e}");
-    let e = table::parse("nope\n", Path::new("t.csv")).unwrap_err().to_string();
+    let e = table::parse("nope\n", Path::new("t.csv"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("t.csv:1"), "{e}");
 }
 
@@ -134,31 +226,62 @@ fn table_round_trip_and_errors() {
 fn comparison_on_a_table() {
     let dir = common::tmpdir("opt-compare");
     let tpath = dir.join("objectives.csv");
-    let recs = Synthetic.score(&all_descriptors(MIN_GENES), &mut |_| {}).unwrap();
+    let recs = Synthetic
+        .score(&all_descriptors(MIN_GENES), &mut |_| {})
+        .unwrap();
     table::write(&tpath, &recs).unwrap();
-    let s = Settings::for_table(Algorithm::Npga, NpgaParams { population: 30, elite: 8, ..Default::default() }, 20, 0, counted(), &tpath);
+    let s = Settings::for_table(
+        Algorithm::Npga,
+        NpgaParams {
+            population: 30,
+            elite: 8,
+            ..Default::default()
+        },
+        20,
+        0,
+        counted(),
+        &tpath,
+    );
     let (rows, exact_hv, _rp, nfront) = covtrack::optimiser::compare(&s, 2).unwrap();
     assert!(nfront >= 1 && exact_hv > 0.0);
     assert_eq!(rows.len(), 8);
     for r in &rows {
-        assert!(r.hypervolume_fraction > 0.0 && r.hypervolume_fraction <= 1.0 + 1e-12, "{r:?}");
+        assert!(
+            r.hypervolume_fraction > 0.0 && r.hypervolume_fraction <= 1.0 + 1e-12,
+            "{r:?}"
+        );
         assert!(r.evaluations <= 30 * 40);
         if let Some(k) = r.evaluations_to_full_front {
             assert!(k <= r.evaluations && r.front_found == nfront);
         }
     }
     // the exhaustive search over the same table is the exact front: HV fraction 1
-    let all_found = Synthetic.score(&all_descriptors(MIN_GENES), &mut |_| {}).unwrap();
+    let all_found = Synthetic
+        .score(&all_descriptors(MIN_GENES), &mut |_| {})
+        .unwrap();
     let rp = covtrack::optimiser::table_reference(&all_found, &counted());
-    assert!((covtrack::optimiser::front_hypervolume(&all_found, &counted(), rp) - exact_hv).abs() < 1e-9 * exact_hv);
+    assert!(
+        (covtrack::optimiser::front_hypervolume(&all_found, &counted(), rp) - exact_hv).abs()
+            < 1e-9 * exact_hv
+    );
 }
 
 #[test]
 fn study_objectives_are_means_over_sequences() {
     let seq = || load_sequence(&crossing(), Some(6)).unwrap();
     let ss = sets(&["R,G,B", "X,Y,Ix,Iy"]);
-    let mut one = Study::new(vec![seq()], TrackerConfig::default(), covtrack::backend::Backend::Cpu, false);
-    let mut two = Study::new(vec![seq(), seq()], TrackerConfig::default(), covtrack::backend::Backend::Cpu, false);
+    let mut one = Study::new(
+        vec![seq()],
+        TrackerConfig::default(),
+        covtrack::backend::Backend::Cpu,
+        false,
+    );
+    let mut two = Study::new(
+        vec![seq(), seq()],
+        TrackerConfig::default(),
+        covtrack::backend::Backend::Cpu,
+        false,
+    );
     let a = one.score(&ss, &mut |_| {}).unwrap();
     let b = two.score(&ss, &mut |_| {}).unwrap();
     for (x, y) in a.iter().zip(&b) {
@@ -171,23 +294,59 @@ fn study_objectives_are_means_over_sequences() {
 fn cli_optimize_writes_reports() {
     let dir = common::tmpdir("opt-cli");
     let out = std::process::Command::new(common::bin())
-        .args(["optimize", crossing().to_str().unwrap(), "--frames", "6", "--population", "6", "--elite", "2", "--generations", "2", "--cost", "counted", "--out"])
+        .args([
+            "optimize",
+            crossing().to_str().unwrap(),
+            "--frames",
+            "6",
+            "--population",
+            "6",
+            "--elite",
+            "2",
+            "--generations",
+            "2",
+            "--cost",
+            "counted",
+            "--out",
+        ])
         .arg(&dir)
         .args(["--eval", crossing().to_str().unwrap()])
         .output()
         .unwrap();
     let so = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{so}\n{}", String::from_utf8_lossy(&out.stderr));
-    assert!(so.contains("Pareto front") && so.contains("pick (knee)") && so.contains("evaluation set"), "{so}");
-    for f in ["gen_000.csv", "gen_001.csv", "gen_000.png", "front.csv", "front.png", "summary.json", "checkpoint.json", "cache.csv"] {
+    assert!(
+        out.status.success(),
+        "{so}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        so.contains("Pareto front") && so.contains("pick (knee)") && so.contains("evaluation set"),
+        "{so}"
+    );
+    for f in [
+        "gen_000.csv",
+        "gen_001.csv",
+        "gen_000.png",
+        "front.csv",
+        "front.png",
+        "summary.json",
+        "checkpoint.json",
+        "cache.csv",
+    ] {
         assert!(dir.join(f).is_file(), "{f} missing");
     }
     let g = std::fs::read_to_string(dir.join("gen_001.csv")).unwrap();
     assert_eq!(g.lines().count(), 7);
     // bad input: a clear error, no panic
-    let out = std::process::Command::new(common::bin()).args(["optimize", crossing().to_str().unwrap(), "--pc", "1.5"]).output().unwrap();
+    let out = std::process::Command::new(common::bin())
+        .args(["optimize", crossing().to_str().unwrap(), "--pc", "1.5"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--pc 1.5"));
-    let out = std::process::Command::new(common::bin()).args(["optimize", "--objectives-table", "/nonexistent.csv"]).output().unwrap();
+    let out = std::process::Command::new(common::bin())
+        .args(["optimize", "--objectives-table", "/nonexistent.csv"])
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent.csv"));
 }

@@ -22,7 +22,11 @@ pub struct Shard {
 
 impl Shard {
     pub fn parse(s: &str) -> Result<Shard> {
-        let bad = || Error::input(format!("--shard '{s}' must be i/n with 0 <= i < n (e.g. 0/4)"));
+        let bad = || {
+            Error::input(format!(
+                "--shard '{s}' must be i/n with 0 <= i < n (e.g. 0/4)"
+            ))
+        };
         let (a, b) = s.split_once('/').ok_or_else(bad)?;
         let index: usize = a.trim().parse().map_err(|_| bad())?;
         let count: usize = b.trim().parse().map_err(|_| bad())?;
@@ -37,7 +41,12 @@ impl Shard {
     }
 
     pub fn sets(&self) -> Vec<FeatureSet> {
-        all_descriptors(MIN_GENES).into_iter().enumerate().filter(|(i, _)| i % self.count == self.index).map(|(_, s)| s).collect()
+        all_descriptors(MIN_GENES)
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| i % self.count == self.index)
+            .map(|(_, s)| s)
+            .collect()
     }
 }
 
@@ -61,8 +70,16 @@ pub fn run(
     progress: bool,
 ) -> Result<Vec<Record>> {
     let sets = shard.sets();
-    let todo: Vec<FeatureSet> = sets.iter().copied().filter(|s| !cache.map.contains_key(s)).collect();
-    let bar = if progress { crate::progress_bar(Some(scorer.units(todo.len())), "exhaustive") } else { indicatif::ProgressBar::hidden() };
+    let todo: Vec<FeatureSet> = sets
+        .iter()
+        .copied()
+        .filter(|s| !cache.map.contains_key(s))
+        .collect();
+    let bar = if progress {
+        crate::progress_bar(Some(scorer.units(todo.len())), "exhaustive")
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     for c in todo.chunks(chunk.max(1)) {
         cache.evaluate(scorer, c, &mut |k| bar.inc(k))?;
         if let Some(dir) = out {
@@ -83,9 +100,17 @@ pub fn run(
     recs.sort_by_key(|r| r.set.0);
     if let Some(dir) = out {
         table::write(&dir.join("objectives.csv"), &recs)?;
-        let info = ShardInfo { settings: settings.clone(), shard, descriptors: recs.len() };
+        let info = ShardInfo {
+            settings: settings.clone(),
+            shard,
+            descriptors: recs.len(),
+        };
         let p = dir.join("shard.json");
-        std::fs::write(&p, serde_json::to_string_pretty(&info).map_err(|e| Error::Other(e.to_string()))?).map_err(|e| Error::io(&p, e))?;
+        std::fs::write(
+            &p,
+            serde_json::to_string_pretty(&info).map_err(|e| Error::Other(e.to_string()))?,
+        )
+        .map_err(|e| Error::io(&p, e))?;
     }
     Ok(recs)
 }
@@ -101,24 +126,61 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Settings, Vec<Record>)> {
     for d in dirs {
         let p = d.join("shard.json");
         let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-        let info: ShardInfo = serde_json::from_str(&text).map_err(|e| Error::file(&p, Some(e.line()), format!("not a shard description: {e}")))?;
+        let info: ShardInfo = serde_json::from_str(&text).map_err(|e| {
+            Error::file(&p, Some(e.line()), format!("not a shard description: {e}"))
+        })?;
         if let Some((fp, f)) = &first {
             if f.settings != info.settings {
-                return Err(Error::file(&p, None, format!("settings differ from {} (shards must come from the same command)", fp.display())));
+                return Err(Error::file(
+                    &p,
+                    None,
+                    format!(
+                        "settings differ from {} (shards must come from the same command)",
+                        fp.display()
+                    ),
+                ));
             }
             if f.shard.count != info.shard.count {
-                return Err(Error::file(&p, None, format!("shard {}/{} does not match {}/{} of {}", info.shard.index, info.shard.count, f.shard.index, f.shard.count, fp.display())));
+                return Err(Error::file(
+                    &p,
+                    None,
+                    format!(
+                        "shard {}/{} does not match {}/{} of {}",
+                        info.shard.index,
+                        info.shard.count,
+                        f.shard.index,
+                        f.shard.count,
+                        fp.display()
+                    ),
+                ));
             }
         }
         if seen.contains(&info.shard.index) {
-            return Err(Error::file(&p, None, format!("shard {}/{} given twice", info.shard.index, info.shard.count)));
+            return Err(Error::file(
+                &p,
+                None,
+                format!(
+                    "shard {}/{} given twice",
+                    info.shard.index, info.shard.count
+                ),
+            ));
         }
         seen.push(info.shard.index);
         let t = table::read(&d.join("objectives.csv"))?;
         let want = info.shard.sets();
         let got: Vec<FeatureSet> = t.iter().map(|r| r.set).collect();
         if got.len() != want.len() || !want.iter().all(|s| got.contains(s)) {
-            return Err(Error::file(d.join("objectives.csv"), None, format!("has {} descriptors, shard {}/{} needs its {} (unfinished shard?)", got.len(), info.shard.index, info.shard.count, want.len())));
+            return Err(Error::file(
+                d.join("objectives.csv"),
+                None,
+                format!(
+                    "has {} descriptors, shard {}/{} needs its {} (unfinished shard?)",
+                    got.len(),
+                    info.shard.index,
+                    info.shard.count,
+                    want.len()
+                ),
+            ));
         }
         recs.extend(t);
         if first.is_none() {
@@ -128,7 +190,10 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Settings, Vec<Record>)> {
     let (_, f) = first.unwrap();
     let missing: Vec<usize> = (0..f.shard.count).filter(|i| !seen.contains(i)).collect();
     if !missing.is_empty() {
-        return Err(Error::input(format!("merge: shards {missing:?} of {} are missing", f.shard.count)));
+        return Err(Error::input(format!(
+            "merge: shards {missing:?} of {} are missing",
+            f.shard.count
+        )));
     }
     recs.sort_by_key(|r| r.set.0);
     Ok((f.settings, recs))

@@ -24,7 +24,10 @@ use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::features::FeatureSet;
 use crate::tracker::TrackerConfig;
-use chromosome::{all_descriptors, hypervolume, nondominated, random_chromosome, random_population, AccuracyKind, CostMode, Objectives, Record, MIN_GENES};
+use chromosome::{
+    all_descriptors, hypervolume, nondominated, random_chromosome, random_population, AccuracyKind,
+    CostMode, Objectives, Record, MIN_GENES,
+};
 use clap::{Args, Subcommand};
 use npga::NpgaParams;
 use rand::SeedableRng;
@@ -77,7 +80,14 @@ pub struct Settings {
 
 impl Settings {
     /// Settings for an optimisation against an objectives table (tests, comparisons).
-    pub fn for_table(algorithm: Algorithm, npga: NpgaParams, generations: usize, seed: u64, objectives: Objectives, table: &Path) -> Settings {
+    pub fn for_table(
+        algorithm: Algorithm,
+        npga: NpgaParams,
+        generations: usize,
+        seed: u64,
+        objectives: Objectives,
+        table: &Path,
+    ) -> Settings {
         Settings {
             algorithm,
             npga,
@@ -99,10 +109,18 @@ impl Settings {
     /// The scorer these settings describe (loads and decodes the sequences).
     pub fn scorer(&self) -> Result<Box<dyn Scorer>> {
         if let Some(t) = &self.table {
-            return Ok(Box::new(TableScorer { table: table::read_map(t)?, source: t.clone() }));
+            return Ok(Box::new(TableScorer {
+                table: table::read_map(t)?,
+                source: t.clone(),
+            }));
         }
         let seqs = load_all(&self.seqs, self.frames)?;
-        let mut st = Study::new(seqs, self.tracker.clone(), self.backend, self.objectives.cost == CostMode::Measured);
+        let mut st = Study::new(
+            seqs,
+            self.tracker.clone(),
+            self.backend,
+            self.objectives.cost == CostMode::Measured,
+        );
         st.mct_samples = self.mct_samples;
         st.mct_repeats = self.mct_repeats;
         st.independent = self.independent || self.backend != Backend::Cpu;
@@ -112,9 +130,14 @@ impl Settings {
 
 fn load_all(paths: &[PathBuf], frames: Option<usize>) -> Result<Vec<scoring::LoadedSeq>> {
     if paths.is_empty() {
-        return Err(Error::input("give at least one sequence (or --objectives-table FILE)"));
+        return Err(Error::input(
+            "give at least one sequence (or --objectives-table FILE)",
+        ));
     }
-    paths.iter().map(|p| scoring::load_sequence(p, frames)).collect()
+    paths
+        .iter()
+        .map(|p| scoring::load_sequence(p, frames))
+        .collect()
 }
 
 #[derive(Subcommand)]
@@ -225,17 +248,27 @@ pub struct MergeArgs {
 fn parse_quality(s: &str) -> Result<[f64; 4]> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|p| p.trim().parse::<f64>().map_err(|_| Error::input(format!("bad value '{p}' in --quality '{s}'"))))
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .map_err(|_| Error::input(format!("bad value '{p}' in --quality '{s}'")))
+        })
         .collect::<Result<_>>()?;
     if v.len() != 4 || v.iter().any(|x| !(0.0..=1.0).contains(x)) {
-        return Err(Error::input(format!("--quality '{s}' must be four fractions alpha1,alpha2,total,zone1 in [0,1]")));
+        return Err(Error::input(format!(
+            "--quality '{s}' must be four fractions alpha1,alpha2,total,zone1 in [0,1]"
+        )));
     }
     Ok([v[0], v[1], v[2], v[3]])
 }
 
 impl OptimizeArgs {
     pub fn settings(&self) -> Result<Settings> {
-        let mut p = if self.lab { NpgaParams::lab() } else { NpgaParams::default() };
+        let mut p = if self.lab {
+            NpgaParams::lab()
+        } else {
+            NpgaParams::default()
+        };
         p.selection = self.selection;
         if let Some(n) = self.population {
             p.population = n;
@@ -253,36 +286,56 @@ impl OptimizeArgs {
             p.pm = v;
         }
         if p.population < 2 {
-            return Err(Error::input(format!("--population {} must be at least 2", p.population)));
+            return Err(Error::input(format!(
+                "--population {} must be at least 2",
+                p.population
+            )));
         }
         if p.elite >= p.population {
-            return Err(Error::input(format!("--elite {} must be below the population size {}", p.elite, p.population)));
+            return Err(Error::input(format!(
+                "--elite {} must be below the population size {}",
+                p.elite, p.population
+            )));
         }
         if !(p.niche_radius > 0.0) {
-            return Err(Error::input(format!("--niche-radius {} must be positive", p.niche_radius)));
+            return Err(Error::input(format!(
+                "--niche-radius {} must be positive",
+                p.niche_radius
+            )));
         }
         for (n, v) in [("--pc", p.pc), ("--pm", p.pm)] {
             if !(0.0..=1.0).contains(&v) {
-                return Err(Error::input(format!("{n} {v} must be a probability in [0,1]")));
+                return Err(Error::input(format!(
+                    "{n} {v} must be a probability in [0,1]"
+                )));
             }
         }
         if self.generations == 0 {
             return Err(Error::input("--generations must be at least 1"));
         }
         if self.seqs.is_empty() && self.objectives_table.is_none() {
-            return Err(Error::input("give training sequences, or --objectives-table FILE"));
+            return Err(Error::input(
+                "give training sequences, or --objectives-table FILE",
+            ));
         }
         if self.frames == Some(0) || self.frames == Some(1) {
             return Err(Error::input("--frames must be at least 2"));
         }
-        let seqs = self.seqs.iter().map(|p| std::fs::canonicalize(p).unwrap_or_else(|_| p.clone())).collect();
+        let seqs = self
+            .seqs
+            .iter()
+            .map(|p| std::fs::canonicalize(p).unwrap_or_else(|_| p.clone()))
+            .collect();
         Ok(Settings {
             algorithm: self.algorithm,
             npga: p,
             generations: self.generations,
             quality: self.quality.as_deref().map(parse_quality).transpose()?,
             seed: self.seed,
-            objectives: Objectives { accuracy: self.accuracy, cost: self.cost },
+            objectives: Objectives {
+                accuracy: self.accuracy,
+                cost: self.cost,
+            },
             seqs,
             frames: self.frames,
             table: self.objectives_table.clone(),
@@ -290,7 +343,10 @@ impl OptimizeArgs {
             mct_samples: self.mct_samples.max(1),
             mct_repeats: self.mct_repeats.max(1),
             independent: self.independent,
-            tracker: TrackerConfig { step: self.step.max(1), ..TrackerConfig::default() },
+            tracker: TrackerConfig {
+                step: self.step.max(1),
+                ..TrackerConfig::default()
+            },
         })
     }
 }
@@ -329,15 +385,27 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
     let obj = s.objectives;
     let n = s.npga.population;
     let (mut gen, mut pop, mut psa_state, mut cache, mut history, mut skip_eval) = match o.resume {
-        Some((cp, cache)) => (cp.generation, cp.population, cp.psa, cache, cp.history, true),
+        Some((cp, cache)) => (
+            cp.generation,
+            cp.population,
+            cp.psa,
+            cache,
+            cp.history,
+            true,
+        ),
         None => {
             let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
             let pop = random_population(n, &mut rng);
-            let psa = (s.algorithm == Algorithm::Psa).then(|| psa::PsaState::new(pop.len(), &mut rng));
+            let psa =
+                (s.algorithm == Algorithm::Psa).then(|| psa::PsaState::new(pop.len(), &mut rng));
             (0, pop, psa, Cache::default(), Vec::new(), false)
         }
     };
-    let bar = if o.progress { crate::progress_bar(Some(s.generations as u64), s.algorithm.name()) } else { indicatif::ProgressBar::hidden() };
+    let bar = if o.progress {
+        crate::progress_bar(Some(s.generations as u64), s.algorithm.name())
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     bar.set_position(gen as u64 + skip_eval as u64);
     let mut stopped_by_quality = false;
     loop {
@@ -347,13 +415,28 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
         if !skip_eval {
             history.push(cache.order.len());
             if let Some(dir) = o.out {
-                report::write_generation_csv(&dir.join(format!("gen_{gen:03}.csv")), &recs, &an, &obj)?;
+                report::write_generation_csv(
+                    &dir.join(format!("gen_{gen:03}.csv")),
+                    &recs,
+                    &an,
+                    &obj,
+                )?;
                 if o.plots {
-                    report::plot_nos(&dir.join(format!("gen_{gen:03}.png")), gen, &an, s.npga.niche_radius, &obj)?;
+                    report::plot_nos(
+                        &dir.join(format!("gen_{gen:03}.png")),
+                        gen,
+                        &an,
+                        s.npga.niche_radius,
+                        &obj,
+                    )?;
                 }
             }
             bar.inc(1);
-            bar.set_message(format!("{} ({} evaluations)", s.algorithm.name(), cache.order.len()));
+            bar.set_message(format!(
+                "{} ({} evaluations)",
+                s.algorithm.name(),
+                cache.order.len()
+            ));
         }
         let quality = s.quality.map_or(false, |q| npga::quality_met(&an, q));
         let done = gen + 1 >= s.generations || quality;
@@ -382,19 +465,28 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
         let mut rng = gen_rng(s.seed, gen);
         pop = {
             let mut eval = |sets: &[FeatureSet]| -> Result<Vec<[f64; 2]>> {
-                Ok(cache.evaluate(scorer, sets, &mut |_| {})?.iter().map(|r| obj.point(r)).collect())
+                Ok(cache
+                    .evaluate(scorer, sets, &mut |_| {})?
+                    .iter()
+                    .map(|r| obj.point(r))
+                    .collect())
             };
             match s.algorithm {
                 Algorithm::Npga => npga::next_generation(&s.npga, &pop, &pts, &mut rng),
                 Algorithm::Nsga2 => nsga2::step(&pop, &mut eval, &mut rng)?,
                 Algorithm::Psa => {
-                    let st = psa_state.get_or_insert_with(|| psa::PsaState::new(pop.len(), &mut gen_rng(s.seed ^ 0x5053_4100, 0)));
+                    let st = psa_state.get_or_insert_with(|| {
+                        psa::PsaState::new(pop.len(), &mut gen_rng(s.seed ^ 0x5053_4100, 0))
+                    });
                     let scale_pts: Vec<[f64; 2]> = pts.clone();
                     let scale = move || {
                         let mut r = [1e-12f64; 2];
                         for k in 0..2 {
                             let lo = scale_pts.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min);
-                            let hi = scale_pts.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max);
+                            let hi = scale_pts
+                                .iter()
+                                .map(|p| p[k])
+                                .fold(f64::NEG_INFINITY, f64::max);
                             r[k] = (hi - lo).max(1e-12);
                         }
                         r
@@ -415,13 +507,21 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
                     }
                     next
                 }
-                Algorithm::Exhaustive => return Err(Error::input("exhaustive is not a generational algorithm")),
+                Algorithm::Exhaustive => {
+                    return Err(Error::input("exhaustive is not a generational algorithm"))
+                }
             }
         };
         gen += 1;
     }
     bar.finish_and_clear();
-    Ok(GaOutcome { cache, population: pop, generations: gen + 1, history, stopped_by_quality })
+    Ok(GaOutcome {
+        cache,
+        population: pop,
+        generations: gen + 1,
+        history,
+        stopped_by_quality,
+    })
 }
 
 /// Distinct evaluations until every member of `exact` had been evaluated (None if some never was).
@@ -436,8 +536,15 @@ pub fn evaluations_to_find(order: &[FeatureSet], exact: &[FeatureSet]) -> Option
 /// The reference point used for hypervolumes against a table: the worst cost and the
 /// worst accuracy over the whole table (its nadir over all descriptors).
 pub fn table_reference(all: &[Record], obj: &Objectives) -> [f64; 2] {
-    let pts: Vec<[f64; 2]> = all.iter().map(|r| obj.point(r)).filter(|p| p[0] < 1e299 && p[1] < 1e299).collect();
-    [pts.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max), pts.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max)]
+    let pts: Vec<[f64; 2]> = all
+        .iter()
+        .map(|r| obj.point(r))
+        .filter(|p| p[0] < 1e299 && p[1] < 1e299)
+        .collect();
+    [
+        pts.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max),
+        pts.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max),
+    ]
 }
 
 pub fn front_hypervolume(recs: &[Record], obj: &Objectives, r: [f64; 2]) -> f64 {
@@ -459,7 +566,10 @@ pub struct CompareRow {
 
 /// Runs every comparison algorithm with `seeds` seeds on the table of `base`.
 pub fn compare(base: &Settings, seeds: usize) -> Result<(Vec<CompareRow>, f64, [f64; 2], usize)> {
-    let tpath = base.table.clone().ok_or_else(|| Error::input("--compare needs --objectives-table FILE"))?;
+    let tpath = base
+        .table
+        .clone()
+        .ok_or_else(|| Error::input("--compare needs --objectives-table FILE"))?;
     let tab = table::read_map(&tpath)?;
     let all: Vec<Record> = tab.values().cloned().collect();
     let obj = base.objectives;
@@ -468,14 +578,29 @@ pub fn compare(base: &Settings, seeds: usize) -> Result<(Vec<CompareRow>, f64, [
     let rp = table_reference(&all, &obj);
     let exact_hv = hypervolume(&pts, rp);
     let mut rows = Vec::new();
-    for alg in [Algorithm::Npga, Algorithm::Nsga2, Algorithm::Psa, Algorithm::Random] {
+    for alg in [
+        Algorithm::Npga,
+        Algorithm::Nsga2,
+        Algorithm::Psa,
+        Algorithm::Random,
+    ] {
         for seed in 0..seeds as u64 {
-            let s = Settings { algorithm: alg, seed, ..base.clone() };
-            let mut sc = TableScorer { table: tab.clone(), source: tpath.clone() };
+            let s = Settings {
+                algorithm: alg,
+                seed,
+                ..base.clone()
+            };
+            let mut sc = TableScorer {
+                table: tab.clone(),
+                source: tpath.clone(),
+            };
             let out = run_ga(&s, &mut sc, GaOptions::default())?;
             let recs = out.cache.records();
             let hv = front_hypervolume(&recs, &obj, rp);
-            let found = exact.iter().filter(|e| out.cache.map.contains_key(e)).count();
+            let found = exact
+                .iter()
+                .filter(|e| out.cache.map.contains_key(e))
+                .count();
             rows.push(CompareRow {
                 algorithm: alg.name().into(),
                 seed,
@@ -518,14 +643,35 @@ struct Summary<'a> {
 const MCT_NOTE: &str = "MCT = standalone per-frame tracking time on the chosen backend: median over repeats of the mean step time at frames sampled evenly over each sequence, the tracker set on the descriptor's own previous box; measured one descriptor at a time and cached per genotype";
 
 /// Writes the final reports and prints the front; returns the picks.
-fn finish(s: &Settings, all: &[Record], out: Option<&Path>, plots: bool, a: &OptimizeArgs, header: &str, mut summary_extra: impl FnMut(&mut Summary) -> Result<()>) -> Result<()> {
+fn finish(
+    s: &Settings,
+    all: &[Record],
+    out: Option<&Path>,
+    plots: bool,
+    a: &OptimizeArgs,
+    header: &str,
+    mut summary_extra: impl FnMut(&mut Summary) -> Result<()>,
+) -> Result<()> {
     let obj = s.objectives;
     let ff = report::final_front(all, &obj, a.cost_budget, a.error_budget);
     println!("{header}");
-    println!("Pareto front ({} of {} evaluated descriptors):", ff.front.len(), all.len());
+    println!(
+        "Pareto front ({} of {} evaluated descriptors):",
+        ff.front.len(),
+        all.len()
+    );
     print!("{}", report::front_table(&ff.front, &obj));
     for p in &ff.picks {
-        println!("pick ({}): {}  cost {:.4}  accuracy {:.4}  CLE {:.2}  AUC {:.3}{}", p.why, p.features, p.cost, p.accuracy, p.cle, p.auc, if p.collapsed { "  COLLAPSED" } else { "" });
+        println!(
+            "pick ({}): {}  cost {:.4}  accuracy {:.4}  CLE {:.2}  AUC {:.3}{}",
+            p.why,
+            p.features,
+            p.cost,
+            p.accuracy,
+            p.cle,
+            p.auc,
+            if p.collapsed { "  COLLAPSED" } else { "" }
+        );
     }
     if s.objectives.cost == CostMode::Measured && s.table.is_none() {
         println!("note: {MCT_NOTE}");
@@ -534,10 +680,19 @@ fn finish(s: &Settings, all: &[Record], out: Option<&Path>, plots: bool, a: &Opt
     if !a.eval.is_empty() && !ff.picks.is_empty() {
         let seqs = load_all(&a.eval, a.frames)?;
         let names: Vec<String> = seqs.iter().map(|q| q.name.clone()).collect();
-        let mut st = Study::new(seqs, s.tracker.clone(), s.backend, s.objectives.cost == CostMode::Measured);
+        let mut st = Study::new(
+            seqs,
+            s.tracker.clone(),
+            s.backend,
+            s.objectives.cost == CostMode::Measured,
+        );
         st.mct_samples = s.mct_samples;
         st.mct_repeats = s.mct_repeats;
-        let sets: Vec<FeatureSet> = ff.picks.iter().map(|p| FeatureSet::parse(&p.bits)).collect::<Result<_>>()?;
+        let sets: Vec<FeatureSet> = ff
+            .picks
+            .iter()
+            .map(|p| FeatureSet::parse(&p.bits))
+            .collect::<Result<_>>()?;
         let mut uniq = sets.clone();
         uniq.sort();
         uniq.dedup();
@@ -563,17 +718,35 @@ fn finish(s: &Settings, all: &[Record], out: Option<&Path>, plots: bool, a: &Opt
     if let Some(dir) = out {
         report::write_front_csv(&dir.join("front.csv"), &ff.front, &obj)?;
         if plots {
-            let knee = ff.picks.first().and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
-            report::plot_front(&dir.join("front.png"), all, &ff.front, knee, &obj, &format!("{}: Pareto front", s.algorithm.name()))?;
+            let knee = ff
+                .picks
+                .first()
+                .and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
+            report::plot_front(
+                &dir.join("front.png"),
+                all,
+                &ff.front,
+                knee,
+                &obj,
+                &format!("{}: Pareto front", s.algorithm.name()),
+            )?;
         }
         let mut sm = Summary {
             algorithm: s.algorithm.name(),
             settings: s,
-            mct: if s.objectives.cost == CostMode::Measured { MCT_NOTE } else { "counted work units (candidates x d^2 + region pixels x d(d+1)/2 per frame)" },
+            mct: if s.objectives.cost == CostMode::Measured {
+                MCT_NOTE
+            } else {
+                "counted work units (candidates x d^2 + region pixels x d(d+1)/2 per frame)"
+            },
             generations: 0,
             evaluations: all.len(),
             stopped_by_quality: false,
-            front: ff.front.iter().map(|r| report::pick_row("front", r, &obj)).collect(),
+            front: ff
+                .front
+                .iter()
+                .map(|r| report::pick_row("front", r, &obj))
+                .collect(),
             picks: &ff.picks,
             hypervolume: None,
             evaluation_set: evals,
@@ -602,7 +775,9 @@ fn hv_report(s: &Settings, recs: &[Record]) -> Result<Option<serde_json::Value>>
         obj.cost_label(),
         obj.accuracy_label()
     );
-    Ok(Some(serde_json::json!({"found": got, "exact": exact, "fraction": if exact > 0.0 { got / exact } else { 1.0 }, "reference": rp})))
+    Ok(Some(
+        serde_json::json!({"found": got, "exact": exact, "fraction": if exact > 0.0 { got / exact } else { 1.0 }, "reference": rp}),
+    ))
 }
 
 pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
@@ -621,13 +796,19 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
     if let Some(k) = a.compare {
         let (rows, exact_hv, rp, nfront) = compare(&s, k.max(1))?;
         println!("comparison on {} ({} seeds, N {}, {} generations; exact front {} members, HV {:.6e}, reference point ({}, {}))", s.table.as_ref().unwrap().display(), k, s.npga.population, s.generations, nfront, exact_hv, rp[0], rp[1]);
-        println!("{:<8} {:>22} {:>14} {:>12} {:>10}", "alg", "median evals to front", "found (all)", "median HV", "HV frac");
+        println!(
+            "{:<8} {:>22} {:>14} {:>12} {:>10}",
+            "alg", "median evals to front", "found (all)", "median HV", "HV frac"
+        );
         for alg in ["npga", "nsga2", "psa", "random"] {
             let r: Vec<&CompareRow> = rows.iter().filter(|x| x.algorithm == alg).collect();
             let med = median_opt(r.iter().map(|x| x.evaluations_to_full_front).collect());
             let mut hv: Vec<f64> = r.iter().map(|x| x.hypervolume).collect();
             hv.sort_by(f64::total_cmp);
-            let full = r.iter().filter(|x| x.evaluations_to_full_front.is_some()).count();
+            let full = r
+                .iter()
+                .filter(|x| x.evaluations_to_full_front.is_some())
+                .count();
             println!(
                 "{:<8} {:>22} {:>14} {:>12.6e} {:>10.4}",
                 alg,
@@ -649,7 +830,10 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
             (None, Some(dir)) => {
                 let p = dir.join("shard.json");
                 if p.exists() {
-                    let info: exhaustive::ShardInfo = serde_json::from_str(&std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?).map_err(|e| Error::file(&p, None, e.to_string()))?;
+                    let info: exhaustive::ShardInfo = serde_json::from_str(
+                        &std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?,
+                    )
+                    .map_err(|e| Error::file(&p, None, e.to_string()))?;
                     info.shard
                 } else {
                     exhaustive::Shard::whole()
@@ -661,7 +845,13 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         let t0 = std::time::Instant::now();
         let recs = exhaustive::run(&s, shard, scorer.as_mut(), cache, out.as_deref(), 128, true)?;
         let secs = t0.elapsed().as_secs_f64();
-        let header = format!("exhaustive: shard {}/{}, {} descriptors scored in {:.1} s", shard.index, shard.count, recs.len(), secs);
+        let header = format!(
+            "exhaustive: shard {}/{}, {} descriptors scored in {:.1} s",
+            shard.index,
+            shard.count,
+            recs.len(),
+            secs
+        );
         if shard.count > 1 {
             println!("{header}; merge the shards with `covtrack merge DIR... --out DIR`");
             return Ok(());
@@ -672,7 +862,17 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         return Err(Error::input("--shard applies to --algorithm exhaustive"));
     }
     let t0 = std::time::Instant::now();
-    let o = run_ga(&s, scorer.as_mut(), GaOptions { out: out.as_deref(), resume, progress: true, plots, stop_after: None })?;
+    let o = run_ga(
+        &s,
+        scorer.as_mut(),
+        GaOptions {
+            out: out.as_deref(),
+            resume,
+            progress: true,
+            plots,
+            stop_after: None,
+        },
+    )?;
     let secs = t0.elapsed().as_secs_f64();
     let recs = o.cache.records();
     let header = format!(
@@ -681,7 +881,11 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         o.generations,
         o.cache.order.len(),
         secs,
-        if o.stopped_by_quality { " (quality point reached)" } else { "" }
+        if o.stopped_by_quality {
+            " (quality point reached)"
+        } else {
+            ""
+        }
     );
     let hv = hv_report(&s, &recs)?;
     finish(&s, &recs, out.as_deref(), plots, a, &header, |sm| {
@@ -696,16 +900,35 @@ pub fn cmd_merge(m: &MergeArgs) -> Result<()> {
     let (s, recs) = exhaustive::merge(&m.dirs)?;
     std::fs::create_dir_all(&m.out).map_err(|e| Error::io(&m.out, e))?;
     table::write(&m.out.join("objectives.csv"), &recs)?;
-    let info = exhaustive::ShardInfo { settings: s.clone(), shard: exhaustive::Shard::whole(), descriptors: recs.len() };
+    let info = exhaustive::ShardInfo {
+        settings: s.clone(),
+        shard: exhaustive::Shard::whole(),
+        descriptors: recs.len(),
+    };
     write_json(&m.out.join("shard.json"), &info)?;
     let obj = s.objectives;
     let ff = report::final_front(&recs, &obj, None, None);
     report::write_front_csv(&m.out.join("front.csv"), &ff.front, &obj)?;
     if !m.no_plots {
-        let knee = ff.picks.first().and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
-        report::plot_front(&m.out.join("front.png"), &recs, &ff.front, knee, &obj, "exact Pareto front (merged shards)")?;
+        let knee = ff
+            .picks
+            .first()
+            .and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
+        report::plot_front(
+            &m.out.join("front.png"),
+            &recs,
+            &ff.front,
+            knee,
+            &obj,
+            "exact Pareto front (merged shards)",
+        )?;
     }
-    println!("merged {} shards: {} descriptors -> {}", m.dirs.len(), recs.len(), m.out.join("objectives.csv").display());
+    println!(
+        "merged {} shards: {} descriptors -> {}",
+        m.dirs.len(),
+        recs.len(),
+        m.out.join("objectives.csv").display()
+    );
     print!("{}", report::front_table(&ff.front, &obj));
     Ok(())
 }

@@ -49,12 +49,19 @@ fn perr<E: std::fmt::Display>(p: &Path) -> impl Fn(E) -> Error + '_ {
 }
 
 fn save_png(path: &Path, w: u32, h: u32, buf: Vec<u8>) -> Result<()> {
-    let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| Error::file(path, None, "plot buffer has the wrong size"))?;
-    img.save(path).map_err(|e| Error::file(path, None, format!("cannot write PNG: {e}")))
+    let img = image::RgbImage::from_raw(w, h, buf)
+        .ok_or_else(|| Error::file(path, None, "plot buffer has the wrong size"))?;
+    img.save(path)
+        .map_err(|e| Error::file(path, None, format!("cannot write PNG: {e}")))
 }
 
 /// Writes `gen_NNN.csv`.
-pub fn write_generation_csv(path: &Path, recs: &[Record], an: &[Analysis], obj: &Objectives) -> Result<()> {
+pub fn write_generation_csv(
+    path: &Path,
+    recs: &[Record],
+    an: &[Analysis],
+    obj: &Objectives,
+) -> Result<()> {
     let mut s = String::from("id,bits,features,d,cost,accuracy,nos_cost,nos_accuracy,rank,niche,fitness,mct_ms,work,cle,p20,auc,collapsed\n");
     for (i, (r, a)) in recs.iter().zip(an).enumerate() {
         s.push_str(&format!(
@@ -82,46 +89,84 @@ pub fn write_generation_csv(path: &Path, recs: &[Record], an: &[Analysis], obj: 
 }
 
 /// Writes `gen_NNN.png`: the population in the NOS.
-pub fn plot_nos(path: &Path, gen: usize, an: &[Analysis], radius: f64, obj: &Objectives) -> Result<()> {
+pub fn plot_nos(
+    path: &Path,
+    gen: usize,
+    an: &[Analysis],
+    radius: f64,
+    obj: &Objectives,
+) -> Result<()> {
     let text = font_available();
     let (w, h) = (720u32, 720u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];
     {
-    let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-    root.fill(&WHITE).map_err(perr(path))?;
-    let mut b = ChartBuilder::on(&root);
-    b.margin(20);
-    if text {
-        b.caption(format!("generation {gen}: normalised objective space"), ("sans-serif", 22)).x_label_area_size(40).y_label_area_size(50);
-    }
-    let mut chart = b.build_cartesian_2d(-0.05f64..1.05f64, -0.05f64..1.05f64).map_err(perr(path))?;
-    if text {
-        chart
-            .configure_mesh()
-            .x_desc(format!("normalised {}", obj.cost_label()))
-            .y_desc(format!("normalised {}", obj.accuracy_label()))
-            .draw()
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(perr(path))?;
+        let mut b = ChartBuilder::on(&root);
+        b.margin(20);
+        if text {
+            b.caption(
+                format!("generation {gen}: normalised objective space"),
+                ("sans-serif", 22),
+            )
+            .x_label_area_size(40)
+            .y_label_area_size(50);
+        }
+        let mut chart = b
+            .build_cartesian_2d(-0.05f64..1.05f64, -0.05f64..1.05f64)
             .map_err(perr(path))?;
-    }
-    // niche radius in pixels (the axes have equal scale)
-    let (px0, _) = chart.backend_coord(&(0.0, 0.0));
-    let (px1, _) = chart.backend_coord(&(radius, 0.0));
-    let rpx = (px1 - px0).max(1);
-    chart
-        .draw_series(an.iter().map(|a| Circle::new((a.nos[0], a.nos[1]), rpx, BLUE.mix(0.25).stroke_width(1))))
-        .map_err(perr(path))?;
-    chart
-        .draw_series(an.iter().map(|a| Circle::new((a.nos[0], a.nos[1]), 4, if a.rank == 1 { RED.filled() } else { BLACK.filled() })))
-        .map_err(perr(path))?;
-    let mut front: Vec<[f64; 2]> = an.iter().filter(|a| a.rank == 1).map(|a| a.nos).collect();
-    front.sort_by(|a, b| a[0].total_cmp(&b[0]));
-    chart.draw_series(LineSeries::new(front.iter().map(|p| (p[0], p[1])), RED.stroke_width(2))).map_err(perr(path))?;
-    if text {
+        if text {
+            chart
+                .configure_mesh()
+                .x_desc(format!("normalised {}", obj.cost_label()))
+                .y_desc(format!("normalised {}", obj.accuracy_label()))
+                .draw()
+                .map_err(perr(path))?;
+        }
+        // niche radius in pixels (the axes have equal scale)
+        let (px0, _) = chart.backend_coord(&(0.0, 0.0));
+        let (px1, _) = chart.backend_coord(&(radius, 0.0));
+        let rpx = (px1 - px0).max(1);
         chart
-            .draw_series(an.iter().enumerate().map(|(i, a)| Text::new(format!("{i}"), (a.nos[0] + 0.01, a.nos[1] + 0.01), ("sans-serif", 12))))
+            .draw_series(
+                an.iter().map(|a| {
+                    Circle::new((a.nos[0], a.nos[1]), rpx, BLUE.mix(0.25).stroke_width(1))
+                }),
+            )
             .map_err(perr(path))?;
-    }
-    root.present().map_err(perr(path))?;
+        chart
+            .draw_series(an.iter().map(|a| {
+                Circle::new(
+                    (a.nos[0], a.nos[1]),
+                    4,
+                    if a.rank == 1 {
+                        RED.filled()
+                    } else {
+                        BLACK.filled()
+                    },
+                )
+            }))
+            .map_err(perr(path))?;
+        let mut front: Vec<[f64; 2]> = an.iter().filter(|a| a.rank == 1).map(|a| a.nos).collect();
+        front.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        chart
+            .draw_series(LineSeries::new(
+                front.iter().map(|p| (p[0], p[1])),
+                RED.stroke_width(2),
+            ))
+            .map_err(perr(path))?;
+        if text {
+            chart
+                .draw_series(an.iter().enumerate().map(|(i, a)| {
+                    Text::new(
+                        format!("{i}"),
+                        (a.nos[0] + 0.01, a.nos[1] + 0.01),
+                        ("sans-serif", 12),
+                    )
+                }))
+                .map_err(perr(path))?;
+        }
+        root.present().map_err(perr(path))?;
     }
     save_png(path, w, h, buf)
 }
@@ -129,7 +174,11 @@ pub fn plot_nos(path: &Path, gen: usize, an: &[Analysis], radius: f64, obj: &Obj
 /// Indices of `pts` (a front) sorted by cost.
 fn by_cost(pts: &[[f64; 2]], idx: &[usize]) -> Vec<usize> {
     let mut v = idx.to_vec();
-    v.sort_by(|&a, &b| pts[a][0].total_cmp(&pts[b][0]).then(pts[a][1].total_cmp(&pts[b][1])));
+    v.sort_by(|&a, &b| {
+        pts[a][0]
+            .total_cmp(&pts[b][0])
+            .then(pts[a][1].total_cmp(&pts[b][1]))
+    });
     v
 }
 
@@ -138,7 +187,11 @@ fn by_cost(pts: &[[f64; 2]], idx: &[usize]) -> Vec<usize> {
 pub fn knee(pts: &[[f64; 2]], front: &[usize]) -> Option<usize> {
     let f = by_cost(pts, front);
     if f.len() <= 2 {
-        return f.iter().copied().min_by(|&a, &b| pts[a][1].total_cmp(&pts[b][1]).then(pts[a][0].total_cmp(&pts[b][0])));
+        return f.iter().copied().min_by(|&a, &b| {
+            pts[a][1]
+                .total_cmp(&pts[b][1])
+                .then(pts[a][0].total_cmp(&pts[b][0]))
+        });
     }
     let (a, b) = (pts[f[0]], pts[*f.last().unwrap()]);
     let sx = (b[0] - a[0]).abs().max(1e-300);
@@ -147,7 +200,9 @@ pub fn knee(pts: &[[f64; 2]], front: &[usize]) -> Option<usize> {
     // chord from (0,1) to (1,0): distance ~ (1 - x - y)
     f.iter().copied().max_by(|&i, &j| {
         let (pi, pj) = (norm(pts[i]), norm(pts[j]));
-        (1.0 - pi[0] - pi[1]).total_cmp(&(1.0 - pj[0] - pj[1])).then(pts[j][0].total_cmp(&pts[i][0]))
+        (1.0 - pi[0] - pi[1])
+            .total_cmp(&(1.0 - pj[0] - pj[1]))
+            .then(pts[j][0].total_cmp(&pts[i][0]))
     })
 }
 
@@ -190,7 +245,12 @@ pub struct FinalFront {
     pub picks: Vec<PickRow>,
 }
 
-pub fn final_front(all: &[Record], obj: &Objectives, cost_budget: Option<f64>, error_budget: Option<f64>) -> FinalFront {
+pub fn final_front(
+    all: &[Record],
+    obj: &Objectives,
+    cost_budget: Option<f64>,
+    error_budget: Option<f64>,
+) -> FinalFront {
     let pts: Vec<[f64; 2]> = all.iter().map(|r| obj.point(r)).collect();
     let nd = nondominated(&pts);
     let order = by_cost(&pts, &nd);
@@ -200,16 +260,32 @@ pub fn final_front(all: &[Record], obj: &Objectives, cost_budget: Option<f64>, e
         picks.push(pick_row("knee", &all[k], obj));
     }
     if let Some(b) = cost_budget {
-        let best = (0..all.len()).filter(|&i| pts[i][0] <= b).min_by(|&i, &j| pts[i][1].total_cmp(&pts[j][1]).then(pts[i][0].total_cmp(&pts[j][0])));
+        let best = (0..all.len()).filter(|&i| pts[i][0] <= b).min_by(|&i, &j| {
+            pts[i][1]
+                .total_cmp(&pts[j][1])
+                .then(pts[i][0].total_cmp(&pts[j][0]))
+        });
         match best {
-            Some(i) => picks.push(pick_row(&format!("most accurate with cost <= {b}"), &all[i], obj)),
+            Some(i) => picks.push(pick_row(
+                &format!("most accurate with cost <= {b}"),
+                &all[i],
+                obj,
+            )),
             None => eprintln!("note: no descriptor has cost <= {b}"),
         }
     }
     if let Some(b) = error_budget {
-        let best = (0..all.len()).filter(|&i| pts[i][1] <= b).min_by(|&i, &j| pts[i][0].total_cmp(&pts[j][0]).then(pts[i][1].total_cmp(&pts[j][1])));
+        let best = (0..all.len()).filter(|&i| pts[i][1] <= b).min_by(|&i, &j| {
+            pts[i][0]
+                .total_cmp(&pts[j][0])
+                .then(pts[i][1].total_cmp(&pts[j][1]))
+        });
         match best {
-            Some(i) => picks.push(pick_row(&format!("fastest with error <= {b}"), &all[i], obj)),
+            Some(i) => picks.push(pick_row(
+                &format!("fastest with error <= {b}"),
+                &all[i],
+                obj,
+            )),
             None => eprintln!("note: no descriptor has error <= {b}"),
         }
     }
@@ -266,13 +342,29 @@ pub fn front_table(front: &[Record], obj: &Objectives) -> String {
 }
 
 /// Writes `front.png`: every evaluated descriptor (grey), the front (red) and the knee.
-pub fn plot_front(path: &Path, all: &[Record], front: &[Record], knee: Option<&Record>, obj: &Objectives, title: &str) -> Result<()> {
+pub fn plot_front(
+    path: &Path,
+    all: &[Record],
+    front: &[Record],
+    knee: Option<&Record>,
+    obj: &Objectives,
+    title: &str,
+) -> Result<()> {
     let text = font_available();
-    let pts: Vec<[f64; 2]> = all.iter().map(|r| obj.point(r)).filter(|p| p[0] < 1e299 && p[1] < 1e299).collect();
+    let pts: Vec<[f64; 2]> = all
+        .iter()
+        .map(|r| obj.point(r))
+        .filter(|p| p[0] < 1e299 && p[1] < 1e299)
+        .collect();
     if pts.is_empty() {
         return Ok(());
     }
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for p in &pts {
         x0 = x0.min(p[0]);
         x1 = x1.max(p[0]);
@@ -283,34 +375,67 @@ pub fn plot_front(path: &Path, all: &[Record], front: &[Record], knee: Option<&R
     let (w, h) = (900u32, 650u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];
     {
-    let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-    root.fill(&WHITE).map_err(perr(path))?;
-    let mut b = ChartBuilder::on(&root);
-    b.margin(20);
-    if text {
-        b.caption(title, ("sans-serif", 22)).x_label_area_size(40).y_label_area_size(60);
-    }
-    let mut chart = b.build_cartesian_2d((x0 - dx)..(x1 + dx), (y0 - dy)..(y1 + dy)).map_err(perr(path))?;
-    if text {
-        chart.configure_mesh().x_desc(obj.cost_label()).y_desc(obj.accuracy_label()).draw().map_err(perr(path))?;
-    }
-    chart.draw_series(pts.iter().map(|p| Circle::new((p[0], p[1]), 2, RGBColor(160, 160, 160).filled()))).map_err(perr(path))?;
-    let fp: Vec<(f64, f64)> = front.iter().map(|r| obj.point(r)).filter(|p| p[0] < 1e299 && p[1] < 1e299).map(|p| (p[0], p[1])).collect();
-    chart.draw_series(LineSeries::new(fp.iter().copied(), RED.stroke_width(2))).map_err(perr(path))?;
-    chart.draw_series(fp.iter().map(|&p| Circle::new(p, 4, RED.filled()))).map_err(perr(path))?;
-    if let Some(k) = knee {
-        let p = obj.point(k);
-        chart.draw_series(std::iter::once(Circle::new((p[0], p[1]), 9, BLUE.stroke_width(2)))).map_err(perr(path))?;
-    }
-    if text {
-        chart
-            .draw_series(front.iter().map(|r| {
-                let p = obj.point(r);
-                Text::new(format!("{}{}", r.set, if r.collapsed { " (collapsed)" } else { "" }), (p[0], p[1]), ("sans-serif", 12))
-            }))
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(perr(path))?;
+        let mut b = ChartBuilder::on(&root);
+        b.margin(20);
+        if text {
+            b.caption(title, ("sans-serif", 22))
+                .x_label_area_size(40)
+                .y_label_area_size(60);
+        }
+        let mut chart = b
+            .build_cartesian_2d((x0 - dx)..(x1 + dx), (y0 - dy)..(y1 + dy))
             .map_err(perr(path))?;
-    }
-    root.present().map_err(perr(path))?;
+        if text {
+            chart
+                .configure_mesh()
+                .x_desc(obj.cost_label())
+                .y_desc(obj.accuracy_label())
+                .draw()
+                .map_err(perr(path))?;
+        }
+        chart
+            .draw_series(
+                pts.iter()
+                    .map(|p| Circle::new((p[0], p[1]), 2, RGBColor(160, 160, 160).filled())),
+            )
+            .map_err(perr(path))?;
+        let fp: Vec<(f64, f64)> = front
+            .iter()
+            .map(|r| obj.point(r))
+            .filter(|p| p[0] < 1e299 && p[1] < 1e299)
+            .map(|p| (p[0], p[1]))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(fp.iter().copied(), RED.stroke_width(2)))
+            .map_err(perr(path))?;
+        chart
+            .draw_series(fp.iter().map(|&p| Circle::new(p, 4, RED.filled())))
+            .map_err(perr(path))?;
+        if let Some(k) = knee {
+            let p = obj.point(k);
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    (p[0], p[1]),
+                    9,
+                    BLUE.stroke_width(2),
+                )))
+                .map_err(perr(path))?;
+        }
+        if text {
+            chart
+                .draw_series(front.iter().map(|r| {
+                    let p = obj.point(r);
+                    Text::new(
+                        format!("{}{}", r.set, if r.collapsed { " (collapsed)" } else { "" }),
+                        (p[0], p[1]),
+                        ("sans-serif", 12),
+                    )
+                }))
+                .map_err(perr(path))?;
+        }
+        root.present().map_err(perr(path))?;
     }
     save_png(path, w, h, buf)
 }

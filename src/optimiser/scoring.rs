@@ -56,19 +56,35 @@ pub fn load_sequence(path: &Path, frames: Option<usize>) -> Result<LoadedSeq> {
         seq.truncate(0, frames);
     }
     let gt = seq.ground_truth.clone().ok_or_else(|| {
-        Error::file(path, None, "the optimiser needs ground truth (groundtruth_rect.txt) to score descriptors")
+        Error::file(
+            path,
+            None,
+            "the optimiser needs ground truth (groundtruth_rect.txt) to score descriptors",
+        )
     })?;
-    let init = seq.initial_box().ok_or_else(|| Error::file(path, None, "the first frame has no ground-truth box"))?;
+    let init = seq
+        .initial_box()
+        .ok_or_else(|| Error::file(path, None, "the first frame has no ground-truth box"))?;
     let mut out = Vec::new();
     for f in seq.reader()? {
         out.push(f?.frame);
     }
     if out.len() < 2 {
-        return Err(Error::file(path, None, format!("{} frame(s): need at least 2 to track", out.len())));
+        return Err(Error::file(
+            path,
+            None,
+            format!("{} frame(s): need at least 2 to track", out.len()),
+        ));
     }
     let n = out.len().min(gt.len());
     out.truncate(n);
-    Ok(LoadedSeq { name: seq.name.clone(), path: path.to_path_buf(), frames: out, gt: gt[..n].to_vec(), init })
+    Ok(LoadedSeq {
+        name: seq.name.clone(),
+        path: path.to_path_buf(),
+        frames: out,
+        gt: gt[..n].to_vec(),
+        init,
+    })
 }
 
 /// Counted work of scoring `windows` windows of `d` features over a region of
@@ -87,16 +103,26 @@ pub struct FrameShared {
 
 impl FrameShared {
     pub fn new(union: FeatureSet) -> FrameShared {
-        FrameShared { union, map: Mutex::new(HashMap::new()) }
+        FrameShared {
+            union,
+            map: Mutex::new(HashMap::new()),
+        }
     }
 
     fn stack(&self, frame: &Frame, region: IRect) -> Arc<OnceLock<FeatureStack>> {
         let cell = {
             let mut m = self.map.lock().unwrap_or_else(|e| e.into_inner());
-            m.entry(region).or_insert_with(|| Arc::new(OnceLock::new())).clone()
+            m.entry(region)
+                .or_insert_with(|| Arc::new(OnceLock::new()))
+                .clone()
         };
         cell.get_or_init(|| {
-            let mut st = FeatureStack { set: self.union, region, d: 0, data: Vec::new() };
+            let mut st = FeatureStack {
+                set: self.union,
+                region,
+                d: 0,
+                data: Vec::new(),
+            };
             compute_features_into(frame, region, self.union, &mut st);
             st
         });
@@ -122,7 +148,12 @@ impl SharedEngine {
     pub fn new(shared: Arc<FrameShared>) -> SharedEngine {
         SharedEngine {
             shared,
-            sub: FeatureStack { set: FeatureSet::EMPTY, region: IRect::new(0, 0, 0, 0), d: 0, data: Vec::new() },
+            sub: FeatureStack {
+                set: FeatureSet::EMPTY,
+                region: IRect::new(0, 0, 0, 0),
+                d: 0,
+                data: Vec::new(),
+            },
             integral: IntegralTensor::default(),
             work: 0.0,
         }
@@ -165,7 +196,12 @@ impl CovEngine for SharedEngine {
         "CPU, population-parallel, f64".into()
     }
 
-    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
+    fn covariances(
+        &mut self,
+        frame: &Frame,
+        set: FeatureSet,
+        batches: &[WindowBatch],
+    ) -> Result<Vec<PackedCovs>> {
         let mut out = Vec::with_capacity(batches.len());
         for b in batches {
             self.prepare(frame, b.region, set);
@@ -174,7 +210,8 @@ impl CovEngine for SharedEngine {
             let mut data = Vec::with_capacity(b.windows.len() * d * (d + 1) / 2);
             let mut c = SymMat::zeros(d);
             for w in &b.windows {
-                self.integral.covariance_sub(&w.relative_to(&b.region), &si, &mut c);
+                self.integral
+                    .covariance_sub(&w.relative_to(&b.region), &si, &mut c);
                 for i in 0..d {
                     for j in i..d {
                         data.push(c.get(i, j));
@@ -186,7 +223,13 @@ impl CovEngine for SharedEngine {
         Ok(out)
     }
 
-    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
+    fn score(
+        &mut self,
+        frame: &Frame,
+        set: FeatureSet,
+        batch: &WindowBatch,
+        model: &Model,
+    ) -> Result<Vec<f64>> {
         self.prepare(frame, batch.region, set);
         let full = batch.sub == set;
         let si = SubIndex::new(batch.sub, set);
@@ -222,10 +265,21 @@ impl CovEngine for CountingEngine<'_> {
     fn device(&self) -> String {
         self.inner.device()
     }
-    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
+    fn covariances(
+        &mut self,
+        frame: &Frame,
+        set: FeatureSet,
+        batches: &[WindowBatch],
+    ) -> Result<Vec<PackedCovs>> {
         self.inner.covariances(frame, set, batches)
     }
-    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
+    fn score(
+        &mut self,
+        frame: &Frame,
+        set: FeatureSet,
+        batch: &WindowBatch,
+        model: &Model,
+    ) -> Result<Vec<f64>> {
         self.work += work_units(batch.windows.len(), batch.region.area(), batch.sub.len());
         self.inner.score(frame, set, batch, model)
     }
@@ -243,11 +297,18 @@ pub struct Track {
 }
 
 fn tracker_cfg(base: &TrackerConfig, set: FeatureSet) -> TrackerConfig {
-    TrackerConfig { features: set, ..base.clone() }
+    TrackerConfig {
+        features: set,
+        ..base.clone()
+    }
 }
 
 /// Tracks every set of `sets` over `seq` in one population-parallel pass.
-pub fn track_population(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSet]) -> Result<Vec<Track>> {
+pub fn track_population(
+    seq: &LoadedSeq,
+    base: &TrackerConfig,
+    sets: &[FeatureSet],
+) -> Result<Vec<Track>> {
     let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
     let n = seq.frames.len();
     let first = Arc::new(FrameShared::new(union));
@@ -261,10 +322,24 @@ pub fn track_population(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSe
         .map(|&s| {
             let mut engine = SharedEngine::new(first.clone());
             let tracker = Tracker::new(tracker_cfg(base, s), &mut engine, &seq.frames[0], seq.init)
-                .map_err(|e| Error::input(format!("{}: frame 1, features {s}: {e}", seq.path.display())))?;
+                .map_err(|e| {
+                    Error::input(format!(
+                        "{}: frame 1, features {s}: {e}",
+                        seq.path.display()
+                    ))
+                })?;
             let mut boxes = Vec::with_capacity(n);
             boxes.push(Some(tracker.bbox));
-            Ok(State { tracker: Some(tracker), engine, track: Track { set: s, boxes, work: 0.0, error: None } })
+            Ok(State {
+                tracker: Some(tracker),
+                engine,
+                track: Track {
+                    set: s,
+                    boxes,
+                    work: 0.0,
+                    error: None,
+                },
+            })
         })
         .collect::<Result<_>>()?;
     for k in 1..n {
@@ -299,10 +374,23 @@ pub fn track_population(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSe
 }
 
 /// Tracks `set` over `seq` alone on `engine`.
-pub fn track_independent(seq: &LoadedSeq, base: &TrackerConfig, set: FeatureSet, engine: &mut dyn CovEngine) -> Result<Track> {
-    let mut ce = CountingEngine { inner: engine, work: 0.0 };
+pub fn track_independent(
+    seq: &LoadedSeq,
+    base: &TrackerConfig,
+    set: FeatureSet,
+    engine: &mut dyn CovEngine,
+) -> Result<Track> {
+    let mut ce = CountingEngine {
+        inner: engine,
+        work: 0.0,
+    };
     let mut tracker = Tracker::new(tracker_cfg(base, set), &mut ce, &seq.frames[0], seq.init)
-        .map_err(|e| Error::input(format!("{}: frame 1, features {set}: {e}", seq.path.display())))?;
+        .map_err(|e| {
+            Error::input(format!(
+                "{}: frame 1, features {set}: {e}",
+                seq.path.display()
+            ))
+        })?;
     let mut boxes = vec![Some(tracker.bbox)];
     let mut error = None;
     for (k, f) in seq.frames.iter().enumerate().skip(1) {
@@ -319,11 +407,23 @@ pub fn track_independent(seq: &LoadedSeq, base: &TrackerConfig, set: FeatureSet,
         }
     }
     let n = seq.frames.len();
-    Ok(Track { set, boxes, work: ce.work / (n - 1) as f64, error })
+    Ok(Track {
+        set,
+        boxes,
+        work: ce.work / (n - 1) as f64,
+        error,
+    })
 }
 
 /// Standalone per-frame tracking time of `track.set` in ms (see the module header).
-pub fn measure_mct(seq: &LoadedSeq, base: &TrackerConfig, track: &Track, engine: &mut dyn CovEngine, samples: usize, repeats: usize) -> Result<f64> {
+pub fn measure_mct(
+    seq: &LoadedSeq,
+    base: &TrackerConfig,
+    track: &Track,
+    engine: &mut dyn CovEngine,
+    samples: usize,
+    repeats: usize,
+) -> Result<f64> {
     let n = seq.frames.len();
     let samples = samples.clamp(1, n - 1);
     let ks: Vec<usize> = (0..samples).map(|i| 1 + i * (n - 1) / samples).collect();
@@ -365,7 +465,14 @@ pub struct TrackScore {
 
 pub fn score_track(seq: &LoadedSeq, t: &Track) -> TrackScore {
     let m = evaluate(&t.boxes, &seq.gt);
-    let last = t.boxes.iter().rev().flatten().next().copied().unwrap_or(seq.init);
+    let last = t
+        .boxes
+        .iter()
+        .rev()
+        .flatten()
+        .next()
+        .copied()
+        .unwrap_or(seq.init);
     TrackScore {
         cle: m.mean_centre_error,
         p20: m.precision_at_20,
@@ -400,8 +507,23 @@ pub struct Study {
 }
 
 impl Study {
-    pub fn new(seqs: Vec<LoadedSeq>, base: TrackerConfig, backend: Backend, measure_mct: bool) -> Study {
-        Study { seqs, base, backend, measure_mct, mct_samples: 8, mct_repeats: 3, independent: backend != Backend::Cpu, chunk: 128, engine: None }
+    pub fn new(
+        seqs: Vec<LoadedSeq>,
+        base: TrackerConfig,
+        backend: Backend,
+        measure_mct: bool,
+    ) -> Study {
+        Study {
+            seqs,
+            base,
+            backend,
+            measure_mct,
+            mct_samples: 8,
+            mct_repeats: 3,
+            independent: backend != Backend::Cpu,
+            chunk: 128,
+            engine: None,
+        }
     }
 
     fn engine(&mut self) -> Result<&mut dyn CovEngine> {
@@ -414,8 +536,15 @@ impl Study {
     /// Tracks of `sets` on sequence `i` (population pass or independent runs).
     pub fn tracks(&mut self, i: usize, sets: &[FeatureSet]) -> Result<Vec<Track>> {
         if self.independent {
-            let mut engine = self.engine.take().map(Ok).unwrap_or_else(|| make_engine(self.backend))?;
-            let r = sets.iter().map(|&s| track_independent(&self.seqs[i], &self.base, s, engine.as_mut())).collect();
+            let mut engine = self
+                .engine
+                .take()
+                .map(Ok)
+                .unwrap_or_else(|| make_engine(self.backend))?;
+            let r = sets
+                .iter()
+                .map(|&s| track_independent(&self.seqs[i], &self.base, s, engine.as_mut()))
+                .collect();
             self.engine = Some(engine);
             r
         } else {
@@ -433,7 +562,16 @@ impl Scorer for Study {
         let ns = self.seqs.len() as f64;
         let mut recs: Vec<Record> = sets
             .iter()
-            .map(|&s| Record { set: s, mct_ms: 0.0, work: 0.0, cle: 0.0, p20: 0.0, auc: 0.0, collapsed: false, final_area_ratio: f64::INFINITY })
+            .map(|&s| Record {
+                set: s,
+                mct_ms: 0.0,
+                work: 0.0,
+                cle: 0.0,
+                p20: 0.0,
+                auc: 0.0,
+                collapsed: false,
+                final_area_ratio: f64::INFINITY,
+            })
             .collect();
         for i in 0..self.seqs.len() {
             for (ci, chunk) in sets.chunks(self.chunk.max(1)).enumerate() {
@@ -451,7 +589,14 @@ impl Scorer for Study {
                     if self.measure_mct {
                         self.engine()?;
                         let engine = self.engine.as_mut().unwrap().as_mut();
-                        let m = measure_mct(&self.seqs[i], &self.base, t, engine, self.mct_samples, self.mct_repeats)?;
+                        let m = measure_mct(
+                            &self.seqs[i],
+                            &self.base,
+                            t,
+                            engine,
+                            self.mct_samples,
+                            self.mct_repeats,
+                        )?;
                         r.mct_ms += m / ns;
                     } else {
                         r.mct_ms = f64::NAN;
@@ -476,7 +621,14 @@ impl Scorer for TableScorer {
             .iter()
             .map(|s| {
                 self.table.get(s).cloned().ok_or_else(|| {
-                    Error::file(&self.source, None, format!("descriptor {s} ({}) is not in the objectives table", s.bit_string()))
+                    Error::file(
+                        &self.source,
+                        None,
+                        format!(
+                            "descriptor {s} ({}) is not in the objectives table",
+                            s.bit_string()
+                        ),
+                    )
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -502,7 +654,12 @@ impl Cache {
     }
 
     /// Records of `sets`, scoring (in one batch) those not cached yet.
-    pub fn evaluate(&mut self, scorer: &mut dyn Scorer, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> Result<Vec<Record>> {
+    pub fn evaluate(
+        &mut self,
+        scorer: &mut dyn Scorer,
+        sets: &[FeatureSet],
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<Vec<Record>> {
         let mut todo: Vec<FeatureSet> = Vec::new();
         for s in sets {
             if !self.map.contains_key(s) && !todo.contains(s) {

@@ -12,7 +12,11 @@ use std::path::Path;
 pub const HEADER: &str = "bits,features,d,mct_ms,work,cle,p20,auc,collapsed,final_area_ratio";
 
 pub fn features_field(s: FeatureSet) -> String {
-    s.features().iter().map(|f| f.name()).collect::<Vec<_>>().join("+")
+    s.features()
+        .iter()
+        .map(|f| f.name())
+        .collect::<Vec<_>>()
+        .join("+")
 }
 
 pub fn to_csv(records: &[Record]) -> String {
@@ -54,26 +58,51 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<Record>> {
         }
         if !header_seen {
             if line != HEADER {
-                return Err(Error::file(path, Some(ln), format!("expected the header '{HEADER}', found '{line}'")));
+                return Err(Error::file(
+                    path,
+                    Some(ln),
+                    format!("expected the header '{HEADER}', found '{line}'"),
+                ));
             }
             header_seen = true;
             continue;
         }
         let v: Vec<&str> = line.split(',').collect();
         if v.len() != 10 {
-            return Err(Error::file(path, Some(ln), format!("{} fields, expected 10", v.len())));
+            return Err(Error::file(
+                path,
+                Some(ln),
+                format!("{} fields, expected 10", v.len()),
+            ));
         }
-        let set = FeatureSet::parse(v[0]).map_err(|e| Error::file(path, Some(ln), e.to_string()))?;
+        let set =
+            FeatureSet::parse(v[0]).map_err(|e| Error::file(path, Some(ln), e.to_string()))?;
         if v[0].len() != FeatureSet::catalogue_len() {
-            return Err(Error::file(path, Some(ln), format!("'{}' is not a {}-bit descriptor", v[0], FeatureSet::catalogue_len())));
+            return Err(Error::file(
+                path,
+                Some(ln),
+                format!(
+                    "'{}' is not a {}-bit descriptor",
+                    v[0],
+                    FeatureSet::catalogue_len()
+                ),
+            ));
         }
         let f = |k: usize, name: &str| -> Result<f64> {
-            v[k].trim().parse::<f64>().map_err(|_| Error::file(path, Some(ln), format!("bad {name} value '{}'", v[k])))
+            v[k].trim()
+                .parse::<f64>()
+                .map_err(|_| Error::file(path, Some(ln), format!("bad {name} value '{}'", v[k])))
         };
         let collapsed = match v[8].trim() {
             "0" => false,
             "1" => true,
-            o => return Err(Error::file(path, Some(ln), format!("bad collapsed flag '{o}' (0 or 1)"))),
+            o => {
+                return Err(Error::file(
+                    path,
+                    Some(ln),
+                    format!("bad collapsed flag '{o}' (0 or 1)"),
+                ))
+            }
         };
         out.push(Record {
             set,
@@ -103,7 +132,11 @@ pub fn read_map(path: &Path) -> Result<BTreeMap<FeatureSet, Record>> {
     for r in read(path)? {
         let s = r.set;
         if m.insert(s, r).is_some() {
-            return Err(Error::file(path, None, format!("descriptor {s} is listed twice")));
+            return Err(Error::file(
+                path,
+                None,
+                format!("descriptor {s} is listed twice"),
+            ));
         }
     }
     Ok(m)
