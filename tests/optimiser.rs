@@ -350,3 +350,37 @@ fn cli_optimize_writes_reports() {
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent.csv"));
 }
+
+#[test]
+fn cli_exhaustive_shards_merge_to_the_one_run_table() {
+    let base = common::tmpdir("opt-cli-exh");
+    let run = |extra: &[&str], out: &Path| {
+        let o = std::process::Command::new(common::bin())
+            .args(["optimize", crossing().to_str().unwrap(), "--algorithm", "exhaustive", "--frames", "2", "--cost", "counted", "--no-plots", "--out"])
+            .arg(out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let so = run(&[], &base.join("one"));
+    assert!(so.contains("1981 descriptors"), "{so}");
+    run(&["--shard", "0/2"], &base.join("s0"));
+    run(&["--shard", "1/2"], &base.join("s1"));
+    let o = std::process::Command::new(common::bin())
+        .args(["merge"])
+        .arg(base.join("s1"))
+        .arg(base.join("s0"))
+        .arg("--out")
+        .arg(base.join("merged"))
+        .arg("--no-plots")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let one = std::fs::read_to_string(base.join("one/objectives.csv")).unwrap();
+    let merged = std::fs::read_to_string(base.join("merged/objectives.csv")).unwrap();
+    assert_eq!(one.lines().count(), 1982);
+    assert_eq!(merged, one);
+    assert_eq!(std::fs::read_to_string(base.join("merged/front.csv")).unwrap(), std::fs::read_to_string(base.join("one/front.csv")).unwrap());
+}

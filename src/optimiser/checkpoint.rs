@@ -27,6 +27,9 @@ pub struct Checkpoint {
     /// distinct evaluations after each generation
     pub history: Vec<usize>,
     pub finished: bool,
+    /// the shard of an exhaustive run
+    #[serde(default)]
+    pub shard: Option<super::exhaustive::Shard>,
 }
 
 pub fn save(dir: &Path, cp: &Checkpoint, cache: &Cache) -> Result<()> {

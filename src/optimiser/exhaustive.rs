@@ -91,6 +91,7 @@ pub fn run(
                 psa: None,
                 history: vec![cache.order.len()],
                 finished: false,
+                shard: Some(shard),
             };
             checkpoint::save(dir, &cp, &cache)?;
         }

@@ -450,6 +450,7 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
                     psa: psa_state.clone(),
                     history: history.clone(),
                     finished: done,
+                    shard: None,
                 };
                 checkpoint::save(dir, &cp, &cache)?;
             }
@@ -825,22 +826,20 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
     }
     let mut scorer = s.scorer()?;
     if s.algorithm == Algorithm::Exhaustive {
-        let shard = match (&a.shard, &a.resume) {
+        let resumed_shard = resume.as_ref().and_then(|r| r.0.shard);
+        let shard = match (&a.shard, resumed_shard) {
             (Some(x), _) => exhaustive::Shard::parse(x)?,
-            (None, Some(dir)) => {
-                let p = dir.join("shard.json");
-                if p.exists() {
-                    let info: exhaustive::ShardInfo = serde_json::from_str(
-                        &std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?,
-                    )
-                    .map_err(|e| Error::file(&p, None, e.to_string()))?;
-                    info.shard
-                } else {
-                    exhaustive::Shard::whole()
-                }
-            }
-            _ => exhaustive::Shard::whole(),
+            (None, Some(sh)) => sh,
+            (None, None) => exhaustive::Shard::whole(),
         };
+        if let (Some(x), Some(sh)) = (&a.shard, resumed_shard) {
+            if exhaustive::Shard::parse(x)? != sh {
+                return Err(Error::input(format!(
+                    "--shard {x} differs from the checkpoint's shard {}/{}",
+                    sh.index, sh.count
+                )));
+            }
+        }
         let cache = resume.map(|r| r.1).unwrap_or_default();
         let t0 = std::time::Instant::now();
         let recs = exhaustive::run(&s, shard, scorer.as_mut(), cache, out.as_deref(), 128, true)?;
