@@ -3,8 +3,8 @@
 //!
 //! *Population-parallel* scoring (CPU backend) tracks all chromosomes of a batch in one
 //! pass over each sequence: frames are decoded once (held in memory), and per frame
-//! the feature images of the batch's union feature set are computed once per distinct
-//! search region (a [`FrameShared`] cache). Each chromosome's own [`Tracker`] talks to
+//! feature images are computed once per distinct search region and reused by every
+//! chromosome whose features they contain (a [`FrameShared`] cache). Each chromosome's own [`Tracker`] talks to
 //! a [`SharedEngine`], which selects its features' columns from the shared images,
 //! builds its integral tensors and scores its windows; the trackers run in parallel
 //! (rayon). Feature values are per-pixel functions of the frame (X/Y relative to the
@@ -37,7 +37,7 @@ use crate::tracker::{Tracker, TrackerConfig};
 use rayon::prelude::*;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 
 /// A sequence decoded into memory with its ground truth and initial box.
 pub struct LoadedSeq {
@@ -94,39 +94,36 @@ pub fn work_units(windows: usize, region_px: i64, d: usize) -> f64 {
     (windows * d * d) as f64 + (region_px as f64) * (d * (d + 1) / 2) as f64
 }
 
-/// Per-frame shared state of a population pass: the union feature set's images per
-/// distinct region, built once by whichever tracker asks first.
+/// Per-frame shared state of a population pass: feature images per distinct region.
+/// A tracker asking for features `S` over a region reuses any stack already built
+/// there for a superset of `S`; otherwise it builds one for `S` (never more work than
+/// a standalone run) and leaves it for the others. Values are per-pixel functions of
+/// the frame and the region, so which stack is reused never changes a result.
 pub struct FrameShared {
     pub union: FeatureSet,
-    map: Mutex<HashMap<IRect, Arc<OnceLock<FeatureStack>>>>,
+    map: Mutex<HashMap<IRect, Vec<Arc<FeatureStack>>>>,
 }
 
 impl FrameShared {
     pub fn new(union: FeatureSet) -> FrameShared {
-        FrameShared {
-            union,
-            map: Mutex::new(HashMap::new()),
-        }
+        FrameShared { union, map: Mutex::new(HashMap::new()) }
     }
 
-    fn stack(&self, frame: &Frame, region: IRect) -> Arc<OnceLock<FeatureStack>> {
-        let cell = {
-            let mut m = self.map.lock().unwrap_or_else(|e| e.into_inner());
-            m.entry(region)
-                .or_insert_with(|| Arc::new(OnceLock::new()))
-                .clone()
-        };
-        cell.get_or_init(|| {
-            let mut st = FeatureStack {
-                set: self.union,
-                region,
-                d: 0,
-                data: Vec::new(),
-            };
-            compute_features_into(frame, region, self.union, &mut st);
-            st
-        });
-        cell
+    fn stack(&self, frame: &Frame, region: IRect, set: FeatureSet) -> Arc<FeatureStack> {
+        {
+            let m = self.map.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(v) = m.get(&region) {
+                if let Some(st) = v.iter().find(|st| set.is_subset_of(st.set)) {
+                    return st.clone();
+                }
+            }
+        }
+        let mut st = FeatureStack { set, region, d: 0, data: Vec::new() };
+        compute_features_into(frame, region, set, &mut st);
+        let st = Arc::new(st);
+        let mut m = self.map.lock().unwrap_or_else(|e| e.into_inner());
+        m.entry(region).or_default().push(st.clone());
+        st
     }
 
     /// Distinct regions whose features were built this frame.
@@ -162,26 +159,23 @@ impl SharedEngine {
     /// Builds this chromosome's integral tensors of `set` over `region` from the
     /// shared union images.
     fn prepare(&mut self, frame: &Frame, region: IRect, set: FeatureSet) {
-        let union = self.shared.union;
-        if !set.is_subset_of(union) {
-            // not part of the pass's union: compute directly (same values)
-            compute_features_into(frame, region, set, &mut self.sub);
-        } else {
-            let cell = self.shared.stack(frame, region);
-            let full = cell.get().expect("initialised by stack()");
-            let idx = set.indices_in(union);
-            let d = idx.len();
-            let n = (region.w as usize) * (region.h as usize);
-            self.sub.set = set;
-            self.sub.region = region;
-            self.sub.d = d;
-            self.sub.data.clear();
-            self.sub.data.reserve(n * d);
-            let du = full.d;
-            for p in 0..n {
-                let px = &full.data[p * du..(p + 1) * du];
-                self.sub.data.extend(idx.iter().map(|&i| px[i]));
-            }
+        let full = self.shared.stack(frame, region, set);
+        if full.set == set {
+            self.integral.rebuild(&full);
+            return;
+        }
+        let idx = set.indices_in(full.set);
+        let d = idx.len();
+        let n = (region.w as usize) * (region.h as usize);
+        self.sub.set = set;
+        self.sub.region = region;
+        self.sub.d = d;
+        self.sub.data.clear();
+        self.sub.data.reserve(n * d);
+        let du = full.d;
+        for p in 0..n {
+            let px = &full.data[p * du..(p + 1) * du];
+            self.sub.data.extend(idx.iter().map(|&i| px[i]));
         }
         self.integral.rebuild(&self.sub);
     }
