@@ -42,6 +42,8 @@ pub enum Cmd {
     GpuBench(crate::gpu::bench::GpuBenchArgs),
     /// Track several sequences and print a per-sequence accuracy/speed table.
     EvalAll(crate::tracker::eval::EvalAllArgs),
+    #[command(flatten)]
+    Opt(crate::optimiser::OptCmd),
 }
 
 #[derive(Args, Clone)]
@@ -422,6 +424,7 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Cmd::GpuBench(a) => crate::gpu::bench::run(a),
         Cmd::EvalAll(a) => crate::tracker::eval::cmd_eval_all(a),
+        Cmd::Opt(c) => crate::optimiser::run(c),
     }
 }
 

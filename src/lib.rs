@@ -16,6 +16,7 @@ pub mod geometry;
 pub mod gpu;
 pub mod integral;
 pub mod metrics;
+pub mod optimiser;
 pub mod overlay;
 pub mod runner;
 pub mod sequence;
