@@ -36,6 +36,8 @@ pub enum Cmd {
     Bench(BenchArgs),
     /// Fill a sparse annotation (every k-th frame labelled) by linear interpolation.
     AnnotateInterpolate(InterpArgs),
+    #[command(flatten)]
+    Camera(crate::camera::cli::CameraCmd),
 }
 
 #[derive(Args, Clone)]
@@ -355,6 +357,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Cmd::Eval { gt, results } => cmd_eval(gt, results),
         Cmd::Bench(a) => cmd_bench(a),
         Cmd::AnnotateInterpolate(a) => cmd_interp(a),
+        Cmd::Camera(c) => crate::camera::cli::run(c),
     }
 }
 

@@ -6,6 +6,8 @@
 //! and call [`runner::run_sequence`].
 
 pub mod backend;
+pub mod calibration;
+pub mod camera;
 pub mod cli;
 pub mod covariance;
 pub mod distance;

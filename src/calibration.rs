@@ -1,0 +1,479 @@
+//! PTZ camera geometry and calibration: pinhole intrinsics as a function of zoom (a
+//! table of fx, fy, cx, cy per zoom step, interpolated), pixel <-> pan/tilt angles,
+//! focal-length self-calibration (pan known angles, measure the image shift of a patch),
+//! normalised DLT from >= 6 world-to-image correspondences decomposed into K, R, C, world
+//! point -> pan/tilt from the camera pose (strict master/slave), and the look-up-table
+//! alternative (recorded world points <-> pan/tilt, interpolated locally).
+//!
+//! Conventions: camera axes x right, y down, z forward; the PTZ base frame is the camera
+//! frame at pan = tilt = 0; a camera at (pan, tilt) maps camera rays to base rays by
+//! `rot(pan, tilt) = Ry(pan) * Rx(tilt)`; pan positive to the right, tilt positive up;
+//! angles in degrees at the API, pixels 0-based.
+
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::features::Frame;
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x4, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Pinhole intrinsics, pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsics {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    /// Square pixels, principal point at the image centre, horizontal FOV `hfov` degrees.
+    pub fn from_hfov(hfov: f64, width: u32, height: u32) -> Intrinsics {
+        let f = (width as f64 / 2.0) / (hfov.to_radians() / 2.0).tan();
+        Intrinsics { fx: f, fy: f, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 }
+    }
+    pub fn k(&self) -> Matrix3<f64> {
+        Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
+    }
+    pub fn hfov(&self, width: u32) -> f64 {
+        2.0 * (width as f64 / 2.0 / self.fx).atan().to_degrees()
+    }
+    /// Camera ray of pixel (x, y) (z = 1).
+    pub fn ray(&self, x: f64, y: f64) -> Vector3<f64> {
+        Vector3::new((x - self.cx) / self.fx, (y - self.cy) / self.fy, 1.0)
+    }
+    /// Pixel of a camera ray; `None` behind the camera.
+    pub fn project(&self, d: &Vector3<f64>) -> Option<(f64, f64)> {
+        (d.z > 1e-9).then(|| (self.cx + self.fx * d.x / d.z, self.cy + self.fy * d.y / d.z))
+    }
+}
+
+/// Intrinsics per zoom step (VAPIX zoom units), linearly interpolated, clamped at the ends.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ZoomTable {
+    /// (zoom, intrinsics), ascending zoom
+    pub rows: Vec<(f64, Intrinsics)>,
+}
+
+impl ZoomTable {
+    pub fn new(mut rows: Vec<(f64, Intrinsics)>) -> Result<ZoomTable> {
+        if rows.is_empty() {
+            return Err(Error::input("zoom table has no rows"));
+        }
+        for (z, k) in &rows {
+            if !z.is_finite() || !(k.fx > 0.0 && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite()) {
+                return Err(Error::input(format!("zoom table row at zoom {z}: focal lengths must be positive and finite ({k:?})")));
+            }
+        }
+        rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if rows.windows(2).any(|w| w[0].0 == w[1].0) {
+            return Err(Error::input("zoom table has two rows for the same zoom"));
+        }
+        Ok(ZoomTable { rows })
+    }
+
+    /// The zoom law `magnification = 1 + (max_mag - 1) (zoom - 1) / 9998` sampled at
+    /// `steps` zoom values, from the horizontal FOV at zoom 1.
+    pub fn from_zoom_law(hfov1: f64, width: u32, height: u32, max_mag: f64, steps: usize) -> ZoomTable {
+        let k1 = Intrinsics::from_hfov(hfov1, width, height);
+        let n = steps.max(2);
+        let rows = (0..n)
+            .map(|i| {
+                let z = 1.0 + 9998.0 * i as f64 / (n - 1) as f64;
+                let m = magnification(z, max_mag);
+                (z, Intrinsics { fx: k1.fx * m, fy: k1.fy * m, ..k1 })
+            })
+            .collect();
+        ZoomTable { rows }
+    }
+
+    pub fn at(&self, zoom: f64) -> Intrinsics {
+        let r = &self.rows;
+        if zoom <= r[0].0 {
+            return r[0].1;
+        }
+        if zoom >= r[r.len() - 1].0 {
+            return r[r.len() - 1].1;
+        }
+        let i = r.partition_point(|(z, _)| *z <= zoom);
+        let (z0, a) = r[i - 1];
+        let (z1, b) = r[i];
+        let t = (zoom - z0) / (z1 - z0);
+        let l = |p: f64, q: f64| p + t * (q - p);
+        Intrinsics { fx: l(a.fx, b.fx), fy: l(a.fy, b.fy), cx: l(a.cx, b.cx), cy: l(a.cy, b.cy) }
+    }
+
+    /// The zoom whose fx is `fx` (inverse of `at`, assuming fx grows with zoom).
+    pub fn zoom_for_fx(&self, fx: f64) -> f64 {
+        let r = &self.rows;
+        if fx <= r[0].1.fx {
+            return r[0].0;
+        }
+        for w in r.windows(2) {
+            if fx <= w[1].1.fx {
+                let t = (fx - w[0].1.fx) / (w[1].1.fx - w[0].1.fx).max(1e-12);
+                return w[0].0 + t * (w[1].0 - w[0].0);
+            }
+        }
+        r[r.len() - 1].0
+    }
+
+    pub fn load(p: &Path) -> Result<ZoomTable> {
+        let s = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+        let t: ZoomTable = serde_json::from_str(&s).map_err(|e| Error::file(p, Some(e.line()), format!("not a zoom table: {e}")))?;
+        ZoomTable::new(t.rows).map_err(|e| Error::file(p, None, e.to_string()))
+    }
+}
+
+/// The simulator's (and default) zoom law.
+pub fn magnification(zoom: f64, max_mag: f64) -> f64 {
+    1.0 + (max_mag - 1.0) * ((zoom - 1.0) / 9998.0).clamp(0.0, 1.0)
+}
+
+/// Base-from-camera rotation at (pan, tilt) degrees.
+pub fn rot(pan: f64, tilt: f64) -> Matrix3<f64> {
+    let (sp, cp) = pan.to_radians().sin_cos();
+    let (st, ct) = tilt.to_radians().sin_cos();
+    let ry = Matrix3::new(cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp);
+    let rx = Matrix3::new(1.0, 0.0, 0.0, 0.0, ct, -st, 0.0, st, ct);
+    ry * rx
+}
+
+/// Pan/tilt (degrees) that put base-frame direction `d` on the optical axis.
+pub fn dir_to_pan_tilt(d: &Vector3<f64>) -> (f64, f64) {
+    (d.x.atan2(d.z).to_degrees(), (-d.y).atan2(d.x.hypot(d.z)).to_degrees())
+}
+
+/// Absolute pan/tilt that would centre pixel (x, y) of a camera at (pan, tilt).
+pub fn pixel_to_pan_tilt(k: &Intrinsics, pan: f64, tilt: f64, x: f64, y: f64) -> (f64, f64) {
+    let d = rot(pan, tilt) * k.ray(x, y);
+    let (p, t) = dir_to_pan_tilt(&d);
+    (pan + wrap180(p - pan), t)
+}
+
+/// Relative pan/tilt that would centre pixel (x, y) of a camera at (pan, tilt).
+pub fn pixel_to_relative(k: &Intrinsics, pan: f64, tilt: f64, x: f64, y: f64) -> (f64, f64) {
+    let (p, t) = pixel_to_pan_tilt(k, pan, tilt, x, y);
+    (wrap180(p - pan), t - tilt)
+}
+
+/// Pixel where the direction (pan_d, tilt_d) appears for a camera at (pan, tilt).
+pub fn pan_tilt_to_pixel(k: &Intrinsics, pan: f64, tilt: f64, pan_d: f64, tilt_d: f64) -> Option<(f64, f64)> {
+    let d = rot(pan_d, tilt_d) * Vector3::z();
+    k.project(&(rot(pan, tilt).transpose() * d))
+}
+
+pub fn wrap180(a: f64) -> f64 {
+    let mut a = (a + 180.0).rem_euclid(360.0) - 180.0;
+    if a == -180.0 {
+        a = 180.0;
+    }
+    a
+}
+
+// ---------------------------------------------------------------- self-calibration
+
+/// One focal-length estimate from panning.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FocalEstimate {
+    pub zoom: f64,
+    pub fx: f64,
+    /// pan angles actually moved (from position queries), degrees
+    pub pans: Vec<f64>,
+    /// measured horizontal patch shifts, px
+    pub shifts: Vec<f64>,
+    /// worst normalised cross-correlation of the patch matches
+    pub min_ncc: f64,
+}
+
+/// Grabs frames until the reported position stops changing (at most `max_polls`).
+/// Returns the settled frame and position.
+pub fn settle(cam: &mut dyn Camera, max_polls: usize) -> Result<(Frame, crate::camera::PtzPosition)> {
+    let mut last = cam.position()?;
+    for _ in 0..max_polls.max(1) {
+        let s = cam.snapshot()?;
+        let p = cam.position()?;
+        if (p.pan - last.pan).abs() < 1e-3 && (p.tilt - last.tilt).abs() < 1e-3 && (p.zoom - last.zoom).abs() < 0.5 {
+            return Ok((s.frame, p));
+        }
+        last = p;
+    }
+    Err(Error::Camera(format!("camera did not come to rest after {max_polls} frames")))
+}
+
+/// Estimates fx at each zoom by panning by about a quarter of the (prior) field of view
+/// right and back and measuring the shift of a central patch. `prior` sizes the pans
+/// only; the estimate comes from the measured shifts and the reported pan angles.
+pub fn self_calibrate_focal(cam: &mut dyn Camera, zooms: &[f64], prior: &ZoomTable) -> Result<Vec<FocalEstimate>> {
+    let start = cam.position()?;
+    let mut out = Vec::new();
+    for &z in zooms {
+        cam.absolute(Some(start.pan), Some(start.tilt), Some(z))?;
+        let (f0, p0) = settle(cam, 200)?;
+        let k = prior.at(p0.zoom);
+        let w = f0.width as f64;
+        let angle = (0.25 * w / k.fx).atan().to_degrees();
+        let ps = (f0.width.min(f0.height) / 5).max(8) as i32;
+        let patch = (f0.width as i32 / 2 - ps / 2, f0.height as i32 / 2 - ps / 2, ps);
+        let mut pans = Vec::new();
+        let mut shifts = Vec::new();
+        let mut fxs = Vec::new();
+        let mut min_ncc: f64 = 1.0;
+        let mut prev = (f0, p0);
+        for dir in [1.0, -1.0] {
+            cam.relative(dir * angle, 0.0, 0.0)?;
+            let (f1, p1) = settle(cam, 200)?;
+            let (dx, _dy, ncc) = match_patch(&prev.0, &f1, patch, 8)?;
+            min_ncc = min_ncc.min(ncc);
+            // where the previous centre direction should appear, per unit focal length
+            let unit = Intrinsics { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0 };
+            let (pan_c, tilt_c) = pixel_to_pan_tilt(&k, prev.1.pan, prev.1.tilt, patch.0 as f64 + (ps as f64 - 1.0) / 2.0, patch.1 as f64 + (ps as f64 - 1.0) / 2.0);
+            let u0 = pan_tilt_to_pixel(&unit, prev.1.pan, prev.1.tilt, pan_c, tilt_c).map(|p| p.0).unwrap_or(0.0);
+            let u1 = pan_tilt_to_pixel(&unit, p1.pan, p1.tilt, pan_c, tilt_c).map(|p| p.0).unwrap_or(0.0);
+            if (u1 - u0).abs() < 1e-6 {
+                return Err(Error::Camera(format!("zoom {z}: the camera did not pan (position {} -> {})", prev.1.pan, p1.pan)));
+            }
+            fxs.push(dx / (u1 - u0));
+            pans.push(p1.pan - prev.1.pan);
+            shifts.push(dx);
+            prev = (f1, p1);
+        }
+        if min_ncc < 0.6 {
+            return Err(Error::Camera(format!("zoom {z}: the patch was not found again after panning (NCC {min_ncc:.2}); too little texture?")));
+        }
+        out.push(FocalEstimate { zoom: p0.zoom, fx: fxs.iter().sum::<f64>() / fxs.len() as f64, pans, shifts, min_ncc });
+    }
+    Ok(out)
+}
+
+/// Finds the patch `(x, y, size)` of `a` in `b` within +-`vert` rows, anywhere along
+/// the row; returns the sub-pixel shift (dx, dy) and the normalised cross-correlation.
+pub fn match_patch(a: &Frame, b: &Frame, patch: (i32, i32, i32), vert: i32) -> Result<(f64, f64, f64)> {
+    let (px, py, s) = patch;
+    if px < 0 || py < 0 || px + s > a.width as i32 || py + s > a.height as i32 || a.width != b.width || a.height != b.height {
+        return Err(Error::input("patch outside the frame or frames of different size"));
+    }
+    let g = |f: &Frame, x: i32, y: i32| f.intensity(x, y);
+    let tpl: Vec<f64> = (0..s).flat_map(|j| (0..s).map(move |i| (i, j))).map(|(i, j)| g(a, px + i, py + j)).collect();
+    let tm = tpl.iter().sum::<f64>() / tpl.len() as f64;
+    let tn: Vec<f64> = tpl.iter().map(|v| v - tm).collect();
+    let tss = tn.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-9);
+    let bi: Vec<f64> = (0..b.height as i32).flat_map(|y| (0..b.width as i32).map(move |x| (x, y))).map(|(x, y)| g(b, x, y)).collect();
+    let bw = b.width as i32;
+    let ncc_at = |x: i32, y: i32| -> f64 {
+        let mut sum = 0.0;
+        let mut sq = 0.0;
+        let mut dot = 0.0;
+        for j in 0..s {
+            let row = ((y + j) * bw + x) as usize;
+            for i in 0..s {
+                let v = bi[row + i as usize];
+                sum += v;
+                sq += v * v;
+                dot += v * tn[(j * s + i) as usize];
+            }
+        }
+        let n = (s * s) as f64;
+        let var = (sq - sum * sum / n).max(0.0).sqrt().max(1e-9);
+        dot / (var * tss)
+    };
+    let mut best = (f64::NEG_INFINITY, 0, 0);
+    for y in (py - vert).max(0)..=(py + vert).min(b.height as i32 - s) {
+        for x in 0..=(b.width as i32 - s) {
+            let c = ncc_at(x, y);
+            if c > best.0 {
+                best = (c, x, y);
+            }
+        }
+    }
+    let (c, bx, by) = best;
+    let sub = |m: f64, z: f64, p: f64| {
+        let den = m - 2.0 * z + p;
+        if den.abs() > 1e-12 {
+            (0.5 * (m - p) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
+    };
+    let sx = if bx > 0 && bx < b.width as i32 - s { sub(ncc_at(bx - 1, by), c, ncc_at(bx + 1, by)) } else { 0.0 };
+    let sy = if by > 0 && by < b.height as i32 - s { sub(ncc_at(bx, by - 1), c, ncc_at(bx, by + 1)) } else { 0.0 };
+    Ok((bx as f64 + sx - px as f64, by as f64 + sy - py as f64, c))
+}
+
+// ---------------------------------------------------------------- DLT
+
+/// Normalised DLT (Hartley): the 3x4 projection matrix from >= 6 correspondences.
+pub fn dlt(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Result<Matrix3x4<f64>> {
+    let n = world.len();
+    if n != image.len() {
+        return Err(Error::input(format!("DLT: {} world points but {} image points", n, image.len())));
+    }
+    if n < 6 {
+        return Err(Error::input(format!("DLT needs at least 6 correspondences, got {n}")));
+    }
+    if world.iter().any(|p| !p.iter().all(|v| v.is_finite())) || image.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(Error::input("DLT: non-finite coordinate"));
+    }
+    // normalisation
+    let cw = world.iter().sum::<Vector3<f64>>() / n as f64;
+    let sw = 3f64.sqrt() / (world.iter().map(|p| (p - cw).norm()).sum::<f64>() / n as f64).max(1e-12);
+    let ci = image.iter().sum::<Vector2<f64>>() / n as f64;
+    let si = 2f64.sqrt() / (image.iter().map(|p| (p - ci).norm()).sum::<f64>() / n as f64).max(1e-12);
+    let mut a = DMatrix::<f64>::zeros(2 * n, 12);
+    for k in 0..n {
+        let x = (world[k] - cw) * sw;
+        let u = (image[k] - ci) * si;
+        let xh = [x.x, x.y, x.z, 1.0];
+        for j in 0..4 {
+            a[(2 * k, 4 + j)] = -xh[j];
+            a[(2 * k, 8 + j)] = u.y * xh[j];
+            a[(2 * k + 1, j)] = xh[j];
+            a[(2 * k + 1, 8 + j)] = -u.x * xh[j];
+        }
+    }
+    let svd = a.svd(false, true);
+    let vt = svd.v_t.ok_or_else(|| Error::Other("DLT: SVD failed".into()))?;
+    let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).unwrap();
+    let h = vt.row(imin);
+    let pn = Matrix3x4::from_fn(|r, c| h[r * 4 + c]);
+    let tw = nalgebra::Matrix4::new(sw, 0.0, 0.0, -sw * cw.x, 0.0, sw, 0.0, -sw * cw.y, 0.0, 0.0, sw, -sw * cw.z, 0.0, 0.0, 0.0, 1.0);
+    let ti_inv = Matrix3::new(1.0 / si, 0.0, ci.x, 0.0, 1.0 / si, ci.y, 0.0, 0.0, 1.0);
+    let p = ti_inv * pn * tw;
+    let m = p.fixed_view::<3, 3>(0, 0).into_owned();
+    if m.determinant().abs() < 1e-15 {
+        return Err(Error::input("DLT: degenerate configuration (points coplanar or collinear?)"));
+    }
+    Ok(p)
+}
+
+/// `P = K [R | -R C]`: K upper triangular with positive diagonal, K[2][2] = 1, R a
+/// rotation (world to camera), C the camera centre.
+pub fn decompose(p: &Matrix3x4<f64>) -> (Matrix3<f64>, Matrix3<f64>, Vector3<f64>) {
+    let mut p = *p;
+    if p.fixed_view::<3, 3>(0, 0).determinant() < 0.0 {
+        p = -p;
+    }
+    let m = p.fixed_view::<3, 3>(0, 0).into_owned();
+    let j = Matrix3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0);
+    let qr = (j * m).transpose().qr();
+    let (q, r) = (qr.q(), qr.r());
+    let mut k = j * r.transpose() * j;
+    let mut rot = j * q.transpose();
+    let d = Matrix3::from_diagonal(&Vector3::new(k[(0, 0)].signum(), k[(1, 1)].signum(), k[(2, 2)].signum()));
+    k *= d;
+    rot = d * rot;
+    if rot.determinant() < 0.0 {
+        rot = -rot;
+        k = -k;
+    }
+    let c = -m.try_inverse().unwrap_or_else(Matrix3::identity) * p.column(3);
+    let k22 = k[(2, 2)];
+    k /= k22;
+    (k, rot, c)
+}
+
+/// The pose of a PTZ camera in world coordinates: base frame rotation and centre.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PtzPose {
+    /// base-from-world rotation (row-major)
+    pub r0: [[f64; 3]; 3],
+    pub c: [f64; 3],
+}
+
+impl PtzPose {
+    /// From a DLT calibration `P` taken with the camera at (pan, tilt).
+    pub fn from_projection(p: &Matrix3x4<f64>, pan: f64, tilt: f64) -> PtzPose {
+        let (_k, r, c) = decompose(p);
+        let r0 = rot(pan, tilt) * r;
+        PtzPose { r0: [[r0[(0, 0)], r0[(0, 1)], r0[(0, 2)]], [r0[(1, 0)], r0[(1, 1)], r0[(1, 2)]], [r0[(2, 0)], r0[(2, 1)], r0[(2, 2)]]], c: [c.x, c.y, c.z] }
+    }
+    pub fn r0(&self) -> Matrix3<f64> {
+        Matrix3::from_fn(|r, c| self.r0[r][c])
+    }
+    /// Pan/tilt that centre world point `x`.
+    pub fn world_to_pan_tilt(&self, x: &Vector3<f64>) -> (f64, f64) {
+        let d = self.r0() * (x - Vector3::from(self.c));
+        dir_to_pan_tilt(&d)
+    }
+    pub fn load(p: &Path) -> Result<PtzPose> {
+        let s = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+        serde_json::from_str(&s).map_err(|e| Error::file(p, Some(e.line()), format!("not a PTZ pose {{r0, c}}: {e}")))
+    }
+}
+
+/// Recorded world points with the pan/tilt that centred them; queries are answered by
+/// a local affine fit of the nearest records (inverse-distance weights as fallback).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct PanTiltLut {
+    pub records: Vec<([f64; 3], f64, f64)>,
+}
+
+impl PanTiltLut {
+    pub fn add(&mut self, x: Vector3<f64>, pan: f64, tilt: f64) {
+        self.records.push(([x.x, x.y, x.z], pan, tilt));
+    }
+    pub fn lookup(&self, x: &Vector3<f64>) -> Result<(f64, f64)> {
+        let n = self.records.len();
+        if n < 3 {
+            return Err(Error::input(format!("pan/tilt look-up table needs at least 3 records, has {n}")));
+        }
+        let mut idx: Vec<(f64, usize)> = self.records.iter().enumerate().map(|(i, r)| ((Vector3::from(r.0) - x).norm(), i)).collect();
+        idx.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if idx[0].0 < 1e-12 {
+            let r = &self.records[idx[0].1];
+            return Ok((r.1, r.2));
+        }
+        let k = n.min(8);
+        let near = &idx[..k];
+        // weighted local affine least squares, minimum-norm solution (planar layouts ok)
+        let mut a = DMatrix::<f64>::zeros(k, 4);
+        let mut bp = DVector::<f64>::zeros(k);
+        let mut bt = DVector::<f64>::zeros(k);
+        for (row, &(d, i)) in near.iter().enumerate() {
+            let w = 1.0 / d.max(1e-9);
+            let p = Vector3::from(self.records[i].0) - x;
+            a[(row, 0)] = w;
+            a[(row, 1)] = w * p.x;
+            a[(row, 2)] = w * p.y;
+            a[(row, 3)] = w * p.z;
+            let pan0 = self.records[near[0].1].1;
+            bp[row] = w * (pan0 + wrap180(self.records[i].1 - pan0));
+            bt[row] = w * self.records[i].2;
+        }
+        let svd = a.svd(true, true);
+        let sp = svd.solve(&bp, 1e-9).map_err(|e| Error::Other(format!("LUT fit: {e}")))?;
+        let st = svd.solve(&bt, 1e-9).map_err(|e| Error::Other(format!("LUT fit: {e}")))?;
+        Ok((sp[0], st[0]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pixel_pan_tilt_round_trip() {
+        let k = Intrinsics::from_hfov(50.0, 640, 480);
+        for &(pan, tilt) in &[(0.0, 0.0), (30.0, -20.0), (-100.0, 10.0)] {
+            let (p, t) = pixel_to_pan_tilt(&k, pan, tilt, 500.0, 100.0);
+            let (x, y) = pan_tilt_to_pixel(&k, pan, tilt, p, t).unwrap();
+            assert!((x - 500.0).abs() < 1e-6 && (y - 100.0).abs() < 1e-6, "{x} {y}");
+        }
+        // at tilt 0 the relative pan of a pixel on the centre row is atan((x - cx)/fx)
+        let (rp, rt) = pixel_to_relative(&k, 0.0, 0.0, k.cx + 100.0, k.cy);
+        assert!((rp - (100.0 / k.fx).atan().to_degrees()).abs() < 1e-9 && rt.abs() < 1e-9);
+        // a pixel above the centre needs a positive (upward) tilt
+        assert!(pixel_to_relative(&k, 0.0, 0.0, k.cx, k.cy - 50.0).1 > 0.0);
+    }
+
+    #[test]
+    fn zoom_table_interpolates() {
+        let t = ZoomTable::from_zoom_law(60.0, 352, 288, 10.0, 5);
+        let k1 = t.at(1.0);
+        let k = t.at(5000.5);
+        assert!((k.fx / k1.fx - magnification(5000.5, 10.0)).abs() < 1e-9);
+        assert!((t.zoom_for_fx(k.fx) - 5000.5).abs() < 1e-6);
+        assert_eq!(t.at(-5.0), k1);
+        assert!(ZoomTable::new(vec![]).is_err());
+    }
+}

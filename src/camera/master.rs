@@ -1,0 +1,144 @@
+//! Master input: target world points as JSON lines (`{"x":..,"y":..,"z":..}`, optional
+//! `"w","h"` = box size in pixels for a hand-over) read from stdin or one loopback TCP
+//! connection. Strict mode aims the camera at every point (world point -> pan/tilt via
+//! the camera pose or a look-up table); hybrid mode aims at the first point, hands the
+//! target over to the visual tracker and follows it.
+
+use super::follow::{follow, FollowConfig, FollowReport, Init};
+use super::Camera;
+use crate::calibration::{PanTiltLut, PtzPose};
+use crate::error::{Error, Result};
+use crate::geometry::BBox;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::io::BufRead;
+use std::time::{Duration, Instant};
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MasterMsg {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    #[serde(default)]
+    pub w: Option<f64>,
+    #[serde(default)]
+    pub h: Option<f64>,
+}
+
+/// Parses one line; blank lines and `#` comments give `None`.
+pub fn parse_line(line: &str, lineno: usize, source: &str) -> Result<Option<MasterMsg>> {
+    let l = line.trim();
+    if l.is_empty() || l.starts_with('#') {
+        return Ok(None);
+    }
+    let m: MasterMsg = serde_json::from_str(l).map_err(|e| Error::file(source, Some(lineno), format!("not a master point {{\"x\",\"y\",\"z\"}}: {e}")))?;
+    if ![m.x, m.y, m.z].iter().all(|v| v.is_finite()) {
+        return Err(Error::file(source, Some(lineno), "non-finite coordinate"));
+    }
+    Ok(Some(m))
+}
+
+/// World point -> pan/tilt.
+#[derive(Clone, Debug)]
+pub enum Mapper {
+    Pose(PtzPose),
+    Lut(PanTiltLut),
+}
+
+impl Mapper {
+    pub fn map(&self, x: &Vector3<f64>) -> Result<(f64, f64)> {
+        match self {
+            Mapper::Pose(p) => Ok(p.world_to_pan_tilt(x)),
+            Mapper::Lut(l) => l.lookup(x),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct MasterSummary {
+    pub messages: usize,
+    pub bad_lines: usize,
+    pub commands: usize,
+    pub camera_errors: usize,
+    pub last_error: Option<String>,
+    /// (pan, tilt) sent for each message
+    pub aims: Vec<(f64, f64)>,
+}
+
+/// Strict master/slave: every point becomes an absolute move. Bad lines are counted
+/// (first error kept) and skipped; camera errors are counted and the loop goes on.
+pub fn run_strict(cam: &mut dyn Camera, mapper: &Mapper, input: impl BufRead, source: &str, max: Option<usize>) -> Result<MasterSummary> {
+    let mut s = MasterSummary::default();
+    for (i, line) in input.lines().enumerate() {
+        if max.is_some_and(|m| s.messages >= m) {
+            break;
+        }
+        let line = line.map_err(|e| Error::io(source, e))?;
+        let m = match parse_line(&line, i + 1, source) {
+            Ok(Some(m)) => m,
+            Ok(None) => continue,
+            Err(e) => {
+                s.bad_lines += 1;
+                s.last_error.get_or_insert(e.to_string());
+                continue;
+            }
+        };
+        s.messages += 1;
+        let (p, t) = mapper.map(&Vector3::new(m.x, m.y, m.z))?;
+        s.aims.push((p, t));
+        s.commands += 1;
+        if let Err(e) = cam.absolute(Some(p), Some(t), None) {
+            s.camera_errors += 1;
+            s.last_error = Some(e.to_string());
+        }
+    }
+    Ok(s)
+}
+
+/// Hybrid: aim at the first point, let the camera settle, start the tracker on a box of
+/// `w x h` (from the message, else `default_size`) at the image centre, then follow.
+pub fn run_hybrid(cam: &mut dyn Camera, mapper: &Mapper, input: impl BufRead, source: &str, default_size: (f64, f64), cfg: &FollowConfig) -> Result<(MasterMsg, FollowReport)> {
+    let mut first = None;
+    for (i, line) in input.lines().enumerate() {
+        let line = line.map_err(|e| Error::io(source, e))?;
+        if let Some(m) = parse_line(&line, i + 1, source)? {
+            first = Some(m);
+            break;
+        }
+    }
+    let m = first.ok_or_else(|| Error::input(format!("{source}: no master point before the end of input")))?;
+    let (p, t) = mapper.map(&Vector3::new(m.x, m.y, m.z))?;
+    cam.absolute(Some(p), Some(t), None)?;
+    let (frame, _pos) = crate::calibration::settle(cam, 300)?;
+    let (w, h) = (m.w.unwrap_or(default_size.0), m.h.unwrap_or(default_size.1));
+    let b = BBox::from_centre((frame.width as f64 + 1.0) / 2.0, (frame.height as f64 + 1.0) / 2.0, w, h);
+    let r = follow(cam, Init::Box(b), cfg)?;
+    Ok((m, r))
+}
+
+/// Accepts one connection on a loopback address (waits at most `wait`).
+pub fn tcp_input(addr: &str, wait: Duration) -> Result<std::io::BufReader<std::net::TcpStream>> {
+    let l = std::net::TcpListener::bind(addr).map_err(|e| Error::input(format!("cannot listen on {addr}: {e}")))?;
+    let local = l.local_addr().map_err(|e| Error::input(format!("{addr}: {e}")))?;
+    if !local.ip().is_loopback() {
+        return Err(Error::input(format!("master input listens on loopback only, not {addr}")));
+    }
+    eprintln!("master input: waiting for a connection on {local}");
+    l.set_nonblocking(true).map_err(|e| Error::input(format!("{addr}: {e}")))?;
+    let until = Instant::now() + wait;
+    loop {
+        match l.accept() {
+            Ok((s, _)) => {
+                s.set_nonblocking(false).map_err(|e| Error::input(format!("{addr}: {e}")))?;
+                return Ok(std::io::BufReader::new(s));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                if Instant::now() > until {
+                    return Err(Error::input(format!("no master connected to {local} within {} s", wait.as_secs())));
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) => return Err(Error::input(format!("{addr}: {e}"))),
+        }
+    }
+}
