@@ -95,8 +95,10 @@ pub fn draw_png(p: &PlanInput, plan: &Plan, out: &Path) -> Result<()> {
     use plotters::prelude::*;
     let n = plan.levels.len().max(1) as u32;
     let (pw, ph) = (360u32, 240u32);
-    let root = BitMapBackend::new(out, (pw * n, ph)).into_drawing_area();
+    let mut buf = vec![0u8; (pw * n * ph * 3) as usize];
     let err = |e: String| Error::file(out, None, format!("drawing the preset layout: {e}"));
+    {
+    let root = BitMapBackend::with_buffer(&mut buf, (pw * n, ph)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let panels = root.split_evenly((1, n as usize));
     let margin = 12.0;
@@ -122,6 +124,8 @@ pub fn draw_png(p: &PlanInput, plan: &Plan, out: &Path) -> Result<()> {
         area.draw(&Rectangle::new([(0, 0), (pw as i32 - 1, ph as i32 - 1)], RGBColor(200, 200, 200).stroke_width(1))).map_err(|e| err(e.to_string()))?;
     }
     root.present().map_err(|e| err(e.to_string()))?;
+    }
+    image::save_buffer(out, &buf, pw * n, ph, image::ExtendedColorType::Rgb8).map_err(|e| err(e.to_string()))?;
     Ok(())
 }
 
