@@ -190,11 +190,18 @@ pub struct FocalEstimate {
 /// Returns the settled frame and position.
 pub fn settle(cam: &mut dyn Camera, max_polls: usize) -> Result<(Frame, crate::camera::PtzPosition)> {
     let mut last = cam.position()?;
-    for _ in 0..max_polls.max(1) {
+    let mut still = 0;
+    for _ in 0..max_polls.max(2) {
         let s = cam.snapshot()?;
         let p = cam.position()?;
         if (p.pan - last.pan).abs() < 1e-3 && (p.tilt - last.tilt).abs() < 1e-3 && (p.zoom - last.zoom).abs() < 0.5 {
-            return Ok((s.frame, p));
+            still += 1;
+            // unchanged over two frames (a command may take a frame to start moving)
+            if still >= 2 {
+                return Ok((s.frame, p));
+            }
+        } else {
+            still = 0;
         }
         last = p;
     }

@@ -39,7 +39,7 @@ pub struct SimArgs {
     #[arg(long)]
     pub offset_deg: Option<f64>,
     /// Delay before a continuous move stops: MIN,MAX seconds.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub stop_delay: Option<String>,
     /// Std dev of the zoom reached, zoom units.
     #[arg(long)]
@@ -85,7 +85,7 @@ pub struct SimArgs {
     #[arg(long)]
     pub target: Option<String>,
     /// Start position pan,tilt,zoom (default: aimed at the first ground-truth box, zoom 1).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub start: Option<String>,
     /// Require authentication with COVTRACK_CAMERA_USER / COVTRACK_CAMERA_PASSWORD.
     #[arg(long)]
@@ -163,10 +163,10 @@ pub struct FollowArgs {
 #[derive(Args)]
 pub struct PresetsArgs {
     /// Pan range MIN,MAX degrees.
-    #[arg(long, default_value = "-170,170")]
+    #[arg(long, default_value = "-170,170", allow_hyphen_values = true)]
     pub pan: String,
     /// Tilt range MIN,MAX degrees.
-    #[arg(long, default_value = "-90,0")]
+    #[arg(long, default_value = "-90,0", allow_hyphen_values = true)]
     pub tilt: String,
     #[arg(long, default_value_t = 55.0)]
     pub hfov: f64,

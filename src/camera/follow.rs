@@ -175,6 +175,8 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
     let mut overhead = 0.0;
     let mut last_cmd = (0i32, 0i32, 0i32);
     let mut pending: Option<Pending> = None;
+    let mut seat_fx = cfg.intrinsics.at(pos.zoom).fx;
+    let mut zoom_settle = 0usize;
     let (mut n_truth, mut n_view) = (0usize, 0usize);
     let (mut sum_c, mut sum_cr, mut sum_s, mut sum_h, mut sum_t) = (0.0, 0.0, 0.0, 0.0, 0.0);
     loop {
@@ -243,6 +245,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                                 }
                             }
                         }
+                        seat_fx = k.fx;
                         let moved = (q.pan - p.last.pan).abs() > 1e-3 || (q.tilt - p.last.tilt).abs() > 1e-3 || (q.zoom - p.last.zoom).abs() > 0.5;
                         p.still = if moved { 0 } else { p.still + 1 };
                         p.last = q;
@@ -250,6 +253,29 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                             pending = None;
                         }
                     }
+                }
+                // zoom compensation: scale the box by the focal-length change since it was set
+                if pending.is_none() && cfg.strategy == Strategy::Servo && (last_cmd.2 != 0 || zoom_settle > 0) {
+                    if let Ok(q) = timed(&mut tm.cam, || cam.position()) {
+                        pos = q;
+                    }
+                    queries += 1;
+                    zoom_settle = zoom_settle.saturating_sub(1);
+                }
+                let fx_now = cfg.intrinsics.at(pos.zoom).fx;
+                if pending.is_none() && (fx_now / seat_fx - 1.0).abs() > 0.03 {
+                    let s = fx_now / seat_fx;
+                    let (x, y) = t.bbox.centre();
+                    let b = BBox::from_centre(x, y, (t.bbox.w * s).max(4.0), (t.bbox.h * s).max(4.0));
+                    if b.x >= 1.0 && b.y >= 1.0 && b.x + b.w <= frame.width as f64 && b.y + b.h <= frame.height as f64 {
+                        if let Ok(mut nt) = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), &mut engine, frame, b)) {
+                            if let Some(m) = &model {
+                                nt.model = m.clone();
+                            }
+                            *t = nt;
+                        }
+                    }
+                    seat_fx = fx_now;
                 }
                 match timed(&mut tm.track, || t.step(&mut engine, frame)) {
                     Ok(r) => r.bbox,
@@ -328,7 +354,12 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                 }
                 if changed(vz, last_cmd.2) {
                     match timed(&mut tm.cam, || cam.continuous_zoom(vz)) {
-                        Ok(()) => last_cmd.2 = vz,
+                        Ok(()) => {
+                            if vz == 0 {
+                                zoom_settle = 10;
+                            }
+                            last_cmd.2 = vz;
+                        }
                         Err(e) => {
                             errors += 1;
                             last_error = Some(e.to_string());

@@ -268,7 +268,18 @@ impl State {
     /// Advances the head to time `t`.
     fn advance(&mut self, t: f64) {
         let mut now = self.t;
-        while now < t {
+        loop {
+            if self.stop_at.is_some_and(|s| s <= now) {
+                self.stop_at = None;
+                self.motion = Motion::Idle;
+            }
+            if self.zstop_at.is_some_and(|s| s <= now) {
+                self.zstop_at = None;
+                self.zmotion = ZMotion::Idle;
+            }
+            if now >= t {
+                break;
+            }
             // split at pending stops
             let mut end = t;
             if let Some(s) = self.stop_at {
@@ -312,14 +323,6 @@ impl State {
                 }
             }
             now = end;
-            if self.stop_at.is_some_and(|s| s <= now) {
-                self.stop_at = None;
-                self.motion = Motion::Idle;
-            }
-            if self.zstop_at.is_some_and(|s| s <= now) {
-                self.zstop_at = None;
-                self.zmotion = ZMotion::Idle;
-            }
         }
         self.t = self.t.max(t);
     }
@@ -657,8 +660,9 @@ fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<AtomicBool>)
             match r {
                 Ok(((jpeg, hs), trunc)) => {
                     let n = jpeg.len();
-                    let body: Vec<u8> = if trunc { jpeg[..n / 2].to_vec() } else { jpeg };
-                    let mut resp = tiny_http::Response::new(tiny_http::StatusCode(200), vec![header("Content-Type", "image/jpeg")], std::io::Cursor::new(body), Some(n), None);
+                    // a truncated reply: half the bytes, then the connection breaks
+                    let body: Box<dyn Read + Send> = if trunc { Box::new(std::io::Cursor::new(jpeg[..n / 2].to_vec()).chain(Broken)) } else { Box::new(std::io::Cursor::new(jpeg)) };
+                    let mut resp = tiny_http::Response::new(tiny_http::StatusCode(200), vec![header("Content-Type", "image/jpeg")], body, Some(n), None);
                     for (k, v) in hs {
                         resp.add_header(header(&k, &v));
                     }
@@ -685,6 +689,14 @@ fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<AtomicBool>)
 }
 
 type Fail = (u16, String);
+
+struct Broken;
+
+impl Read for Broken {
+    fn read(&mut self, _: &mut [u8]) -> std::io::Result<usize> {
+        Err(std::io::Error::new(std::io::ErrorKind::ConnectionAborted, "simulated truncation"))
+    }
+}
 
 fn num(v: &str, k: &str) -> std::result::Result<f64, Fail> {
     v.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| (400, format!("bad value '{v}' for {k}")))

@@ -92,13 +92,15 @@ pub fn split_url(url: &str) -> Result<(String, Option<Credentials>)> {
 
 /// The URL with any userinfo replaced by `***`.
 pub fn redact_url(url: &str) -> String {
-    if let Some((scheme, rest)) = url.split_once("://") {
-        let end = rest.find('/').unwrap_or(rest.len());
-        if let Some(at) = rest[..end].rfind('@') {
-            return format!("{scheme}://***@{}", &rest[at + 1..]);
-        }
+    let (prefix, rest) = match url.split_once("://") {
+        Some((scheme, rest)) => (format!("{scheme}://"), rest),
+        None => (String::new(), url),
+    };
+    let end = rest.find('/').unwrap_or(rest.len());
+    match rest[..end].rfind('@') {
+        Some(at) => format!("{prefix}***@{}", &rest[at + 1..]),
+        None => url.to_string(),
     }
-    url.to_string()
 }
 
 fn pct_decode(s: &str) -> String {
@@ -454,6 +456,11 @@ fn sim_truth(resp: &ureq::Response) -> Option<SimTruth> {
 
 /// Decodes a JPEG into a [`Frame`].
 pub fn decode_jpeg(bytes: &[u8], what: &str) -> Result<Frame> {
+    // decoders tolerate truncation (they fill the rest); a complete JPEG ends with EOI
+    let end = bytes.iter().rposition(|&b| b != 0).map(|i| i + 1).unwrap_or(0);
+    if end < 4 || bytes[..2] != [0xFF, 0xD8] || bytes[end - 2..end] != [0xFF, 0xD9] {
+        return Err(Error::Camera(format!("{what}: truncated or garbled JPEG ({} bytes, no start/end-of-image marker)", bytes.len())));
+    }
     let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Jpeg)
         .map_err(|e| Error::Camera(format!("{what}: garbled JPEG ({} bytes): {e}", bytes.len())))?
         .to_rgb8();
@@ -649,7 +656,7 @@ impl<R: BufRead> MjpegStream<R> {
             return Err(Error::Camera(format!("{what}: part of {len} bytes is too large")));
         }
         let mut buf = vec![0u8; len];
-        self.reader.read_exact(&mut buf).map_err(|e| Error::Camera(format!("{what}: stream cut inside a frame ({e})")))?;
+        self.reader.read_exact(&mut buf).map_err(|e| Error::Camera(format!("{what}: stream stalled or cut inside a frame ({e})")))?;
         let frame = decode_jpeg(&buf, what)?;
         let truth = (|| {
             let frame = headers.get("x-sim-frame")?.parse().ok()?;
