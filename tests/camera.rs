@@ -383,3 +383,32 @@ fn cli_sim_follow_and_presets() {
     let out = std::process::Command::new(common::bin()).args(["presets-plan", "--overlap", "2"]).output().unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("overlap 2"));
 }
+
+#[test]
+fn master_hybrid_hands_over_to_the_tracker() {
+    use covtrack::calibration::{Intrinsics, PtzPose};
+    use covtrack::camera::master::run_hybrid;
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/Crossing");
+    let mut cfg = seq_cfg(&p, Faults::default_faults(), 11);
+    let gt0 = BBox::new(205.0, 151.0, 17.0, 50.0); // Crossing frame 1
+    // the world is the image plane of a camera at the origin: its ray is the world point
+    let wk = Intrinsics::from_hfov(cfg.world_hfov, 360, 240);
+    let (cx, cy) = gt0.centre();
+    let ray = wk.ray(cx - 1.0, cy - 1.0);
+    let (tp, tt) = covtrack::calibration::dir_to_pan_tilt(&ray);
+    // looking 2.5 deg away: the target walks ~1 px per frame while the camera turns
+    cfg.start = Some(PtzPosition { pan: tp + 2.0, tilt: tt + 1.5, zoom: 1.0 });
+    let table = ZoomTable::from_zoom_law(cfg.hfov1, 360, 240, cfg.max_mag, 11);
+    let h = sim::start(cfg, "127.0.0.1:0").unwrap();
+    let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
+    let pose = PtzPose { r0: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], c: [0.0, 0.0, 0.0] };
+    let line = format!("{{\"x\": {}, \"y\": {}, \"z\": {}, \"w\": 17, \"h\": 50}}\n", ray.x, ray.y, ray.z);
+    let mut fc = FollowConfig::new(Strategy::Servo, table);
+    fc.frames = Some(30);
+    let (m, r) = run_hybrid(&mut cam, &Mapper::Pose(pose), line.as_bytes(), "tcp", (20.0, 40.0), &fc).unwrap();
+    assert_eq!(m.w, Some(17.0));
+    assert_eq!(r.frames, 30);
+    // handed over at the image centre onto the target (it walks ~1 px/frame while settling)
+    assert!(r.in_view_fraction.unwrap() == 1.0, "{:?}", r.in_view_fraction);
+    assert!(r.mean_tracking_error_px.unwrap() < 20.0, "tracking error {:?}", r.mean_tracking_error_px);
+}
