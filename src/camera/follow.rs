@@ -35,6 +35,9 @@ impl std::str::FromStr for Strategy {
     }
 }
 
+/// Zoom control keeps the focal length within this factor of the one the first box asks for.
+pub const ZOOM_BAND: f64 = 1.5;
+
 /// How the first box is given.
 #[derive(Clone, Copy, Debug)]
 pub enum Init {
@@ -177,6 +180,9 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
     let mut pending: Option<Pending> = None;
     let mut seat_fx = cfg.intrinsics.at(pos.zoom).fx;
     let mut zoom_settle = 0usize;
+    // focal length that gives the zoom target for the first box; zoom control stays
+    // within a factor ZOOM_BAND of it (a tracker's size estimate is unreliable)
+    let mut fx_goal: Option<f64> = None;
     let (mut n_truth, mut n_view) = (0usize, 0usize);
     let (mut sum_c, mut sum_cr, mut sum_s, mut sum_h, mut sum_t) = (0.0, 0.0, 0.0, 0.0, 0.0);
     loop {
@@ -220,6 +226,9 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                 };
                 let t = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), &mut engine, frame, b))?;
                 model = Some(t.model.clone());
+                if let Some(z) = cfg.zoom_target {
+                    fx_goal = Some(cfg.intrinsics.at(pos.zoom).fx * z / (t.bbox.h / frame.height as f64).max(1e-3));
+                }
                 let bb = t.bbox;
                 tracker = Some(t);
                 bb
@@ -330,7 +339,9 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                 let vz = match cfg.zoom_target {
                     Some(z) => {
                         let e = (z / (bbox.h / fh).max(1e-3)).ln();
-                        if e.abs() < 0.08 {
+                        let fx = k.fx;
+                        let capped = fx_goal.is_some_and(|g| (e > 0.0 && fx > g * ZOOM_BAND) || (e < 0.0 && fx < g / ZOOM_BAND));
+                        if e.abs() < 0.08 || capped {
                             0
                         } else {
                             (cfg.zoom_gain * e).round().clamp(-100.0, 100.0) as i32
@@ -377,7 +388,10 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                     if let Some(z) = cfg.zoom_target {
                         let r = bbox.h / fh;
                         if r < z / 1.33 || r > z * 1.33 {
-                            let fx = k.fx * z / r.max(1e-3);
+                            let mut fx = k.fx * z / r.max(1e-3);
+                            if let Some(g) = fx_goal {
+                                fx = fx.clamp(g / ZOOM_BAND, g * ZOOM_BAND);
+                            }
                             rz = cfg.intrinsics.zoom_for_fx(fx) - pos.zoom;
                         }
                     }
