@@ -44,6 +44,8 @@ pub enum Cmd {
     EvalAll(crate::tracker::eval::EvalAllArgs),
     #[command(flatten)]
     Opt(crate::optimiser::OptCmd),
+    #[command(flatten)]
+    Camera(crate::camera::cli::CameraCmd),
 }
 
 #[derive(Args, Clone)]
@@ -425,6 +427,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Cmd::GpuBench(a) => crate::gpu::bench::run(a),
         Cmd::EvalAll(a) => crate::tracker::eval::cmd_eval_all(a),
         Cmd::Opt(c) => crate::optimiser::run(c),
+        Cmd::Camera(c) => crate::camera::cli::run(c),
     }
 }
 
