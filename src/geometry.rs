@@ -63,10 +63,11 @@ impl BBox {
 
     pub fn format(&self) -> String {
         fn f(v: f64) -> String {
+            // shortest representation that reads back as the same value
             if v.fract() == 0.0 {
                 format!("{}", v as i64)
             } else {
-                format!("{:.3}", v)
+                format!("{v}")
             }
         }
         format!("{},{},{},{}", f(self.x), f(self.y), f(self.w), f(self.h))

@@ -242,7 +242,12 @@ fn shared_sequences_track_to_the_end() {
         let labelled = seq.ground_truth.as_ref().unwrap().iter().filter(|b| b.is_some()).count();
         assert_eq!(m.frames, labelled, "{name}");
         if name == "Dog1" {
-            let rss = r.peak_rss_mb.unwrap();
+            // in its own process, so the peak is this run's alone
+            let json = common::tmpdir("dog1").join("r.json");
+            let (ok, _, e) = run(&["track", p.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+            assert!(ok, "{e}");
+            let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+            let rss = rep["peak_rss_mb"].as_f64().unwrap();
             assert!(rss < 200.0, "peak memory {rss:.0} MB on Dog1's {n} frames");
         }
     }
