@@ -69,9 +69,10 @@ pub struct TrackerOpts {
     #[arg(long, default_value = "cpu")]
     pub backend: Backend,
     /// Tracker: `improved` (model update, parts, multi-scale, re-detection) or
-    /// `original` (the original work's reference tracker).
-    #[arg(long, default_value = "improved")]
-    pub mode: Mode,
+    /// `original` (the original work's reference tracker). Default: improved
+    /// (`follow`: original, the mode its re-seating loop was measured with).
+    #[arg(long)]
+    pub mode: Option<Mode>,
     /// Improved mode: accepted descriptors averaged into the model (0: fixed model).
     #[arg(long)]
     pub model_window: Option<usize>,
@@ -135,7 +136,7 @@ impl TrackerOpts {
             predict: self.predict,
             scales,
             search_factor: self.search_factor,
-            mode: self.mode,
+            mode: self.mode.unwrap_or(Mode::Improved),
             improved,
         };
         cfg.validate()?;

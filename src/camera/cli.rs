@@ -316,6 +316,9 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
     cfg.gain = a.gain;
     cfg.max_speed = a.max_speed;
     cfg.tracker = a.tracker.config()?;
+    if a.tracker.mode.is_none() {
+        cfg.tracker.mode = crate::tracker::Mode::Original;
+    }
     cfg.frames = a.frames;
     cfg.max_errors = a.max_errors.max(1);
     cfg.use_stream = a.stream;

@@ -81,7 +81,8 @@ impl FollowConfig {
             zoom_gain: 60.0,
             max_speed: 40.0,
             intrinsics,
-            tracker: TrackerConfig::default(),
+            // the loop re-seats the tracker after each move; measured with the reference mode
+            tracker: TrackerConfig::original(),
             frames: None,
             max_errors: 10,
             use_stream: false,
