@@ -101,6 +101,14 @@ impl CpuEngine {
 
 const PAR_MIN: usize = 64;
 
+/// Below this much distance work (windows x d^2) a frame is scored on one thread: waking
+/// the pool costs more than it saves. `COVTRACK_PAR_WORK` overrides it (benchmarks).
+fn par_window_work() -> usize {
+    static V: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *V.get_or_init(|| std::env::var("COVTRACK_PAR_WORK").ok().and_then(|v| v.parse().ok()).unwrap_or(PAR_WINDOW_WORK))
+}
+const PAR_WINDOW_WORK: usize = 30_000;
+
 thread_local! {
     /// Per-thread scratch of the distance hot path (allocated once per thread).
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
@@ -152,7 +160,8 @@ impl CovEngine for CpuEngine {
                 }
             })
         };
-        if self.single_thread || n < PAR_MIN {
+        let d = batch.sub.len();
+        if self.single_thread || n < PAR_MIN || n * d * d < par_window_work() {
             work((&mut out[..], &batch.windows[..]));
         } else {
             // a few large chunks per thread: enough for balance, little scheduling
