@@ -221,11 +221,8 @@ fn follow_crossing_with_default_faults() {
     eprintln!("Crossing servo: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..servo.clone() }).unwrap());
     assert!(servo.frames >= 100, "{} frames", servo.frames); // the rest went by while zooming in
     assert!(servo.stopped.contains("end of the simulated world"), "{}", servo.stopped);
-    // Measured on the camera branch alone: in view 1.0, centring 0.2; after merging with
-    // the rest of main (same tracker boxes on plain sequences) 0.68 and 0.29, a change not
-    // yet explained (see the issue note). The floor guards against further loss.
-    assert!(servo.in_view_fraction.unwrap() >= 0.6, "servo in view {:?}", servo.in_view_fraction);
-    assert!(servo.mean_centring_error_rel.unwrap() < 0.35, "{:?}", servo.mean_centring_error_rel);
+    assert!(servo.in_view_fraction.unwrap() >= 0.95, "servo in view {:?}", servo.in_view_fraction);
+    assert!(servo.mean_centring_error_rel.unwrap() < 0.25, "{:?}", servo.mean_centring_error_rel);
     assert!(servo.commands > 0);
     let limits = follow_run(&p, Strategy::Limits, Faults::default_faults(), None, Some(0.5));
     eprintln!("Crossing limits: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..limits.clone() }).unwrap());
@@ -246,9 +243,8 @@ fn follow_woman_servo_keeps_target_in_view() {
     eprintln!("Woman servo: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..servo.clone() }).unwrap());
     assert!(servo.frames >= 580, "{} frames", servo.frames);
     // The issue's target is >= 95%. With the reference tracker (which alone reaches
-    // precision@20 0.315 on Woman) servo measured 0.877 on the camera branch and 0.52
-    // after the merge (see the Crossing test): the floor here guards that.
-    assert!(servo.in_view_fraction.unwrap() >= 0.45, "servo in view {:?}", servo.in_view_fraction);
+    // precision@20 0.315 on Woman) servo measured 0.877: the floor here guards that.
+    assert!(servo.in_view_fraction.unwrap() >= 0.8, "servo in view {:?}", servo.in_view_fraction);
     let limits = follow_run(&p, Strategy::Limits, Faults::default_faults(), None, Some(0.5));
     eprintln!("Woman limits: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..limits.clone() }).unwrap());
     assert!(limits.frames >= 580 && limits.in_view_fraction.is_some());

@@ -249,7 +249,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                             if b.x >= 1.0 && b.y >= 1.0 && b.x + b.w <= frame.width as f64 && b.y + b.h <= frame.height as f64 {
                                 if let Ok(mut nt) = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), &mut engine, frame, b)) {
                                     if let Some(m) = &model {
-                                        nt.model = m.clone();
+                                        nt.set_model(m.clone());
                                     }
                                     *t = nt;
                                 }
@@ -280,7 +280,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                     if b.x >= 1.0 && b.y >= 1.0 && b.x + b.w <= frame.width as f64 && b.y + b.h <= frame.height as f64 {
                         if let Ok(mut nt) = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), &mut engine, frame, b)) {
                             if let Some(m) = &model {
-                                nt.model = m.clone();
+                                nt.set_model(m.clone());
                             }
                             *t = nt;
                         }

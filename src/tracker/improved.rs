@@ -450,6 +450,10 @@ impl ImprovedState {
         Ok(st)
     }
 
+    pub(crate) fn set_whole_model(&mut self, m: Model) {
+        self.models[0] = m;
+    }
+
     pub(crate) fn whole_model(&self) -> &Model {
         &self.models[0]
     }

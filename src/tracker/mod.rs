@@ -348,6 +348,18 @@ impl Tracker {
         })
     }
 
+    /// Replaces the whole-box model (e.g. to keep the first frame's model when a tracker
+    /// is re-seated after a camera move). The `model` field is a copy for reading:
+    /// assign through this method, which also updates the state that scores windows.
+    /// In improved mode only the whole-box part is replaced (the part models stay).
+    pub fn set_model(&mut self, m: Model) {
+        match &mut self.inner {
+            Inner::Original(s) => s.model = m.clone(),
+            Inner::Improved(s) => s.set_whole_model(m.clone()),
+        }
+        self.model = m;
+    }
+
     /// Consecutive lost frames so far (0 while tracking).
     pub fn lost_frames(&self) -> usize {
         self.conf.lost_frames
