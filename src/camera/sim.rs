@@ -595,17 +595,7 @@ fn authorised(req: &tiny_http::Request, s: &State) -> std::result::Result<(), ti
 
 fn basic_token(u: &str, p: &str) -> String {
     // same encoding the client uses
-    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let b = format!("{u}:{p}").into_bytes();
-    let mut s = String::new();
-    for c in b.chunks(3) {
-        let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
-        s.push(T[(n >> 18) as usize & 63] as char);
-        s.push(T[(n >> 12) as usize & 63] as char);
-        s.push(if c.len() > 1 { T[(n >> 6) as usize & 63] as char } else { '=' });
-        s.push(if c.len() > 2 { T[n as usize & 63] as char } else { '=' });
-    }
-    s
+    super::vapix::base64(format!("{u}:{p}").as_bytes())
 }
 
 fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<AtomicBool>) {
