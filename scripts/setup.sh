@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # Installs what covtrack's tests and GPU path need on a Debian/Ubuntu machine:
 # lavapipe (Mesa's software Vulkan) when no Vulkan driver is present, and ffmpeg for
-# video input. Safe to run again; uses sudo when not root.
+# video input, and a font for plot labels. Safe to run again; uses sudo when not root.
 set -euo pipefail
 SUDO=""
 [ "$(id -u)" -eq 0 ] || SUDO="sudo"
 need=()
 ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1 || need+=(mesa-vulkan-drivers)
 command -v ffmpeg >/dev/null 2>&1 || need+=(ffmpeg)
+# text in the optimiser's plots (without it they are drawn without labels)
+[ -e /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || need+=(fonts-dejavu-core)
 if [ ${#need[@]} -gt 0 ]; then
   if command -v apt-get >/dev/null 2>&1; then
     echo "setup: installing ${need[*]}"
