@@ -24,7 +24,7 @@
 
 use super::chromosome::Record;
 use crate::backend::{make_engine, Backend};
-use crate::covariance::SymMat;
+use crate::covariance::Scratch;
 use crate::distance::Model;
 use crate::engine::{CovEngine, PackedCovs, WindowBatch};
 use crate::error::{Error, Result};
@@ -201,16 +201,11 @@ impl CovEngine for SharedEngine {
             self.prepare(frame, b.region, set);
             let si = SubIndex::new(b.sub, set);
             let d = si.d;
-            let mut data = Vec::with_capacity(b.windows.len() * d * (d + 1) / 2);
-            let mut c = SymMat::zeros(d);
-            for w in &b.windows {
-                self.integral
-                    .covariance_sub(&w.relative_to(&b.region), &si, &mut c);
-                for i in 0..d {
-                    for j in i..d {
-                        data.push(c.get(i, j));
-                    }
-                }
+            let t = d * (d + 1) / 2;
+            let sub = (b.sub != set).then_some(&si);
+            let mut data = vec![0.0; b.windows.len() * t];
+            for (chunk, w) in data.chunks_mut(t).zip(&b.windows) {
+                self.integral.window_packed(&w.relative_to(&b.region), sub, chunk);
             }
             out.push(PackedCovs { d, data });
         }
@@ -224,23 +219,15 @@ impl CovEngine for SharedEngine {
         batch: &WindowBatch,
         model: &Model,
     ) -> Result<Vec<f64>> {
+        // the same per-window path as `CpuEngine::score`, so distances are bit-identical
         self.prepare(frame, batch.region, set);
-        let full = batch.sub == set;
-        let si = SubIndex::new(batch.sub, set);
-        self.work += work_units(batch.windows.len(), batch.region.area(), si.d);
-        let mut c = SymMat::zeros(si.d);
+        let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
+        self.work += work_units(batch.windows.len(), batch.region.area(), batch.sub.len());
+        let mut sc = Scratch::default();
         Ok(batch
             .windows
             .iter()
-            .map(|w| {
-                let r = w.relative_to(&batch.region);
-                if full {
-                    self.integral.covariance(&r, &mut c);
-                } else {
-                    self.integral.covariance_sub(&r, &si, &mut c);
-                }
-                model.distance(&c)
-            })
+            .map(|w| model.distance_window(&self.integral, &w.relative_to(&batch.region), si.as_ref(), &mut sc))
             .collect())
     }
 }
