@@ -1,11 +1,13 @@
 //! Tracking throughput (decode excluded: frames are decoded before timing) on
 //! testdata/Crossing, step 2 px, 3 scales, CPU backend, for {R,G,B,X,Y} and all 11
-//! features. Targets (issue 2, this 2-core machine): >= 10000 and >= 2000 frames/s.
-//! Run: `cargo bench --bench tracking`. Criterion's "thrpt" is frames/s.
+//! features: the reference tracker (`original_*`, the algorithm the targets of issue 2
+//! name: >= 10000 and >= 2000 frames/s on the 2-core machine) and the default improved
+//! tracker (`improved_*`). Run: `cargo bench --bench tracking`. Criterion's "thrpt" is
+//! frames/s.
 use covtrack::engine::CpuEngine;
 use covtrack::features::{FeatureSet, Frame};
 use covtrack::sequence::Sequence;
-use covtrack::tracker::{Tracker, TrackerConfig};
+use covtrack::tracker::{Mode, Tracker, TrackerConfig};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 
 fn frames() -> (Vec<Frame>, covtrack::geometry::BBox) {
@@ -19,8 +21,14 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("track_crossing");
     g.sample_size(20);
     g.throughput(Throughput::Elements(frames.len() as u64 - 1));
-    for (name, set) in [("RGBXY", "R,G,B,X,Y"), ("all11", "all")] {
-        let cfg = TrackerConfig { features: FeatureSet::parse(set).unwrap(), ..Default::default() };
+    covtrack::init_thread_pool();
+    for (name, set, mode) in [
+        ("original_RGBXY", "R,G,B,X,Y", Mode::Original),
+        ("original_all11", "all", Mode::Original),
+        ("improved_RGBXY", "R,G,B,X,Y", Mode::Improved),
+        ("improved_all11", "all", Mode::Improved),
+    ] {
+        let cfg = TrackerConfig { features: FeatureSet::parse(set).unwrap(), mode, ..Default::default() };
         g.bench_function(name, |b| {
             b.iter(|| {
                 let mut e = CpuEngine::new();

@@ -274,7 +274,7 @@ fn cmd_track(a: &TrackArgs) -> Result<()> {
         }
         Ok(())
     };
-    let opts = RunOptions { init, on_frame: Some(&mut cb), progress: true, preload: false };
+    let opts = RunOptions { init, on_frame: Some(&mut cb), progress: true, ..Default::default() };
     let r = run_sequence(&seq, &cfg, engine.as_mut(), opts)?;
     if let Some(p) = &a.out {
         write_boxes(p, &r.boxes())?;
@@ -323,12 +323,14 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
     let mut engine = make_engine(a.tracker.backend)?;
     println!("bench {} ({} frames), step {} px, scales {:?}, backend {} ({})", seq.name, seq.len().unwrap_or(0), base.step, base.scales, engine.backend(), engine.device());
     println!("{:<10} {:>3} {:>12} {:>10} {:>10} {:>7} {:>7}", "set", "d", "frames/s", "MCT ms", "cand/fr", "AUC", "P@20");
+    // decoded once: every set and repeat tracks the same frames from memory
+    let decoded: Vec<crate::sequence::DecodedFrame> = seq.reader()?.collect::<Result<_>>()?;
     let mut rows = Vec::new();
     for (name, set) in FeatureSet::table1() {
         let cfg = TrackerConfig { features: set, ..base.clone() };
         let mut best: Option<TrackReport> = None;
         for _ in 0..a.repeat.max(1) {
-            let r = run_sequence(&seq, &cfg, engine.as_mut(), RunOptions { init, preload: true, ..Default::default() })?;
+            let r = run_sequence(&seq, &cfg, engine.as_mut(), RunOptions { init, decoded: Some(&decoded), ..Default::default() })?;
             if best.as_ref().map_or(true, |b| r.fps > b.fps) {
                 best = Some(r);
             }
@@ -435,6 +437,7 @@ pub fn run(cli: Cli) -> Result<()> {
 /// Entry point of the binary; returns the exit code.
 pub fn main() -> i32 {
     let cli = Cli::parse();
+    crate::init_thread_pool();
     match run(cli) {
         Ok(()) => 0,
         Err(e) => {

@@ -72,6 +72,8 @@ pub trait CovEngine: Send {
 pub struct CpuEngine {
     stack: FeatureStack,
     integral: IntegralTensor,
+    /// features and integral tensors of the second row band (see [`bands`])
+    band2: (FeatureStack, IntegralTensor),
     /// Run single-threaded (for determinism checks and as a baseline).
     pub single_thread: bool,
 }
@@ -101,17 +103,87 @@ impl CpuEngine {
 
 const PAR_MIN: usize = 64;
 
-/// Below this much distance work (windows x d^2) a frame is scored on one thread: waking
-/// the pool costs more than it saves. `COVTRACK_PAR_WORK` overrides it (benchmarks).
-fn par_window_work() -> usize {
-    static V: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
-    *V.get_or_init(|| std::env::var("COVTRACK_PAR_WORK").ok().and_then(|v| v.parse().ok()).unwrap_or(PAR_WINDOW_WORK))
+/// Distance work (windows x d^2) from which a frame is scored in two row bands
+/// ([`bands`]); a fixed constant, since the bands decide the rounding of the sums.
+pub const BAND_WORK: usize = 2_000;
+/// Distance work of one band from which its windows go to rayon, where rayon has more
+/// than two threads (large frames on large machines).
+const RAYON_WORK: usize = 400_000;
+
+/// The two row bands a frame's windows are scored in, when its work reaches
+/// [`BAND_WORK`]: windows whose top row is above the median top row go to the first,
+/// the rest to the second; each band's region is the frame region's rows its windows
+/// cover. Each band gets its own feature images and integral tensors, so two threads
+/// can each build and read their own (sharing one tensor made every rebuild wait for
+/// the other core's cached copies to be invalidated: slower than one thread). Rows in
+/// both bands are computed twice. The split depends only on the windows, never on the
+/// threads, so every engine that follows it (this one, single-threaded or not, and the
+/// optimiser's shared engine) gets the same bits.
+pub fn bands(batch: &WindowBatch) -> Option<[(IRect, Vec<usize>); 2]> {
+    let n = batch.windows.len();
+    let d = batch.sub.len();
+    if n < 2 || n * d * d < BAND_WORK {
+        return None;
+    }
+    let r = batch.region;
+    // the median top row (counting sort over the region's rows)
+    let mut count = vec![0u32; r.h.max(1) as usize];
+    for w in &batch.windows {
+        count[(w.y - r.y).clamp(0, r.h - 1) as usize] += 1;
+    }
+    let (mut seen, mut m) = (0usize, r.y);
+    for (row, c) in count.iter().enumerate() {
+        seen += *c as usize;
+        if seen > n / 2 {
+            m = r.y + row as i32;
+            break;
+        }
+    }
+    if batch.windows.iter().all(|w| w.y >= m) {
+        return None;
+    }
+    let (mut a, mut b) = (Vec::with_capacity(n / 2 + 1), Vec::with_capacity(n / 2 + 1));
+    let (mut a_bottom, mut b_bottom) = (r.y, m);
+    for (i, w) in batch.windows.iter().enumerate() {
+        if w.y < m {
+            a.push(i);
+            a_bottom = a_bottom.max(w.y + w.h);
+        } else {
+            b.push(i);
+            b_bottom = b_bottom.max(w.y + w.h);
+        }
+    }
+    Some([(IRect::new(r.x, r.y, r.w, a_bottom - r.y), a), (IRect::new(r.x, m, r.w, b_bottom - m), b)])
 }
-const PAR_WINDOW_WORK: usize = 30_000;
 
 thread_local! {
     /// Per-thread scratch of the distance hot path (allocated once per thread).
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+/// Distances of the windows `idx` of `windows` (frame coordinates inside `it`'s region)
+/// to `model`, written to `out` in order; rayon over chunks when `par`.
+fn score_windows(it: &IntegralTensor, windows: &[IRect], idx: Option<&[usize]>, si: Option<&SubIndex>, model: &Model, out: &mut [f64], par: bool) {
+    let region = it.region;
+    let work = |(k0, ds): (usize, &mut [f64])| {
+        SCRATCH.with(|sc| {
+            let sc = &mut *sc.borrow_mut();
+            for (k, d) in ds.iter_mut().enumerate() {
+                let w = match idx {
+                    Some(ix) => &windows[ix[k0 + k]],
+                    None => &windows[k0 + k],
+                };
+                *d = model.distance_window(it, &w.relative_to(&region), si, sc);
+            }
+        })
+    };
+    if par {
+        // a few large chunks per thread: enough for balance, little scheduling
+        let chunk = out.len().div_ceil(4 * rayon::current_num_threads()).max(16);
+        out.par_chunks_mut(chunk).enumerate().for_each(|(c, ds)| work((c * chunk, ds)));
+    } else {
+        work((0, out));
+    }
 }
 
 impl CovEngine for CpuEngine {
@@ -147,27 +219,105 @@ impl CovEngine for CpuEngine {
     }
 
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
-        self.prepare(frame, batch.region, set);
-        let it = &self.integral;
-        let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
-        let n = batch.windows.len();
-        let mut out = vec![0.0; n];
-        let work = |(ds, ws): (&mut [f64], &[IRect])| {
-            SCRATCH.with(|sc| {
-                let sc = &mut *sc.borrow_mut();
-                for (d, w) in ds.iter_mut().zip(ws) {
-                    *d = model.distance_window(it, &w.relative_to(&batch.region), si.as_ref(), sc);
-                }
-            })
-        };
         let d = batch.sub.len();
-        if self.single_thread || n < PAR_MIN || n * d * d < par_window_work() {
-            work((&mut out[..], &batch.windows[..]));
+        let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
+        let si = si.as_ref();
+        let par = |n: usize| !self.single_thread && n * d * d >= RAYON_WORK && rayon::current_num_threads() > 2;
+        let Some([(ra, ia), (rb, ib)]) = bands(batch) else {
+            let par = par(batch.windows.len());
+            self.prepare(frame, batch.region, set);
+            let mut out = vec![0.0; batch.windows.len()];
+            score_windows(&self.integral, &batch.windows, None, si, model, &mut out, par);
+            return Ok(out);
+        };
+        let (pa, pb) = (par(ia.len()), par(ib.len()));
+        let (mut oa, mut ob) = (vec![0.0; ia.len()], vec![0.0; ib.len()]);
+        let band = |st: &mut FeatureStack, it: &mut IntegralTensor, r: IRect, idx: &[usize], out: &mut [f64], par: bool| {
+            compute_features_into(frame, r, set, st);
+            it.rebuild(st);
+            score_windows(it, &batch.windows, Some(idx), si, model, out, par);
+        };
+        let (st2, it2) = &mut self.band2;
+        let (st1, it1) = (&mut self.stack, &mut self.integral);
+        if self.single_thread {
+            band(st1, it1, ra, &ia, &mut oa, pa);
+            band(st2, it2, rb, &ib, &mut ob, pb);
         } else {
-            // a few large chunks per thread: enough for balance, little scheduling
-            let chunk = n.div_ceil(4 * rayon::current_num_threads()).max(16);
-            out.par_chunks_mut(chunk).zip(batch.windows.par_chunks(chunk)).for_each(work);
+            crate::duo::join(|| band(st1, it1, ra, &ia, &mut oa, pa), || band(st2, it2, rb, &ib, &mut ob, pb));
+        }
+        let mut out = vec![0.0; batch.windows.len()];
+        for (i, v) in ia.iter().zip(oa).chain(ib.iter().zip(ob)) {
+            out[*i] = v;
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::distance::Metric;
+    use crate::tracker::{candidate_windows, TrackerConfig};
+    use rand::{Rng, SeedableRng};
+
+    fn frame(w: u32, h: u32, seed: u64) -> Frame {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        // smooth-ish content plus noise, so windows differ
+        let rgb = (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let base = 100.0 + 60.0 * (x / 7.0).sin() * (y / 11.0).cos();
+                [base, 255.0 - base, (x + y) % 256.0].map(|v| (v + rng.gen_range(-20.0..20.0)).clamp(0.0, 255.0) as u8)
+            })
+            .collect();
+        Frame::new(w, h, rgb)
+    }
+
+    #[test]
+    fn bands_partition_the_windows_and_cover_them() {
+        let f = frame(160, 120, 1);
+        let cfg = TrackerConfig::default();
+        let (region, windows, _) = candidate_windows(&f.bounds(), (80.0, 60.0), (20.0, 40.0), &cfg, 11);
+        let batch = WindowBatch { region, windows, sub: FeatureSet::all() };
+        let [(ra, ia), (rb, ib)] = bands(&batch).expect("a frame this size is split");
+        let mut seen = vec![0; batch.windows.len()];
+        for (r, idx) in [(ra, &ia), (rb, &ib)] {
+            assert!(region.contains_rect(&r));
+            for &i in idx.iter() {
+                seen[i] += 1;
+                assert!(r.contains_rect(&batch.windows[i]), "window {i} outside its band");
+            }
+        }
+        assert!(seen.iter().all(|&c| c == 1));
+        assert!(ia.len().abs_diff(ib.len()) <= batch.windows.len() / 4, "{} vs {}", ia.len(), ib.len());
+        // tiny frames are not split
+        let small = WindowBatch { region, windows: batch.windows[..3].to_vec(), sub: FeatureSet::parse("R,G,B").unwrap() };
+        assert!(bands(&small).is_none());
+    }
+
+    #[test]
+    fn banded_scores_match_one_region_and_do_not_depend_on_threads() {
+        let f = frame(200, 150, 2);
+        let cfg = TrackerConfig::default();
+        for set in [FeatureSet::all(), FeatureSet::parse("R,G,B,X,Y").unwrap(), FeatureSet::parse("G,Iy,Dir").unwrap()] {
+            let (region, windows, _) = candidate_windows(&f.bounds(), (90.0, 70.0), (24.0, 44.0), &cfg, set.len());
+            let batch = WindowBatch { region, windows, sub: set };
+            assert!(bands(&batch).is_some());
+            let mut e = CpuEngine::new();
+            let m = e.covariances(&f, set, &[WindowBatch { region, windows: vec![batch.windows[7]], sub: set }]).unwrap()[0].get(0);
+            let model = Model::new(Metric::Jbld, m);
+            let banded = e.score(&f, set, &batch, &model).unwrap();
+            let mut single = CpuEngine { single_thread: true, ..CpuEngine::new() };
+            let alone = single.score(&f, set, &batch, &model).unwrap();
+            assert_eq!(banded.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), alone.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{set}");
+            // the same distances (to rounding) from one integral over the whole region
+            let it = e.prepare(&f, region, set).clone();
+            let mut sc = Scratch::default();
+            for (i, w) in batch.windows.iter().enumerate() {
+                let d = model.distance_window(&it, &w.relative_to(&region), None, &mut sc);
+                assert!((d - banded[i]).abs() <= 1e-9 * d.abs().max(1.0), "{set} window {i}: {d} vs {}", banded[i]);
+            }
+            assert_eq!(banded[7], 0.0);
+        }
     }
 }

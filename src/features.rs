@@ -323,7 +323,7 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
     out.d = d;
     out.data.resize(w * h * d, 0.0); // every value is overwritten below
     let need_grad = feats.iter().any(|f| f.needs_gradient());
-    let sel: Vec<usize> = feats.iter().map(|f| f.index()).collect();
+    prefetch_region(frame, region);
     // Intensity with a one-pixel border (read from the frame, clamped at its edges).
     let (gw, gh) = (w + 2, h + 2);
     let mut inten = Vec::new();
@@ -335,37 +335,70 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
             }
         }
     }
-    let row_fn = |(y, row): (usize, &mut [f64])| {
-        let mut all = [0.0f64; Feature::ALL.len()];
+    // Sobel responses, per row: Ix, Iy, Ixx, Iyy (w values each)
+    let mut grads = Vec::new();
+    let grad_row = |(y, out): (usize, &mut [f64])| {
+        let (r0, r1, r2) = (&inten[y * gw..][..gw], &inten[(y + 1) * gw..][..gw], &inten[(y + 2) * gw..][..gw]);
+        let (gx, rest) = out.split_at_mut(w);
+        let (gy, rest) = rest.split_at_mut(w);
+        let (gxx, gyy) = rest.split_at_mut(w);
         for x in 0..w {
-            let [r, g, b] = frame.pixel((region.x as usize + x) as u32, (region.y as usize + y) as u32);
-            all[Feature::R as usize] = r as f64;
-            all[Feature::G as usize] = g as f64;
-            all[Feature::B as usize] = b as f64;
-            all[Feature::X as usize] = x as f64;
-            all[Feature::Y as usize] = y as f64;
-            if need_grad {
-                let at = |dx: usize, dy: usize| inten[(y + dy) * gw + (x + dx)];
-                // 3x3 neighbourhood, centre at (1,1)
-                let (a, b_, c) = (at(0, 0), at(1, 0), at(2, 0));
-                let (d_, e, f) = (at(0, 1), at(1, 1), at(2, 1));
-                let (g, h_, i) = (at(0, 2), at(1, 2), at(2, 2));
-                let ix = ((c + 2.0 * f + i) - (a + 2.0 * d_ + g)) / 8.0;
-                let iy = ((g + 2.0 * h_ + i) - (a + 2.0 * b_ + c)) / 8.0;
-                all[Feature::Ix as usize] = ix;
-                all[Feature::Iy as usize] = iy;
-                all[Feature::Ixx as usize] = ((a - 2.0 * b_ + c) + 2.0 * (d_ - 2.0 * e + f) + (g - 2.0 * h_ + i)) / 4.0;
-                all[Feature::Iyy as usize] = ((a - 2.0 * d_ + g) + 2.0 * (b_ - 2.0 * e + h_) + (c - 2.0 * f + i)) / 4.0;
-                all[Feature::Mag as usize] = (ix * ix + iy * iy).sqrt();
-                all[Feature::Dir as usize] = iy.abs().atan2(ix.abs());
+            let (a, b_, c) = (r0[x], r0[x + 1], r0[x + 2]);
+            let (d_, e, f) = (r1[x], r1[x + 1], r1[x + 2]);
+            let (g, h_, i) = (r2[x], r2[x + 1], r2[x + 2]);
+            gx[x] = ((c + 2.0 * f + i) - (a + 2.0 * d_ + g)) / 8.0;
+            gy[x] = ((g + 2.0 * h_ + i) - (a + 2.0 * b_ + c)) / 8.0;
+            gxx[x] = ((a - 2.0 * b_ + c) + 2.0 * (d_ - 2.0 * e + f) + (g - 2.0 * h_ + i)) / 4.0;
+            gyy[x] = ((a - 2.0 * d_ + g) + 2.0 * (b_ - 2.0 * e + h_) + (c - 2.0 * f + i)) / 4.0;
+        }
+    };
+    let par = w * h * (d + if need_grad { 8 } else { 0 }) >= PAR_WORK;
+    if need_grad {
+        use rayon::prelude::*;
+        grads.resize(4 * w * h, 0.0);
+        if par {
+            grads.par_chunks_mut(4 * w).enumerate().for_each(grad_row);
+        } else {
+            grads.chunks_mut(4 * w).enumerate().for_each(grad_row);
+        }
+    }
+    // One row at a time, one feature at a time (a tight loop per feature, written
+    // strided into the interleaved row); the arithmetic of each value is that of the
+    // formulas in the module header, so every feature is bit-for-bit the same whatever
+    // else is in the set.
+    let row_fn = |(y, row): (usize, &mut [f64])| {
+        let fy = region.y as usize + y;
+        let rgb = &frame.rgb[(fy * frame.width as usize + region.x as usize) * 3..][..w * 3];
+        let g = if need_grad { &grads[y * 4 * w..(y + 1) * 4 * w] } else { &[][..] };
+        let grad: [&[f64]; 4] = if need_grad { [&g[..w], &g[w..2 * w], &g[2 * w..3 * w], &g[3 * w..]] } else { [&[]; 4] };
+        for (k, feat) in feats.iter().enumerate() {
+            let col = &mut row[k..];
+            #[inline(always)]
+            fn put(col: &mut [f64], w: usize, d: usize, f: impl Fn(usize) -> f64) {
+                for (x, o) in col.iter_mut().step_by(d).take(w).enumerate() {
+                    *o = f(x);
+                }
             }
-            let o = x * d;
-            for (k, &fi) in sel.iter().enumerate() {
-                row[o + k] = all[fi];
+            match feat {
+                Feature::R | Feature::G | Feature::B => {
+                    let c = *feat as usize;
+                    put(col, w, d, |x| rgb[3 * x + c] as f64)
+                }
+                Feature::X => put(col, w, d, |x| x as f64),
+                Feature::Y => put(col, w, d, |_| y as f64),
+                Feature::Ix => put(col, w, d, |x| grad[0][x]),
+                Feature::Iy => put(col, w, d, |x| grad[1][x]),
+                Feature::Ixx => put(col, w, d, |x| grad[2][x]),
+                Feature::Iyy => put(col, w, d, |x| grad[3][x]),
+                Feature::Mag => put(col, w, d, |x| {
+                    let (ix, iy) = (grad[0][x], grad[1][x]);
+                    (ix * ix + iy * iy).sqrt()
+                }),
+                Feature::Dir => put(col, w, d, |x| atan2_first_quadrant(grad[1][x].abs(), grad[0][x].abs())),
             }
         }
     };
-    if w * h * (d + if need_grad { 8 } else { 0 }) >= PAR_WORK {
+    if par {
         use rayon::prelude::*;
         out.data.par_chunks_mut(w * d).enumerate().for_each(row_fn);
     } else {
@@ -373,9 +406,62 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
     }
 }
 
+/// Asks the memory system for every cache line of the region's pixels (and a one-pixel
+/// border) before they are read: a new frame is usually not in cache, and the loads of
+/// one row after another would otherwise wait for memory one row at a time.
+#[inline]
+fn prefetch_region(frame: &Frame, region: IRect) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let fw = frame.width as usize;
+        let x0 = (region.x - 1).max(0) as usize;
+        let x1 = ((region.x + region.w + 1) as usize).min(fw);
+        let y0 = (region.y - 1).max(0) as usize;
+        let y1 = ((region.y + region.h + 1) as usize).min(frame.height as usize);
+        for y in y0..y1 {
+            let row = &frame.rgb[(y * fw + x0) * 3..(y * fw + x1) * 3];
+            for i in (0..row.len()).step_by(64).chain(std::iter::once(row.len().saturating_sub(1))) {
+                // SAFETY: prefetching has no observable effect; the address is in bounds
+                unsafe { std::arch::x86_64::_mm_prefetch(row.as_ptr().add(i) as *const i8, std::arch::x86_64::_MM_HINT_T0) };
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (frame, region);
+}
+
+/// `atan2(y, x)` for `y, x >= 0`, in `[0, pi/2]`: Cephes' rational approximation of
+/// `atan` (as in Go's `math.Atan`), about 4x faster than libm's general `atan2` and
+/// within 2 ulp of it (tested). `atan2(0, 0) = 0`.
+#[inline]
+pub fn atan2_first_quadrant(y: f64, x: f64) -> f64 {
+    const P: [f64; 5] = [-8.750608600031904122785e-01, -1.615753718733365076637e+01, -7.500855792314704667340e+01, -1.228866684490136173410e+02, -6.485021904942025371773e+01];
+    const Q: [f64; 5] = [2.485846490142306297962e+01, 1.650270098316988542046e+02, 4.328810604912902668951e+02, 4.853903996359136964868e+02, 1.945506571482613964425e+02];
+    const MOREBITS: f64 = 6.123233995736765886130e-17;
+    const TAN3PIO8: f64 = 2.41421356237309504880;
+    #[inline(always)]
+    fn xatan(x: f64) -> f64 {
+        let z = x * x;
+        let z = z * ((((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4]) / (((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4]);
+        x * z + x
+    }
+    if y == 0.0 {
+        return 0.0;
+    }
+    let t = y / x; // +inf when x = 0
+    if t <= 0.66 {
+        xatan(t)
+    } else if t > TAN3PIO8 {
+        std::f64::consts::FRAC_PI_2 - xatan(x / y) + MOREBITS
+    } else {
+        std::f64::consts::FRAC_PI_4 + xatan((y - x) / (y + x)) + 0.5 * MOREBITS
+    }
+}
+
 /// Regions whose feature work (pixels x (features + gradient cost)) reaches this are
-/// processed by rows on all threads; below it a fork-join costs more than it saves.
-pub const PAR_WORK: usize = 40_000;
+/// processed by rows on all threads (rayon); below it a fork-join costs more than it
+/// saves. Tracker frames are split in two bands by the engine instead (`engine::bands`).
+pub const PAR_WORK: usize = 1_000_000;
 
 pub fn compute_features(frame: &Frame, region: IRect, set: FeatureSet) -> FeatureStack {
     let mut out = FeatureStack { set, region, d: 0, data: Vec::new() };
@@ -397,6 +483,30 @@ mod tests {
         assert_eq!(FeatureSet::parse("dir,mag").unwrap().to_string(), "Mag,Dir");
         assert!(FeatureSet::parse("R,Q").unwrap_err().to_string().contains("'Q'"));
         assert!(FeatureSet::parse("00000000000").is_err());
+    }
+
+    #[test]
+    fn fast_atan2_matches_libm() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut worst = 0.0f64;
+        let mut check = |y: f64, x: f64| {
+            let (a, b) = (atan2_first_quadrant(y, x), y.atan2(x));
+            let ulp = (b.abs() * f64::EPSILON).max(f64::MIN_POSITIVE);
+            worst = worst.max((a - b).abs() / ulp);
+            assert!((a - b).abs() <= 2.0 * ulp, "atan2({y}, {x}) = {a}, libm {b}");
+        };
+        for _ in 0..200_000 {
+            let (y, x): (f64, f64) = (rng.gen_range(0.0..300.0), rng.gen_range(0.0..300.0));
+            check(y, x);
+            check(y * 1e-6, x);
+            check(y, x * 1e-6);
+        }
+        for (y, x) in [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (0.66, 1.0), (2.41421356237309504880, 1.0), (0.125, 0.125)] {
+            check(y, x);
+        }
+        eprintln!("fast atan2: worst error {worst:.2} ulp of libm");
+        assert!(worst <= 2.0, "{worst}");
     }
 
     #[test]

@@ -13,6 +13,21 @@ use crate::covariance::packed_cov_from_sums;
 use crate::features::{FeatureSet, FeatureStack, MAX_FEATURES};
 use crate::geometry::IRect;
 
+/// Calls `f::<D, S>` with `S = D + D(D+1)/2`, the values per corner block.
+macro_rules! dispatch_ds {
+    ($d:expr, $f:ident ( $($args:expr),* )) => {
+        match $d {
+            1 => $f::<1, 2>($($args),*), 2 => $f::<2, 5>($($args),*), 3 => $f::<3, 9>($($args),*),
+            4 => $f::<4, 14>($($args),*), 5 => $f::<5, 20>($($args),*), 6 => $f::<6, 27>($($args),*),
+            7 => $f::<7, 35>($($args),*), 8 => $f::<8, 44>($($args),*), 9 => $f::<9, 54>($($args),*),
+            10 => $f::<10, 65>($($args),*), 11 => $f::<11, 77>($($args),*), 12 => $f::<12, 90>($($args),*),
+            13 => $f::<13, 104>($($args),*), 14 => $f::<14, 119>($($args),*), 15 => $f::<15, 135>($($args),*),
+            16 => $f::<16, 152>($($args),*),
+            d => panic!("descriptor dimension {d} outside 1..=16"),
+        }
+    };
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct IntegralTensor {
     pub w: usize,
@@ -87,7 +102,11 @@ impl IntegralTensor {
             let o = y * (w + 1) * s;
             self.data[o..o + s].iter_mut().for_each(|v| *v = 0.0);
         }
-        crate::dispatch_d!(d, build_fixed(&st.data, w, h, &mut self.data));
+        if w * h * s >= PAR_VALUES {
+            crate::dispatch_d!(d, build_fixed(&st.data, w, h, &mut self.data));
+        } else {
+            dispatch_ds!(d, build_fused(&st.data, w, h, &mut self.data));
+        }
     }
 
     /// Window sums of `r` (region-local): all `P` then `Q` entries (`sub = None`), or
@@ -165,12 +184,48 @@ impl IntegralTensor {
     }
 }
 
-/// Integral tensors of at least this many values are built with two threads.
-pub const PAR_VALUES: usize = 150_000;
+/// Prefix sums in one pass (regions below [`PAR_VALUES`]): each corner block is the
+/// row's running sums plus the block above, `acc + above`, the same additions as the
+/// two-pass [`build_fixed`], so the same values. With the block size `S` known, the
+/// running sums stay in registers.
+fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
+    debug_assert_eq!(S, D + D * (D + 1) / 2);
+    let row = (w + 1) * S;
+    for y in 0..h {
+        let mut acc = [0.0f64; S];
+        let (above, below) = data.split_at_mut((y + 1) * row);
+        let up = &above[y * row..];
+        let here = &mut below[..row];
+        for x in 0..w {
+            let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
+            let mut v = [0.0f64; S];
+            v[..D].copy_from_slice(f);
+            let mut k = D;
+            for i in 0..D {
+                let fi = f[i];
+                for j in i..D {
+                    v[k] = fi * f[j];
+                    k += 1;
+                }
+            }
+            let o = (x + 1) * S;
+            let hv: &mut [f64; S] = (&mut here[o..o + S]).try_into().unwrap();
+            let uv: &[f64; S] = (&up[o..o + S]).try_into().unwrap();
+            for k in 0..S {
+                acc[k] += v[k];
+                hv[k] = acc[k] + uv[k];
+            }
+        }
+    }
+}
 
-/// Prefix sums for a fixed dimension `D`, in two passes that can each run in parallel
-/// and give the same bits as a single pass: (1) every row's running sums of features
-/// and products, written into that row; (2) each row adds the finished row above it.
+/// Integral tensors of at least this many values are built with two threads.
+pub const PAR_VALUES: usize = 8_000_000;
+
+/// Prefix sums for a fixed dimension `D`. Small regions: one fused pass. Large ones: two
+/// passes that each run in parallel and give the same bits: (1) every row's running
+/// sums of features and products, written into that row; (2) each row adds the
+/// finished row above it.
 fn build_fixed<const D: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
     use rayon::prelude::*;
     let s = D + D * (D + 1) / 2;
@@ -197,38 +252,75 @@ fn build_fixed<const D: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64
             here_row[o..o + s].copy_from_slice(acc);
         }
     };
-    let rows = &mut data[row..];
-    if par {
-        rows.par_chunks_mut(row).enumerate().for_each(row_pass);
-    } else {
-        rows.chunks_mut(row).enumerate().for_each(row_pass);
-    }
-    // vertical pass: split the columns among threads, each walks all rows
-    if par {
-        let mid = (row / 2 / s) * s;
-        let ptr = SyncPtr(data.as_mut_ptr());
-        let len = data.len();
-        let pass = move |c0: usize, c1: usize| {
-            for y in 1..h {
-                for c in c0..c1 {
-                    let i = (y + 1) * row + c;
-                    debug_assert!(i < len);
-                    // SAFETY: i and i - row are in bounds ((h+1) rows of `row` values);
-                    // the two threads touch disjoint column ranges [c0, c1).
-                    unsafe { *ptr.at(i) += *ptr.at(i - row) };
-                }
-            }
-        };
-        rayon::join(|| pass(0, mid), || pass(mid, row));
-    } else {
-        for y in 1..h {
+    if !par {
+        // one fused pass: each row's running sums plus the finished row above; the same
+        // additions as the two passes below (`acc + above`), so the same values
+        let mut acc = [0.0f64; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2];
+        let acc = &mut acc[..s];
+        for y in 0..h {
+            acc.iter_mut().for_each(|v| *v = 0.0);
             let (above, below) = data.split_at_mut((y + 1) * row);
             let up = &above[y * row..];
-            for (hv, uv) in below[..row].iter_mut().zip(up) {
-                *hv += *uv;
+            let here = &mut below[..row];
+            for x in 0..w {
+                let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
+                let o = (x + 1) * s;
+                let (hv, uv) = (&mut here[o..o + s], &up[o..o + s]);
+                if D <= 6 {
+                    // small blocks: each entry written as soon as it is summed (reading
+                    // the running sums back in wider loads stalls on store forwarding)
+                    for k in 0..D {
+                        acc[k] += f[k];
+                        hv[k] = acc[k] + uv[k];
+                    }
+                    let mut k = D;
+                    for i in 0..D {
+                        let fi = f[i];
+                        for j in i..D {
+                            acc[k] += fi * f[j];
+                            hv[k] = acc[k] + uv[k];
+                            k += 1;
+                        }
+                    }
+                } else {
+                    // large blocks: sum first, then one vectorised pass (measured faster)
+                    for k in 0..D {
+                        acc[k] += f[k];
+                    }
+                    let mut k = D;
+                    for i in 0..D {
+                        let fi = f[i];
+                        for j in i..D {
+                            acc[k] += fi * f[j];
+                            k += 1;
+                        }
+                    }
+                    for k in 0..s {
+                        hv[k] = acc[k] + uv[k];
+                    }
+                }
             }
         }
+        return;
     }
+    let rows = &mut data[row..];
+    rows.par_chunks_mut(row).enumerate().for_each(row_pass);
+    // vertical pass: split the columns among threads, each walks all rows
+    let mid = (row / 2 / s) * s;
+    let ptr = SyncPtr(data.as_mut_ptr());
+    let len = data.len();
+    let pass = move |c0: usize, c1: usize| {
+        for y in 1..h {
+            for c in c0..c1 {
+                let i = (y + 1) * row + c;
+                debug_assert!(i < len);
+                // SAFETY: i and i - row are in bounds ((h+1) rows of `row` values);
+                // the two threads touch disjoint column ranges [c0, c1).
+                unsafe { *ptr.at(i) += *ptr.at(i - row) };
+            }
+        }
+    };
+    rayon::join(|| pass(0, mid), || pass(mid, row));
 }
 
 /// A raw pointer the two halves of the vertical pass share: they write disjoint column

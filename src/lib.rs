@@ -11,6 +11,7 @@ pub mod camera;
 pub mod cli;
 pub mod covariance;
 pub mod distance;
+pub mod duo;
 pub mod engine;
 pub mod error;
 pub mod features;
@@ -25,6 +26,16 @@ pub mod sequence;
 pub mod tracker;
 
 pub use error::{Error, Result};
+
+/// Makes the calling thread (call it from `main`) one of the workers of rayon's global
+/// pool, so the tracker's per-frame parallel sections start on a thread that is
+/// already in the pool: no hand-off to a sleeping worker and back per section. The
+/// pool keeps one thread per core in all. Returns false if the global pool already
+/// existed (then nothing changes). Library users who track from their own threads
+/// lose nothing by skipping it; the engines then hand each frame to the pool once.
+pub fn init_thread_pool() -> bool {
+    rayon::ThreadPoolBuilder::new().use_current_thread().build_global().is_ok()
+}
 
 /// A progress bar on stderr, hidden when stderr is not a terminal.
 pub fn progress_bar(len: Option<u64>, msg: &str) -> indicatif::ProgressBar {

@@ -85,6 +85,9 @@ pub struct RunOptions<'a> {
     /// decode every frame before tracking (benchmarks: no decoder thread competes
     /// for the cores while tracking is timed); costs memory for the whole sequence
     pub preload: bool,
+    /// frames decoded beforehand (benchmarks repeating a run: decoded once); used
+    /// instead of reading `seq`
+    pub decoded: Option<&'a [crate::sequence::DecodedFrame]>,
 }
 
 /// Tracks `seq` from its first frame. Errors in the set-up (no initial box, bad box)
@@ -96,10 +99,13 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
             seq.path.display()
         ))
     })?;
-    let mut reader: Box<dyn Iterator<Item = Result<crate::sequence::DecodedFrame>>> = if opts.preload {
-        Box::new(seq.reader()?.collect::<Vec<_>>().into_iter())
+    use std::borrow::Cow;
+    let mut reader: Box<dyn Iterator<Item = Result<Cow<'_, crate::sequence::DecodedFrame>>>> = if let Some(d) = opts.decoded.take() {
+        Box::new(d.iter().map(|f| Ok(Cow::Borrowed(f))))
+    } else if opts.preload {
+        Box::new(seq.reader()?.collect::<Vec<_>>().into_iter().map(|r| r.map(Cow::Owned)))
     } else {
-        Box::new(seq.reader()?)
+        Box::new(seq.reader()?.map(|r| r.map(Cow::Owned)))
     };
     let first = reader.next().ok_or_else(|| Error::file(&seq.path, None, "sequence has no frames"))??;
     let t = std::time::Instant::now();

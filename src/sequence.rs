@@ -283,6 +283,7 @@ fn probe_video(path: &Path) -> Result<(u32, u32, Option<usize>)> {
 }
 
 /// One decoded frame with its index and decode time.
+#[derive(Clone, Debug)]
 pub struct DecodedFrame {
     pub index: usize,
     pub frame: Frame,

@@ -219,16 +219,27 @@ impl CovEngine for SharedEngine {
         batch: &WindowBatch,
         model: &Model,
     ) -> Result<Vec<f64>> {
-        // the same per-window path as `CpuEngine::score`, so distances are bit-identical
-        self.prepare(frame, batch.region, set);
+        // the same bands and per-window path as `CpuEngine::score`, so distances are
+        // bit-identical
         let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
         self.work += work_units(batch.windows.len(), batch.region.area(), batch.sub.len());
         let mut sc = Scratch::default();
-        Ok(batch
-            .windows
-            .iter()
-            .map(|w| model.distance_window(&self.integral, &w.relative_to(&batch.region), si.as_ref(), &mut sc))
-            .collect())
+        let Some(bands) = crate::engine::bands(batch) else {
+            self.prepare(frame, batch.region, set);
+            return Ok(batch
+                .windows
+                .iter()
+                .map(|w| model.distance_window(&self.integral, &w.relative_to(&batch.region), si.as_ref(), &mut sc))
+                .collect());
+        };
+        let mut out = vec![0.0; batch.windows.len()];
+        for (r, idx) in &bands {
+            self.prepare(frame, *r, set);
+            for &i in idx {
+                out[i] = model.distance_window(&self.integral, &batch.windows[i].relative_to(r), si.as_ref(), &mut sc);
+            }
+        }
+        Ok(out)
     }
 }
 
