@@ -59,6 +59,12 @@ pub trait CovEngine: Send {
     /// `set` (each batch's `sub` must be a subset).
     fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>>;
 
+    /// `frame` box-filtered down by `k` (the improved tracker's working frame). Engines
+    /// that see many trackers on one frame (the optimiser's population pass) share it.
+    fn downscaled(&mut self, frame: &Frame, k: u32) -> std::sync::Arc<Frame> {
+        std::sync::Arc::new(crate::tracker::improved::downscale(frame, k))
+    }
+
     /// Distance of every window of `batch` to `model`. The default computes the
     /// covariances, then the distances on the CPU in parallel.
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {

@@ -101,18 +101,23 @@ pub fn work_units(windows: usize, region_px: i64, d: usize) -> f64 {
 /// the frame and the region, so which stack is reused never changes a result.
 pub struct FrameShared {
     pub union: FeatureSet,
-    map: Mutex<HashMap<IRect, Vec<Arc<FeatureStack>>>>,
+    /// keyed by region and the size of the frame it is in (trackers may work on the
+    /// frame downscaled by different factors)
+    map: Mutex<HashMap<(IRect, u32, u32), Vec<Arc<FeatureStack>>>>,
+    /// the frame downscaled by each factor asked for
+    scaled: Mutex<HashMap<u32, Arc<Frame>>>,
 }
 
 impl FrameShared {
     pub fn new(union: FeatureSet) -> FrameShared {
-        FrameShared { union, map: Mutex::new(HashMap::new()) }
+        FrameShared { union, map: Mutex::new(HashMap::new()), scaled: Mutex::new(HashMap::new()) }
     }
 
     fn stack(&self, frame: &Frame, region: IRect, set: FeatureSet) -> Arc<FeatureStack> {
+        let key = (region, frame.width, frame.height);
         {
             let m = self.map.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(v) = m.get(&region) {
+            if let Some(v) = m.get(&key) {
                 if let Some(st) = v.iter().find(|st| set.is_subset_of(st.set)) {
                     return st.clone();
                 }
@@ -122,8 +127,17 @@ impl FrameShared {
         compute_features_into(frame, region, set, &mut st);
         let st = Arc::new(st);
         let mut m = self.map.lock().unwrap_or_else(|e| e.into_inner());
-        m.entry(region).or_default().push(st.clone());
+        m.entry(key).or_default().push(st.clone());
         st
+    }
+
+    /// The frame downscaled by `k`, computed once per frame for all trackers.
+    fn downscaled(&self, frame: &Frame, k: u32) -> Arc<Frame> {
+        if let Some(f) = self.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&k) {
+            return f.clone();
+        }
+        let f = Arc::new(crate::tracker::improved::downscale(frame, k));
+        self.scaled.lock().unwrap_or_else(|e| e.into_inner()).entry(k).or_insert(f).clone()
     }
 
     /// Distinct regions whose features were built this frame.
@@ -190,6 +204,10 @@ impl CovEngine for SharedEngine {
         "CPU, population-parallel, f64".into()
     }
 
+    fn downscaled(&mut self, frame: &Frame, k: u32) -> Arc<Frame> {
+        self.shared.downscaled(frame, k)
+    }
+
     fn covariances(
         &mut self,
         frame: &Frame,
@@ -253,6 +271,9 @@ pub struct CountingEngine<'a> {
 impl CovEngine for CountingEngine<'_> {
     fn backend(&self) -> &'static str {
         self.inner.backend()
+    }
+    fn downscaled(&mut self, frame: &Frame, k: u32) -> Arc<Frame> {
+        self.inner.downscaled(frame, k)
     }
     fn device(&self) -> String {
         self.inner.device()

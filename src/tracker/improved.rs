@@ -295,33 +295,40 @@ pub fn xy_indices(set: FeatureSet) -> (Option<usize>, Option<usize>) {
 }
 
 /// Box-filter downscale by an integer factor `k` (the last partial row/column dropped).
+/// Row by row: the `k` source rows are summed into a row of u32 (a vectorisable loop),
+/// then `k` neighbouring pixels; rounding `(sum + n/2) / n` per channel.
 pub fn downscale(frame: &Frame, k: u32) -> Frame {
     if k <= 1 {
         return frame.clone();
     }
-    let (w, h) = ((frame.width / k).max(1), (frame.height / k).max(1));
-    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    let (fw, fh) = (frame.width as usize, frame.height as usize);
+    let k = k as usize;
+    let (w, h) = ((fw / k).max(1), (fh / k).max(1));
     let n = (k * k) as u32;
-    let fw = frame.width as usize;
-    for y in 0..h as usize {
-        for x in 0..w as usize {
-            let mut acc = [0u32; 3];
-            for yy in 0..k as usize {
-                let row = ((y * k as usize + yy).min(frame.height as usize - 1)) * fw;
-                for xx in 0..k as usize {
-                    let i = (row + (x * k as usize + xx).min(fw - 1)) * 3;
-                    acc[0] += frame.rgb[i] as u32;
-                    acc[1] += frame.rgb[i + 1] as u32;
-                    acc[2] += frame.rgb[i + 2] as u32;
-                }
-            }
-            let o = (y * w as usize + x) * 3;
-            for c in 0..3 {
-                rgb[o + c] = ((acc[c] + n / 2) / n) as u8;
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    // source columns per output pixel (clamped only when the frame is narrower than k)
+    let cols: Vec<usize> = (0..w * k).map(|x| x.min(fw - 1)).collect();
+    let mut acc = vec![0u32; fw * 3];
+    for y in 0..h {
+        acc.iter_mut().for_each(|a| *a = 0);
+        for yy in 0..k {
+            let sy = (y * k + yy).min(fh - 1);
+            let row = &frame.rgb[sy * fw * 3..(sy + 1) * fw * 3];
+            for (a, &v) in acc.iter_mut().zip(row) {
+                *a += v as u32;
             }
         }
+        for x in 0..w {
+            let mut px = [0u32; 3];
+            for &sx in &cols[x * k..(x + 1) * k] {
+                px[0] += acc[sx * 3];
+                px[1] += acc[sx * 3 + 1];
+                px[2] += acc[sx * 3 + 2];
+            }
+            rgb.extend(px.map(|c| ((c + n / 2) / n) as u8));
+        }
     }
-    Frame::new(w, h, rgb)
+    Frame::new(w as u32, h as u32, rgb)
 }
 
 fn rect_centre(r: &IRect) -> (f64, f64) {
@@ -392,13 +399,16 @@ pub(crate) struct ImprovedState {
     pub(crate) bbox: BBox,
 }
 
-/// Scored candidate: window and combined distance, plus its part covariances.
+/// Scored candidate: window and combined distance, plus where its part covariances are
+/// (materialised only for the winner: copying every candidate's was a third of the time).
 struct Scored {
     win: IRect,
     dist: f64,
     /// distance with the spatial prior (what is minimised)
     cost: f64,
-    covs: Vec<SymMat>,
+    /// the batch's covariances and this window's first part in them
+    src: std::sync::Arc<PackedCovs>,
+    first: usize,
 }
 
 impl ImprovedState {
@@ -413,7 +423,8 @@ impl ImprovedState {
         while k > 1 && !parts_fit(r0.w / k as i32, r0.h / k as i32, d) {
             k -= 1;
         }
-        let frame = &downscale(full, k);
+        let scaled = engine.downscaled(full, k);
+        let frame: &Frame = &scaled;
         let kf = k as f64;
         let winit = BBox::new((r0.x as f64) / kf + 1.0, (r0.y as f64) / kf + 1.0, r0.w as f64 / kf, r0.h as f64 / kf);
         let r = validate_box(&winit, frame, d)?;
@@ -475,28 +486,44 @@ impl ImprovedState {
 
     /// Scores windows with the part models; returns them in input order.
     fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
-        let covs = self.part_covs(engine, frame, wins)?;
+        let covs = std::sync::Arc::new(self.part_covs(engine, frame, wins)?);
         let np = if self.use_parts { 5 } else { 1 };
         if covs.len() != wins.len() * np {
             return Err(Error::Other(format!("backend returned {} covariances for {} windows", covs.len(), wins.len() * np)));
         }
-        Ok(wins
+        let dists: Vec<f64> = wins
             .par_iter()
             .enumerate()
             .map(|(i, w)| {
                 let parts = part_rects(w, self.use_parts);
-                let mut cs = Vec::with_capacity(np);
                 let mut ds = [0.0f64; 5];
                 for (k, pr) in parts.iter().enumerate() {
                     let mut c = covs.get(i * np + k);
                     self.normalise(&mut c, pr);
                     ds[k] = self.models[k].distance(&c);
-                    cs.push(c);
                 }
-                let dist = combine_parts(&ds[..np]);
-                Scored { win: *w, dist, cost: dist * prior(w), covs: cs }
+                combine_parts(&ds[..np])
             })
+            .collect();
+        Ok(wins
+            .iter()
+            .zip(dists)
+            .enumerate()
+            .map(|(i, (w, dist))| Scored { win: *w, dist, cost: dist * prior(w), src: covs.clone(), first: i * np })
             .collect())
+    }
+
+    /// The normalised part covariances of a scored window (as they were scored).
+    fn part_covariances(&self, s: &Scored) -> Vec<SymMat> {
+        part_rects(&s.win, self.use_parts)
+            .iter()
+            .enumerate()
+            .map(|(k, pr)| {
+                let mut c = s.src.get(s.first + k);
+                self.normalise(&mut c, pr);
+                c
+            })
+            .collect()
     }
 
     fn best(scored: Vec<Scored>) -> Option<Scored> {
@@ -516,8 +543,8 @@ impl ImprovedState {
         let ic = &cfg.improved;
         let scaled_frame;
         let frame = if self.k > 1 {
-            scaled_frame = downscale(full, self.k);
-            &scaled_frame
+            scaled_frame = engine.downscaled(full, self.k);
+            &*scaled_frame
         } else {
             full
         };
@@ -656,7 +683,7 @@ impl ImprovedState {
         let mut updated = false;
         if a.accept && ic.model_window > 0 {
             // descriptors in the model's coordinates: normalised by their window size
-            self.recent.push_back(best.covs.iter().map(spd_log).collect());
+            self.recent.push_back(self.part_covariances(&best).iter().map(spd_log).collect());
             while self.recent.len() > ic.model_window {
                 self.recent.pop_front();
             }
@@ -734,6 +761,31 @@ mod tests {
         assert_eq!(g.pixel(0, 0), [100, 100, 100]);
         assert_eq!(g.pixel(1, 0), [200, 200, 200]);
         assert_eq!(downscale(&f, 1).rgb, f.rgb);
+    }
+
+    #[test]
+    fn downscale_equals_the_per_pixel_definition() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (fw, fh, k) in [(37u32, 23u32, 2u32), (40, 30, 3), (5, 9, 4), (3, 2, 5), (64, 48, 1)] {
+            let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
+            let g = downscale(&f, k);
+            let (w, h) = ((fw / k).max(1), (fh / k).max(1));
+            assert_eq!((g.width, g.height), (w, h));
+            let n = k * k;
+            for y in 0..h {
+                for x in 0..w {
+                    let mut acc = [0u32; 3];
+                    for yy in 0..k {
+                        for xx in 0..k {
+                            let p = f.pixel((x * k + xx).min(fw - 1), (y * k + yy).min(fh - 1));
+                            (0..3).for_each(|c| acc[c] += p[c] as u32);
+                        }
+                    }
+                    assert_eq!(g.pixel(x, y), acc.map(|a| ((a + n / 2) / n) as u8), "{fw}x{fh}/{k} at {x},{y}");
+                }
+            }
+        }
     }
 
     #[test]
