@@ -36,6 +36,8 @@ pub struct IntegralTensor {
     pub stride: usize,
     pub set: FeatureSet,
     pub region: IRect,
+    /// corner blocks, row-major; only the first `(w+1)(h+1)stride` values are this
+    /// region's (the buffer is reused across regions and never shrinks)
     pub data: Vec<f64>,
 }
 
@@ -95,17 +97,21 @@ impl IntegralTensor {
         self.set = st.set;
         self.region = st.region;
         let len = (w + 1) * (h + 1) * s;
-        // every entry is written below except the zero border (row 0, column 0)
-        self.data.resize(len, 0.0);
+        // every entry is written below except the zero border (row 0, column 0); the
+        // buffer never shrinks (trackers alternate between region sizes within a frame,
+        // and growing a Vec back zero-fills it), only its first `len` values are used
+        if self.data.len() < len {
+            self.data.resize(len, 0.0);
+        }
         self.data[..(w + 1) * s].iter_mut().for_each(|v| *v = 0.0);
         for y in 1..=h {
             let o = y * (w + 1) * s;
             self.data[o..o + s].iter_mut().for_each(|v| *v = 0.0);
         }
         if w * h * s >= PAR_VALUES {
-            crate::dispatch_d!(d, build_fixed(&st.data, w, h, &mut self.data));
+            crate::dispatch_d!(d, build_fixed(&st.data, w, h, &mut self.data[..len]));
         } else {
-            dispatch_ds!(d, build_fused(&st.data, w, h, &mut self.data));
+            dispatch_ds!(d, build_fused(&st.data, w, h, &mut self.data[..len]));
         }
     }
 
