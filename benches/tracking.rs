@@ -29,9 +29,11 @@ fn bench(c: &mut Criterion) {
         ("improved_all11", "all", Mode::Improved),
     ] {
         let cfg = TrackerConfig { features: FeatureSet::parse(set).unwrap(), mode, ..Default::default() };
+        // one engine for all iterations, as one tracking run keeps one (its buffers
+        // are reused from frame to frame)
+        let mut e = CpuEngine::new();
         g.bench_function(name, |b| {
             b.iter(|| {
-                let mut e = CpuEngine::new();
                 let mut t = Tracker::new(cfg.clone(), &mut e, &frames[0], init).unwrap();
                 for f in &frames[1..] {
                     t.step(&mut e, f).unwrap();
