@@ -329,8 +329,9 @@ pub fn chol_logdet<const D: usize>(l: &mut [[f64; D]; D]) -> Option<f64> {
 pub struct Scratch {
     pub sums: [f64; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2],
     pub c: [f64; MAX_FEATURES * (MAX_FEATURES + 1) / 2],
-    lc: [[f64; MAX_FEATURES]; MAX_FEATURES],
-    lm: [[f64; MAX_FEATURES]; MAX_FEATURES],
+    /// lower triangles of the candidate (lane 0) and of the mixture (lane 1),
+    /// interleaved so that the two factorisations run in the same vector registers
+    l2: [[[f64; 2]; MAX_FEATURES]; MAX_FEATURES],
 }
 
 impl Default for Scratch {
@@ -338,8 +339,7 @@ impl Default for Scratch {
         Scratch {
             sums: [0.0; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2],
             c: [0.0; MAX_FEATURES * (MAX_FEATURES + 1) / 2],
-            lc: [[0.0; MAX_FEATURES]; MAX_FEATURES],
-            lm: [[0.0; MAX_FEATURES]; MAX_FEATURES],
+            l2: [[[0.0; 2]; MAX_FEATURES]; MAX_FEATURES],
         }
     }
 }
@@ -355,13 +355,12 @@ pub fn jbld_from_sums<const D: usize>(n: f64, m: &[f64], ld_m: f64, sc: &mut Scr
     for i in 0..D {
         for j in i..D {
             let v = sc.c[k];
-            sc.lc[j][i] = v;
-            sc.lm[j][i] = 0.5 * (v + m[k]);
+            sc.l2[j][i] = [v, 0.5 * (v + m[k])];
             k += 1;
         }
     }
     let t = D * (D + 1) / 2;
-    let (ldc, ldmix) = ldl2_logdet::<D>(&mut sc.lc, &mut sc.lm);
+    let (ldc, ldmix) = ldl2_logdet::<D>(&mut sc.l2);
     let ldc = match ldc {
         Some(v) => v,
         None => SymMat::from_upper(D, &sc.c[..t]).logdet_robust(),
@@ -374,54 +373,47 @@ pub fn jbld_from_sums<const D: usize>(n: f64, m: &[f64], ld_m: f64, sc: &mut Scr
 }
 
 /// Log-determinants of two SPD matrices (lower triangles of the leading `D x D` blocks,
-/// overwritten) by square-root-free LDL^T factorisations run in one loop, so their two
-/// dependency chains overlap. `None` for a matrix that is not positive definite.
+/// lane 0 and lane 1 of `m`, overwritten) by square-root-free LDL^T factorisations run
+/// side by side: each step is the same operation on both lanes, so it compiles to
+/// two-wide vector instructions, and each lane's arithmetic is exactly that of a lone
+/// factorisation. `None` for a matrix that is not positive definite.
 #[inline(always)]
-fn ldl2_logdet<const D: usize>(
-    a: &mut [[f64; MAX_FEATURES]; MAX_FEATURES],
-    b: &mut [[f64; MAX_FEATURES]; MAX_FEATURES],
-) -> (Option<f64>, Option<f64>) {
-    let mut da = [0.0f64; MAX_FEATURES];
-    let mut db = [0.0f64; MAX_FEATURES];
-    let mut wa = [0.0f64; MAX_FEATURES];
-    let mut wb = [0.0f64; MAX_FEATURES];
-    let (mut pa, mut pb) = (1.0f64, 1.0f64);
-    let (mut oka, mut okb) = (true, true);
+fn ldl2_logdet<const D: usize>(m: &mut [[[f64; 2]; MAX_FEATURES]; MAX_FEATURES]) -> (Option<f64>, Option<f64>) {
+    let mut dd = [[0.0f64; 2]; MAX_FEATURES];
+    let mut ww = [[0.0f64; 2]; MAX_FEATURES];
+    let mut p = [1.0f64; 2];
+    let mut ok = [true; 2];
     for j in 0..D {
-        let (mut sa, mut sb) = (a[j][j], b[j][j]);
+        let mut s = m[j][j];
         for k in 0..j {
-            wa[k] = a[j][k] * da[k];
-            wb[k] = b[j][k] * db[k];
-            sa -= a[j][k] * wa[k];
-            sb -= b[j][k] * wb[k];
+            let w = [m[j][k][0] * dd[k][0], m[j][k][1] * dd[k][1]];
+            ww[k] = w;
+            s = [s[0] - m[j][k][0] * w[0], s[1] - m[j][k][1] * w[1]];
         }
-        oka &= sa > 0.0 && sa.is_finite();
-        okb &= sb > 0.0 && sb.is_finite();
-        da[j] = sa;
-        db[j] = sb;
-        pa *= sa;
-        pb *= sb;
-        let (ra, rb) = (1.0 / sa, 1.0 / sb);
+        for l in 0..2 {
+            ok[l] &= s[l] > 0.0 && s[l].is_finite();
+            p[l] *= s[l];
+        }
+        dd[j] = s;
+        let r = [1.0 / s[0], 1.0 / s[1]];
         for i in j + 1..D {
-            let (mut ta, mut tb) = (a[i][j], b[i][j]);
+            let mut t = m[i][j];
             for k in 0..j {
-                ta -= a[i][k] * wa[k];
-                tb -= b[i][k] * wb[k];
+                t = [t[0] - m[i][k][0] * ww[k][0], t[1] - m[i][k][1] * ww[k][1]];
             }
-            a[i][j] = ta * ra;
-            b[i][j] = tb * rb;
+            m[i][j] = [t[0] * r[0], t[1] * r[1]];
         }
     }
-    let ld = |ok: bool, p: f64, d: &[f64]| {
-        if !ok {
+    let ld = |l: usize| {
+        if !ok[l] {
             None
-        } else if p.is_normal() {
-            Some(p.ln())
+        } else if p[l].is_normal() {
+            Some(p[l].ln())
         } else {
-            Some(d.iter().map(|v| v.ln()).sum())
+            Some(dd[..D].iter().map(|v| v[l].ln()).sum())
         }
     };
-    (ld(oka, pa, &da[..D]), ld(okb, pb, &db[..D]))
+    (ld(0), ld(1))
 }
 
 /// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`).
