@@ -300,6 +300,7 @@ pub struct FeatureStack {
     pub set: FeatureSet,
     pub region: IRect,
     pub d: usize,
+    /// the first `w * h * d` values are the region's (a reused buffer may be longer)
     pub data: Vec<f64>,
 }
 
@@ -321,14 +322,25 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
     out.set = set;
     out.region = region;
     out.d = d;
-    out.data.resize(w * h * d, 0.0); // every value is overwritten below
+    // every value is overwritten below; the buffer never shrinks (a tracker's regions
+    // change size from frame to frame, and growing back zero-fills), only the first
+    // `w * h * d` values are this region's
+    if out.data.len() < w * h * d {
+        out.data.resize(w * h * d, 0.0);
+    }
     let need_grad = feats.iter().any(|f| f.needs_gradient());
     prefetch_region(frame, region);
     // Intensity with a one-pixel border (read from the frame, clamped at its edges).
     let (gw, gh) = (w + 2, h + 2);
-    let mut inten = Vec::new();
+    thread_local! {
+        /// intensity and Sobel buffers, reused across calls on this thread
+        static BUFS: std::cell::RefCell<(Vec<f64>, Vec<f64>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+    }
+    let (mut inten, mut grads) = BUFS.with(|b| std::mem::take(&mut *b.borrow_mut()));
     if need_grad {
-        inten.resize(gw * gh, 0.0);
+        if inten.len() < gw * gh {
+            inten.resize(gw * gh, 0.0);
+        }
         for yy in 0..gh {
             for xx in 0..gw {
                 inten[yy * gw + xx] = frame.intensity(region.x + xx as i32 - 1, region.y + yy as i32 - 1);
@@ -336,7 +348,6 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
         }
     }
     // Sobel responses, per row: Ix, Iy, Ixx, Iyy (w values each)
-    let mut grads = Vec::new();
     let grad_row = |(y, out): (usize, &mut [f64])| {
         let (r0, r1, r2) = (&inten[y * gw..][..gw], &inten[(y + 1) * gw..][..gw], &inten[(y + 2) * gw..][..gw]);
         let (gx, rest) = out.split_at_mut(w);
@@ -355,11 +366,13 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
     let par = w * h * (d + if need_grad { 8 } else { 0 }) >= PAR_WORK;
     if need_grad {
         use rayon::prelude::*;
-        grads.resize(4 * w * h, 0.0);
+        if grads.len() < 4 * w * h {
+            grads.resize(4 * w * h, 0.0);
+        }
         if par {
-            grads.par_chunks_mut(4 * w).enumerate().for_each(grad_row);
+            grads[..4 * w * h].par_chunks_mut(4 * w).enumerate().for_each(grad_row);
         } else {
-            grads.chunks_mut(4 * w).enumerate().for_each(grad_row);
+            grads[..4 * w * h].chunks_mut(4 * w).enumerate().for_each(grad_row);
         }
     }
     // One row at a time, one feature at a time (a tight loop per feature, written
@@ -400,10 +413,11 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
     };
     if par {
         use rayon::prelude::*;
-        out.data.par_chunks_mut(w * d).enumerate().for_each(row_fn);
+        out.data[..w * h * d].par_chunks_mut(w * d).enumerate().for_each(row_fn);
     } else {
-        out.data.chunks_mut(w * d).enumerate().for_each(row_fn);
+        out.data[..w * h * d].chunks_mut(w * d).enumerate().for_each(row_fn);
     }
+    BUFS.with(|b| *b.borrow_mut() = (inten, grads));
 }
 
 /// Asks the memory system for every cache line of the region's pixels (and a one-pixel
