@@ -192,8 +192,8 @@ impl IntegralTensor {
 
 /// Prefix sums in one pass (regions below [`PAR_VALUES`]): each corner block is the
 /// row's running sums plus the block above, `acc + above`, the same additions as the
-/// two-pass [`build_fixed`], so the same values. With the block size `S` known, the
-/// running sums stay in registers.
+/// two-pass [`build_fixed`], so the same values. With the block size `S` known at compile
+/// time the loops unroll and the running sums can live in registers.
 fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
     debug_assert_eq!(S, D + D * (D + 1) / 2);
     let row = (w + 1) * S;
@@ -236,8 +236,6 @@ fn build_fixed<const D: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64
     use rayon::prelude::*;
     let s = D + D * (D + 1) / 2;
     let row = (w + 1) * s;
-    // parallel only where the work outweighs a fork-join (~10 us)
-    let par = w * h * s >= PAR_VALUES;
     let row_pass = |(y, here_row): (usize, &mut [f64])| {
         let mut acc = [0.0f64; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2];
         let acc = &mut acc[..s];
@@ -258,57 +256,6 @@ fn build_fixed<const D: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64
             here_row[o..o + s].copy_from_slice(acc);
         }
     };
-    if !par {
-        // one fused pass: each row's running sums plus the finished row above; the same
-        // additions as the two passes below (`acc + above`), so the same values
-        let mut acc = [0.0f64; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2];
-        let acc = &mut acc[..s];
-        for y in 0..h {
-            acc.iter_mut().for_each(|v| *v = 0.0);
-            let (above, below) = data.split_at_mut((y + 1) * row);
-            let up = &above[y * row..];
-            let here = &mut below[..row];
-            for x in 0..w {
-                let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
-                let o = (x + 1) * s;
-                let (hv, uv) = (&mut here[o..o + s], &up[o..o + s]);
-                if D <= 6 {
-                    // small blocks: each entry written as soon as it is summed (reading
-                    // the running sums back in wider loads stalls on store forwarding)
-                    for k in 0..D {
-                        acc[k] += f[k];
-                        hv[k] = acc[k] + uv[k];
-                    }
-                    let mut k = D;
-                    for i in 0..D {
-                        let fi = f[i];
-                        for j in i..D {
-                            acc[k] += fi * f[j];
-                            hv[k] = acc[k] + uv[k];
-                            k += 1;
-                        }
-                    }
-                } else {
-                    // large blocks: sum first, then one vectorised pass (measured faster)
-                    for k in 0..D {
-                        acc[k] += f[k];
-                    }
-                    let mut k = D;
-                    for i in 0..D {
-                        let fi = f[i];
-                        for j in i..D {
-                            acc[k] += fi * f[j];
-                            k += 1;
-                        }
-                    }
-                    for k in 0..s {
-                        hv[k] = acc[k] + uv[k];
-                    }
-                }
-            }
-        }
-        return;
-    }
     let rows = &mut data[row..];
     rows.par_chunks_mut(row).enumerate().for_each(row_pass);
     // vertical pass: split the columns among threads, each walks all rows
@@ -345,6 +292,21 @@ impl SyncPtr {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fused_and_two_pass_builds_agree() {
+        // the parallel two-pass build only runs on very large regions: compare it with
+        // the fused one directly on a small one (same values, entry by entry)
+        let (w, h) = (13usize, 9usize);
+        let feat: Vec<f64> = (0..w * h * 4).map(|i| ((i * 7919) % 251) as f64 * 0.37 - 20.0).collect();
+        let s = 4 + 10;
+        let mut a = vec![0.0; (w + 1) * (h + 1) * s];
+        let mut b = a.clone();
+        build_fused::<4, 14>(&feat, w, h, &mut a);
+        build_fixed::<4>(&feat, w, h, &mut b);
+        assert_eq!(a, b);
+        assert!(a.iter().any(|v| *v != 0.0));
+    }
     use crate::covariance::covariance_direct;
     use crate::features::{compute_features, Frame};
 
