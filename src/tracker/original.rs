@@ -95,8 +95,6 @@ pub fn candidate_windows(
     let sw = (w * cfg.search_factor).round().max(1.0);
     let sh = (h * cfg.search_factor).round().max(1.0);
     let search = BBox::from_centre(centre.0, centre.1, sw, sh).to_irect().intersect(frame);
-    let mut windows = Vec::new();
-    let mut win_scales = Vec::new();
     let mut span: Option<IRect> = None;
     let step = cfg.step.max(1) as i32;
     let size_of = |s: f64| {
@@ -108,10 +106,13 @@ pub fn candidate_windows(
         }
         (ww, wh)
     };
+    // each scale's grid first (so the windows are allocated once), then the windows
+    let sizes: Vec<(i32, i32)> = cfg.scales.iter().map(|&s| size_of(s)).collect();
+    let mut grids = Vec::with_capacity(cfg.scales.len());
     for (si, &s) in cfg.scales.iter().enumerate() {
-        let (ww, wh) = size_of(s);
+        let (ww, wh) = sizes[si];
         let dup = cfg.scales.iter().enumerate().any(|(sj, &t)| {
-            sj != si && size_of(t) == (ww, wh) && ((t - 1.0).abs() < (s - 1.0).abs() || ((t - 1.0).abs() == (s - 1.0).abs() && sj < si))
+            sj != si && sizes[sj] == (ww, wh) && ((t - 1.0).abs() < (s - 1.0).abs() || ((t - 1.0).abs() == (s - 1.0).abs() && sj < si))
         });
         if dup {
             continue;
@@ -133,16 +134,22 @@ pub fn candidate_windows(
         // centre the grid inside the region
         let ox = r.x + (r.w - ww - (nx - 1) * step) / 2;
         let oy = r.y + (r.h - wh - (ny - 1) * step) / 2;
-        for j in 0..ny {
-            for i in 0..nx {
-                windows.push(IRect::new(ox + i * step, oy + j * step, ww, wh));
-                win_scales.push(s);
-            }
-        }
+        grids.push((s, ww, wh, nx, ny, ox, oy));
         span = Some(match span {
             None => r,
             Some(s) => s.union(&r),
         });
+    }
+    let n: usize = grids.iter().map(|g| (g.3 * g.4) as usize).sum();
+    let mut windows = Vec::with_capacity(n);
+    let mut win_scales = Vec::with_capacity(n);
+    for &(s, ww, wh, nx, ny, ox, oy) in &grids {
+        for j in 0..ny {
+            for i in 0..nx {
+                windows.push(IRect::new(ox + i * step, oy + j * step, ww, wh));
+            }
+        }
+        win_scales.extend(std::iter::repeat(s).take((nx * ny) as usize));
     }
     (span.unwrap(), windows, win_scales)
 }
