@@ -1,6 +1,6 @@
 // Profiling loop: tracks a sequence N times with one feature set (decode excluded),
 // prints the best and median pass in frames/s.
-// cargo run --release --example prof -- SEQ FEATURES REPEAT   (INWORKER=1: loop on a rayon worker)
+// cargo run --release --example prof -- SEQ FEATURES REPEAT   (IMPROVED=1: improved mode)
 use covtrack::engine::CpuEngine;
 use covtrack::features::{FeatureSet, Frame};
 use covtrack::sequence::Sequence;
@@ -14,20 +14,16 @@ fn main() {
     let mode = if std::env::var("IMPROVED").is_ok() { Mode::Improved } else { Mode::Original };
     let cfg = TrackerConfig { features: FeatureSet::parse(&a[2]).unwrap(), mode, ..Default::default() };
     let n: usize = a[3].parse().unwrap();
-    let inworker = std::env::var("INWORKER").map_or(false, |v| !v.is_empty());
     let mut e = CpuEngine::new();
     let mut fps = Vec::new();
-    let mut body = || {
-        for _ in 0..n {
-            let t = std::time::Instant::now();
-            let mut tr = Tracker::new(cfg.clone(), &mut e, &frames[0], init).unwrap();
-            for f in &frames[1..] {
-                tr.step(&mut e, f).unwrap();
-            }
-            fps.push((frames.len() - 1) as f64 / t.elapsed().as_secs_f64());
+    for _ in 0..n {
+        let t = std::time::Instant::now();
+        let mut tr = Tracker::new(cfg.clone(), &mut e, &frames[0], init).unwrap();
+        for f in &frames[1..] {
+            tr.step(&mut e, f).unwrap();
         }
-    };
-    if inworker { rayon::scope(|_| body()) } else { body() }
+        fps.push((frames.len() - 1) as f64 / t.elapsed().as_secs_f64());
+    }
     fps.sort_by(|a, b| a.partial_cmp(b).unwrap());
     println!("best {:.0} median {:.0} frames/s", fps[fps.len() - 1], fps[fps.len() / 2]);
 }

@@ -167,9 +167,11 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
-/// Distances of the windows `idx` of `windows` (frame coordinates inside `it`'s region)
-/// to `model`, written to `out` in order; rayon over chunks when `par`.
-fn score_windows(it: &IntegralTensor, windows: &[IRect], idx: Option<&[usize]>, si: Option<&SubIndex>, model: &Model, out: &mut [f64], par: bool) {
+/// Distances of the windows `idx` of `windows` (all of them when `None`; frame
+/// coordinates inside `it`'s region) to `model`, written to `out` in order; rayon over
+/// chunks when `par`. The one per-window loop of every CPU engine (so their distances
+/// are bit-identical).
+pub fn score_windows(it: &IntegralTensor, windows: &[IRect], idx: Option<&[usize]>, si: Option<&SubIndex>, model: &Model, out: &mut [f64], par: bool) {
     let region = it.region;
     let work = |(k0, ds): (usize, &mut [f64])| {
         SCRATCH.with(|sc| {

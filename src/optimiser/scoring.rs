@@ -24,9 +24,8 @@
 
 use super::chromosome::Record;
 use crate::backend::{make_engine, Backend};
-use crate::covariance::Scratch;
 use crate::distance::Model;
-use crate::engine::{CovEngine, PackedCovs, WindowBatch};
+use crate::engine::{score_windows, CovEngine, PackedCovs, WindowBatch};
 use crate::error::{Error, Result};
 use crate::features::{compute_features_into, FeatureSet, FeatureStack, Frame};
 use crate::geometry::{BBox, IRect};
@@ -241,20 +240,18 @@ impl CovEngine for SharedEngine {
         // bit-identical
         let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
         self.work += work_units(batch.windows.len(), batch.region.area(), batch.sub.len());
-        let mut sc = Scratch::default();
+        let mut out = vec![0.0; batch.windows.len()];
         let Some(bands) = crate::engine::bands(batch) else {
             self.prepare(frame, batch.region, set);
-            return Ok(batch
-                .windows
-                .iter()
-                .map(|w| model.distance_window(&self.integral, &w.relative_to(&batch.region), si.as_ref(), &mut sc))
-                .collect());
+            score_windows(&self.integral, &batch.windows, None, si.as_ref(), model, &mut out, false);
+            return Ok(out);
         };
-        let mut out = vec![0.0; batch.windows.len()];
         for (r, idx) in &bands {
             self.prepare(frame, *r, set);
-            for &i in idx {
-                out[i] = model.distance_window(&self.integral, &batch.windows[i].relative_to(r), si.as_ref(), &mut sc);
+            let mut o = vec![0.0; idx.len()];
+            score_windows(&self.integral, &batch.windows, Some(idx), si.as_ref(), model, &mut o, false);
+            for (&i, v) in idx.iter().zip(o) {
+                out[i] = v;
             }
         }
         Ok(out)
