@@ -259,34 +259,20 @@ pub fn final_front(
     if let Some(k) = knee(&pts, &nd) {
         picks.push(pick_row("knee", &all[k], obj));
     }
-    if let Some(b) = cost_budget {
-        let best = (0..all.len()).filter(|&i| pts[i][0] <= b).min_by(|&i, &j| {
-            pts[i][1]
-                .total_cmp(&pts[j][1])
-                .then(pts[i][0].total_cmp(&pts[j][0]))
-        });
-        match best {
-            Some(i) => picks.push(pick_row(
-                &format!("most accurate with cost <= {b}"),
-                &all[i],
-                obj,
-            )),
-            None => eprintln!("note: no descriptor has cost <= {b}"),
-        }
-    }
-    if let Some(b) = error_budget {
-        let best = (0..all.len()).filter(|&i| pts[i][1] <= b).min_by(|&i, &j| {
-            pts[i][0]
-                .total_cmp(&pts[j][0])
-                .then(pts[i][1].total_cmp(&pts[j][1]))
-        });
-        match best {
-            Some(i) => picks.push(pick_row(
-                &format!("fastest with error <= {b}"),
-                &all[i],
-                obj,
-            )),
-            None => eprintln!("note: no descriptor has error <= {b}"),
+    // the best on one axis among those within a budget on the other (ties: lower budgeted)
+    let best_within = |budgeted: usize, b: f64| {
+        let other = 1 - budgeted;
+        (0..all.len()).filter(|&i| pts[i][budgeted] <= b).min_by(|&i, &j| {
+            pts[i][other]
+                .total_cmp(&pts[j][other])
+                .then(pts[i][budgeted].total_cmp(&pts[j][budgeted]))
+        })
+    };
+    for (budget, axis, label, what) in [(cost_budget, 0, "most accurate with cost", "cost"), (error_budget, 1, "fastest with error", "error")] {
+        let Some(b) = budget else { continue };
+        match best_within(axis, b) {
+            Some(i) => picks.push(pick_row(&format!("{label} <= {b}"), &all[i], obj)),
+            None => eprintln!("note: no descriptor has {what} <= {b}"),
         }
     }
     FinalFront { front, picks }
@@ -438,4 +424,38 @@ pub fn plot_front(
         root.present().map_err(perr(path))?;
     }
     save_png(path, w, h, buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::FeatureSet;
+    use crate::optimiser::chromosome::{AccuracyKind, CostMode};
+
+    #[test]
+    fn budget_picks() {
+        let rec = |bits: &str, work: f64, cle: f64| Record {
+            set: FeatureSet::parse(bits).unwrap(),
+            mct_ms: 0.0,
+            work,
+            cle,
+            p20: 0.0,
+            auc: 0.0,
+            collapsed: false,
+            final_area_ratio: 1.0,
+        };
+        let all = vec![rec("R,G,B", 1.0, 30.0), rec("R,G,X", 2.0, 20.0), rec("R,G,Y", 3.0, 10.0), rec("R,B,X", 2.0, 25.0)];
+        let obj = Objectives { accuracy: AccuracyKind::Cle, cost: CostMode::Counted };
+        let f = final_front(&all, &obj, Some(2.5), Some(22.0));
+        // cost <= 2.5: the most accurate is R,G,X (20 px); error <= 22: the fastest is R,G,X (2.0)
+        assert_eq!(why_in(&f, "most accurate with cost <= 2.5").as_deref(), Some("R,G,X"));
+        assert_eq!(why_in(&f, "fastest with error <= 22").as_deref(), Some("R,G,X"));
+        let f = final_front(&all, &obj, Some(0.5), Some(35.0));
+        assert!(why_in(&f, "most accurate").is_none());
+        assert_eq!(why_in(&f, "fastest").as_deref(), Some("R,G,B"));
+    }
+
+    fn why_in(f: &FinalFront, w: &str) -> Option<String> {
+        f.picks.iter().find(|p| p.why.starts_with(w)).map(|p| p.features.clone())
+    }
 }
