@@ -3,7 +3,8 @@
 // (Qc_ab = Q_ab - m_a P_b - m_b P_a + n m_a m_b, Pc_a = P_a - n m_a, all mod 2^64 and
 // exact because the true values fit in 63 bits); only then f32:
 // C_ab = (Qc_ab - Pc_a Pc_b / n) / (n - 1) / (S_a S_b), regularised on the diagonal
-// like SymMat::regularise. Output: upper triangle, row by row, at out_base + index * t.
+// like SymMat::regularise. Output at out_base + index * t: the upper triangle, row by
+// row, then the d feature means.
 
 @group(0) @binding(0) var<storage, read> info: array<u32>;
 @group(0) @binding(1) var<storage, read> regions: array<u32>;
@@ -94,5 +95,10 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n
             outc[o] = c;
             o = o + 1u;
         }
+    }
+    // then the window's feature means (feature units)
+    for (var a = 0u; a < ds; a = a + 1u) {
+        outc[o] = i64_to_f32(pw[a]) / nf * sc[a];
+        o = o + 1u;
     }
 }

@@ -86,6 +86,10 @@ impl CovEngine for AutoEngine {
         self.cpu.covariances(frame, set, batches)
     }
 
+    fn same_frame(&mut self, on: bool) {
+        self.cpu.same_frame(on);
+    }
+
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &crate::distance::Model) -> Result<Vec<f64>> {
         if self.gpu.is_some() {
             // the default method: GPU covariances (with fallback), CPU distances

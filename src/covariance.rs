@@ -117,6 +117,26 @@ impl SymMat {
         m
     }
 
+    /// Gaussian embedding of `N(delta, self)` into SPD(d+1): `[[C + delta delta^T, delta],
+    /// [delta^T, 1]]` (Lovric, Min-Oo, Ruh 2000). Its Schur complement is `C`, so it is SPD
+    /// when `C` is; an affine map of the features acts on it by congruence, so JBLD and the
+    /// affine-invariant metric stay invariant to feature offsets and scales. Needs `d < 16`.
+    pub fn gaussian_embedding(&self, delta: &[f64]) -> SymMat {
+        let d = self.d;
+        assert!(d < MAX_FEATURES && delta.len() == d, "Gaussian embedding of a {d}x{d} matrix with {} means", delta.len());
+        let e = d + 1;
+        let mut g = SymMat::zeros(e);
+        for i in 0..d {
+            for j in 0..d {
+                g.a[i * e + j] = self.a[i * d + j] + delta[i] * delta[j];
+            }
+            g.a[i * e + d] = delta[i];
+            g.a[d * e + i] = delta[i];
+        }
+        g.a[d * e + d] = 1.0;
+        g
+    }
+
     /// Applies the SPD regularisation described in the module header.
     #[inline]
     pub fn regularise(&mut self) {
@@ -229,6 +249,28 @@ pub fn covariance_direct(samples: &[&[f64]]) -> SymMat {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gaussian_embedding_is_spd_and_affine_invariant_under_jbld() {
+        let c = SymMat::from_rows(&[vec![4.0, 1.0, 0.5], vec![1.0, 3.0, 0.2], vec![0.5, 0.2, 2.0]]);
+        let c2 = SymMat::from_rows(&[vec![3.0, 0.4, 0.1], vec![0.4, 5.0, 0.3], vec![0.1, 0.3, 1.0]]);
+        let (m, m2) = ([1.0, -2.0, 0.5], [0.3, 0.7, -1.0]);
+        let g = c.gaussian_embedding(&m);
+        assert_eq!(g.d, 4);
+        assert!(g.logdet().is_some());
+        // det G = det C (Schur complement)
+        assert!((g.logdet().unwrap() - c.logdet().unwrap()).abs() < 1e-12);
+        // an offset b of the features (mean + b, same covariance) leaves JBLD unchanged
+        let b = [10.0, -3.0, 7.0];
+        let sh = |m: &[f64; 3]| [m[0] + b[0], m[1] + b[1], m[2] + b[2]];
+        let jb = |a: &SymMat, b: &SymMat| crate::distance::distance(crate::distance::Metric::Jbld, a, b);
+        let d0 = jb(&g, &c2.gaussian_embedding(&m2));
+        let d1 = jb(&c.gaussian_embedding(&sh(&m)), &c2.gaussian_embedding(&sh(&m2)));
+        assert!(d0 > 0.01 && (d0 - d1).abs() < 1e-9 * d0, "{d0} {d1}");
+        // equal covariances, different means: the embedding tells them apart
+        assert!(jb(&c.gaussian_embedding(&m), &c.gaussian_embedding(&m2)) > 0.1);
+        assert!(jb(&c.gaussian_embedding(&m), &c.gaussian_embedding(&m)).abs() < 1e-12);
+    }
 
     #[test]
     fn logdet_matches_nalgebra_and_flat_is_finite() {

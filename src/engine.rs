@@ -25,11 +25,13 @@ pub struct WindowBatch {
     pub sub: FeatureSet,
 }
 
-/// Packed upper triangles (`d(d+1)/2` values per window) of one batch's covariances.
+/// Packed upper triangles (`d(d+1)/2` values per window) of one batch's covariances,
+/// and each window's feature means (`d` values per window, in feature units).
 #[derive(Clone, Debug, Default)]
 pub struct PackedCovs {
     pub d: usize,
     pub data: Vec<f64>,
+    pub means: Vec<f64>,
 }
 
 impl PackedCovs {
@@ -48,6 +50,10 @@ impl PackedCovs {
         let t = self.d * (self.d + 1) / 2;
         SymMat::from_upper(self.d, &self.data[i * t..(i + 1) * t])
     }
+    /// Feature means of window `i`.
+    pub fn mean(&self, i: usize) -> &[f64] {
+        &self.means[i * self.d..(i + 1) * self.d]
+    }
 }
 
 pub trait CovEngine: Send {
@@ -65,6 +71,14 @@ pub trait CovEngine: Send {
         std::sync::Arc::new(crate::tracker::improved::downscale(frame, k))
     }
 
+    /// Starts (`true`) or ends (`false`) a run of calls that all pass the same frame
+    /// (the same pixels): within one, an engine may keep a region's feature images and
+    /// integral tensors from one call for the next with the same region and set. The
+    /// improved tracker brackets each frame's calls with it. Default: nothing kept.
+    fn same_frame(&mut self, on: bool) {
+        let _ = on;
+    }
+
     /// Distance of every window of `batch` to `model`. The default computes the
     /// covariances, then the distances on the CPU in parallel.
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
@@ -80,6 +94,10 @@ pub struct CpuEngine {
     integral: IntegralTensor,
     /// features and integral tensors of the second row band (see [`bands`])
     band2: (FeatureStack, IntegralTensor),
+    /// inside a [`CovEngine::same_frame`] run
+    keep: bool,
+    /// region and set `integral` holds for the current same-frame run
+    built: Option<(IRect, FeatureSet)>,
     /// Run single-threaded (for determinism checks and as a baseline).
     pub single_thread: bool,
 }
@@ -97,8 +115,11 @@ impl CpuEngine {
 
     /// Builds features and integral tensors of `set` over `region`.
     pub fn prepare(&mut self, frame: &Frame, region: IRect, set: FeatureSet) -> &IntegralTensor {
-        compute_features_into(frame, region, set, &mut self.stack);
-        self.integral.rebuild(&self.stack);
+        if self.built != Some((region, set)) {
+            compute_features_into(frame, region, set, &mut self.stack);
+            self.integral.rebuild(&self.stack);
+            self.built = self.keep.then_some((region, set));
+        }
         &self.integral
     }
 
@@ -212,18 +233,24 @@ impl CovEngine for CpuEngine {
             let d = si.d;
             let t = d * (d + 1) / 2;
             let mut data = vec![0.0; b.windows.len() * t];
+            let mut means = vec![0.0; b.windows.len() * d];
             let sub = (b.sub != set).then_some(&si);
-            let work = |(chunk, w): (&mut [f64], &IRect)| {
-                it.window_packed(&w.relative_to(&b.region), sub, chunk);
+            let work = |((chunk, mean), w): ((&mut [f64], &mut [f64]), &IRect)| {
+                it.window_moments(&w.relative_to(&b.region), sub, chunk, Some(mean));
             };
             if self.single_thread || b.windows.len() < PAR_MIN {
-                data.chunks_mut(t).zip(b.windows.iter()).for_each(work);
+                data.chunks_mut(t).zip(means.chunks_mut(d)).zip(b.windows.iter()).for_each(work);
             } else {
-                data.par_chunks_mut(t).zip(b.windows.par_iter()).for_each(work);
+                data.par_chunks_mut(t).zip(means.par_chunks_mut(d)).zip(b.windows.par_iter()).for_each(work);
             }
-            out.push(PackedCovs { d, data });
+            out.push(PackedCovs { d, data, means });
         }
         Ok(out)
+    }
+
+    fn same_frame(&mut self, on: bool) {
+        self.keep = on;
+        self.built = None;
     }
 
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
@@ -238,6 +265,8 @@ impl CovEngine for CpuEngine {
             score_windows(&self.integral, &batch.windows, None, si, model, &mut out, par);
             return Ok(out);
         };
+        // the bands overwrite the region tensor
+        self.built = None;
         let (pa, pb) = (par(ia.len()), par(ib.len()));
         let (mut oa, mut ob) = (vec![0.0; ia.len()], vec![0.0; ib.len()]);
         let band = |st: &mut FeatureStack, it: &mut IntegralTensor, r: IRect, idx: &[usize], out: &mut [f64], par: bool| {

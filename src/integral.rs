@@ -132,21 +132,31 @@ impl IntegralTensor {
     /// for all features (`sub = None`) or a sub-descriptor.
     #[inline]
     pub fn window_packed(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64]) {
+        self.window_moments(r, sub, out, None)
+    }
+
+    /// [`Self::window_packed`], and with `mean` the window's feature means (`d` values).
+    #[inline]
+    pub fn window_moments(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64], mean: Option<&mut [f64]>) {
         const MAXS: usize = MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2;
         let mut sums = [0.0f64; MAXS];
         let n = r.area() as f64;
-        match sub {
+        let d = match sub {
             None => {
                 let s = self.stride;
                 self.sums_at(r, 0..s, &mut sums[..s]);
-                let (p, q) = sums.split_at(self.d);
-                crate::dispatch_d!(self.d, packed_cov_from_sums(p, q, n, out));
+                self.d
             }
             Some(si) => {
-                let d = si.d;
-                self.sums_at(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums[..d + si.q.len()]);
-                let (p, q) = sums.split_at(d);
-                crate::dispatch_d!(d, packed_cov_from_sums(p, q, n, out));
+                self.sums_at(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums[..si.d + si.q.len()]);
+                si.d
+            }
+        };
+        let (p, q) = sums.split_at(d);
+        crate::dispatch_d!(d, packed_cov_from_sums(p, q, n, out));
+        if let Some(m) = mean {
+            for (m, p) in m.iter_mut().zip(p) {
+                *m = p / n;
             }
         }
     }
@@ -204,13 +214,16 @@ fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize,
         let here = &mut below[..row];
         for x in 0..w {
             let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
-            let mut v = [0.0f64; S];
-            v[..D].copy_from_slice(f);
+            // straight into the running sums (a per-pixel temporary block was zero-filled
+            // by a memset call every pixel)
+            for k in 0..D {
+                acc[k] += f[k];
+            }
             let mut k = D;
             for i in 0..D {
                 let fi = f[i];
                 for j in i..D {
-                    v[k] = fi * f[j];
+                    acc[k] += fi * f[j];
                     k += 1;
                 }
             }
@@ -218,7 +231,6 @@ fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize,
             let hv: &mut [f64; S] = (&mut here[o..o + S]).try_into().unwrap();
             let uv: &[f64; S] = (&up[o..o + S]).try_into().unwrap();
             for k in 0..S {
-                acc[k] += v[k];
                 hv[k] = acc[k] + uv[k];
             }
         }

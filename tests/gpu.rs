@@ -17,6 +17,10 @@ use covtrack::tracker::TrackerConfig;
 use covtrack::Error;
 use std::path::Path;
 
+/// Window means, GPU against CPU: fixed-point features (half a quantum per pixel at
+/// most) and f32 output, relative to max(1, |mean|).
+const MEAN_BOUND: f64 = 1e-5;
+
 fn gpu() -> Option<GpuEngine> {
     match GpuEngine::new() {
         Ok(g) => Some(g),
@@ -205,14 +209,22 @@ fn batches_of_sub_descriptors_and_regions() {
     let gc = g.covariances(&frame, set, &batches).unwrap();
     let cc = cpu.covariances(&frame, set, &batches).unwrap();
     assert_eq!(gc.len(), batches.len());
+    let mut worst_mean = 0.0f64;
     for (bi, (a, b)) in gc.iter().zip(&cc).enumerate() {
         assert_eq!(a.d, batches[bi].sub.len());
         assert_eq!(a.len(), batches[bi].windows.len());
         for i in 0..a.len() {
             let e = a.get(i).rel_frobenius(&b.get(i));
             assert!(e < REL_FROBENIUS_BOUND, "batch {bi} window {i}: {e:.2e}");
+            // means: fixed-point features (at most half a quantum off per pixel), f32 out
+            for (k, (g, c)) in a.mean(i).iter().zip(b.mean(i)).enumerate() {
+                let e = (g - c).abs() / c.abs().max(1.0);
+                worst_mean = worst_mean.max(e);
+                assert!(e <= MEAN_BOUND, "batch {bi} window {i} mean {k}: GPU {g} CPU {c}");
+            }
         }
     }
+    eprintln!("window means: worst GPU/CPU error {worst_mean:.2e} relative to max(1, |mean|) (bound {MEAN_BOUND:.0e})");
     // a batch with no windows gives an empty result, not an error
     let empty = WindowBatch { region: r1, windows: vec![], sub: set };
     let r = g.covariances(&frame, set, &[empty]).unwrap();

@@ -1,7 +1,7 @@
 //! Closed-loop following: grab a frame, track the target with the covariance tracker,
 //! command the camera. Strategies: `limits` (the original work's: re-centre with a
 //! relative move only when the target leaves an inner box, then re-seat the tracker
-//! where the move is predicted to put the target, keeping the first frame's model) and
+//! where the move is predicted to put the target, keeping its models) and
 //! `servo` (proportional visual servoing with continuous speed commands). Zoom keeps the
 //! target's height at a chosen fraction of the frame (relative zoom moves for `limits`,
 //! continuous zoom for `servo`). Camera errors are counted and the loop goes on; it
@@ -169,7 +169,6 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
     let mut pos = timed(&mut tm.cam, || cam.position())?;
     let mut queries = 1u64;
     let mut tracker: Option<Tracker> = None;
-    let mut model = None;
     let mut errors = 0u64;
     let mut consecutive = 0usize;
     let mut last_error: Option<String> = None;
@@ -226,7 +225,6 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                         .ok_or_else(|| Error::input("--init sim: the camera sent no ground truth (not a simulator with a ground-truthed world?)"))?,
                 };
                 let t = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), &mut engine, frame, b))?;
-                model = Some(t.model.clone());
                 if let Some(z) = cfg.zoom_target {
                     fx_goal = Some(cfg.intrinsics.at(pos.zoom).fx * z / (t.bbox.h / frame.height as f64).max(1e-3));
                 }
@@ -247,12 +245,8 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                             let (w, h) = ((p.size.0 * s).max(4.0), (p.size.1 * s).max(4.0));
                             let b = BBox::from_centre(x + 1.0, y + 1.0, w, h);
                             if b.x >= 1.0 && b.y >= 1.0 && b.x + b.w <= frame.width as f64 && b.y + b.h <= frame.height as f64 {
-                                if let Ok(mut nt) = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), &mut engine, frame, b)) {
-                                    if let Some(m) = &model {
-                                        nt.set_model(m.clone());
-                                    }
-                                    *t = nt;
-                                }
+                                // a box that does not fit leaves the track as it was
+                                let _ = timed(&mut tm.track, || t.reseat(frame, b));
                             }
                         }
                         seat_fx = k.fx;
@@ -278,12 +272,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                     let (x, y) = t.bbox.centre();
                     let b = BBox::from_centre(x, y, (t.bbox.w * s).max(4.0), (t.bbox.h * s).max(4.0));
                     if b.x >= 1.0 && b.y >= 1.0 && b.x + b.w <= frame.width as f64 && b.y + b.h <= frame.height as f64 {
-                        if let Ok(mut nt) = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), &mut engine, frame, b)) {
-                            if let Some(m) = &model {
-                                nt.set_model(m.clone());
-                            }
-                            *t = nt;
-                        }
+                        let _ = timed(&mut tm.track, || t.reseat(frame, b));
                     }
                     seat_fx = fx_now;
                 }

@@ -194,7 +194,7 @@ impl GpuEngine {
             max_w = max_w.max(w as u32);
             max_h = max_h.max(h as u32);
         }
-        let out_words: u64 = batches.iter().map(|b| (b.windows.len() * tri(b.sub.len())) as u64).sum();
+        let out_words: u64 = batches.iter().map(|b| (b.windows.len() * out_stride(b.sub.len())) as u64).sum();
         let cap = self.max_buffer();
         for (what, bytes) in [
             ("integral tensors", integ_words * 8),
@@ -260,7 +260,7 @@ impl GpuEngine {
         let mut out_base = 0usize;
         for (bi, b) in batches.iter().enumerate() {
             let idx = b.sub.indices_in(set);
-            let t = tri(idx.len());
+            let t = out_stride(idx.len());
             let mut rec = [0u32; BATCH_STRIDE];
             rec[0] = batch_region[bi] as u32;
             rec[1] = idx.len() as u32;
@@ -520,6 +520,11 @@ fn tri(d: usize) -> usize {
     d * (d + 1) / 2
 }
 
+/// Output values per window: the packed covariance, then the `d` means.
+fn out_stride(d: usize) -> usize {
+    tri(d) + d
+}
+
 fn bytes_of(v: &[u32]) -> u64 {
     v.len() as u64 * 4
 }
@@ -540,7 +545,16 @@ impl CovEngine for GpuEngine {
         Ok(plan
             .outs
             .iter()
-            .map(|&(d, base, n)| PackedCovs { d, data: vals[base..base + tri(d) * n].iter().map(|&v| v as f64).collect() })
+            .map(|&(d, base, n)| {
+                let (t, all) = (tri(d), &vals[base..base + out_stride(d) * n]);
+                let mut data = Vec::with_capacity(t * n);
+                let mut means = Vec::with_capacity(d * n);
+                for w in all.chunks_exact(out_stride(d)) {
+                    data.extend(w[..t].iter().map(|&v| v as f64));
+                    means.extend(w[t..].iter().map(|&v| v as f64));
+                }
+                PackedCovs { d, data, means }
+            })
             .collect())
     }
 }

@@ -150,7 +150,10 @@ pub struct SharedEngine {
     pub shared: Arc<FrameShared>,
     sub: FeatureStack,
     integral: IntegralTensor,
-    /// counted work of the `score` calls so far
+    /// inside a [`CovEngine::same_frame`] run, and what `integral` holds in it
+    keep: bool,
+    built: Option<(IRect, FeatureSet)>,
+    /// counted work of the `score` and `covariances` calls so far
     pub work: f64,
 }
 
@@ -165,6 +168,8 @@ impl SharedEngine {
                 data: Vec::new(),
             },
             integral: IntegralTensor::default(),
+            keep: false,
+            built: None,
             work: 0.0,
         }
     }
@@ -172,6 +177,10 @@ impl SharedEngine {
     /// Builds this chromosome's integral tensors of `set` over `region` from the
     /// shared union images.
     fn prepare(&mut self, frame: &Frame, region: IRect, set: FeatureSet) {
+        if self.built == Some((region, set)) {
+            return;
+        }
+        self.built = self.keep.then_some((region, set));
         let full = self.shared.stack(frame, region, set);
         if full.set == set {
             self.integral.rebuild(&full);
@@ -203,6 +212,11 @@ impl CovEngine for SharedEngine {
         "CPU, population-parallel, f64".into()
     }
 
+    fn same_frame(&mut self, on: bool) {
+        self.keep = on;
+        self.built = None;
+    }
+
     fn downscaled(&mut self, frame: &Frame, k: u32) -> Arc<Frame> {
         self.shared.downscaled(frame, k)
     }
@@ -215,16 +229,18 @@ impl CovEngine for SharedEngine {
     ) -> Result<Vec<PackedCovs>> {
         let mut out = Vec::with_capacity(batches.len());
         for b in batches {
+            self.work += work_units(b.windows.len(), b.region.area(), b.sub.len());
             self.prepare(frame, b.region, set);
             let si = SubIndex::new(b.sub, set);
             let d = si.d;
             let t = d * (d + 1) / 2;
             let sub = (b.sub != set).then_some(&si);
             let mut data = vec![0.0; b.windows.len() * t];
-            for (chunk, w) in data.chunks_mut(t).zip(&b.windows) {
-                self.integral.window_packed(&w.relative_to(&b.region), sub, chunk);
+            let mut means = vec![0.0; b.windows.len() * d];
+            for ((chunk, mean), w) in data.chunks_mut(t).zip(means.chunks_mut(d)).zip(&b.windows) {
+                self.integral.window_moments(&w.relative_to(&b.region), sub, chunk, Some(mean));
             }
-            out.push(PackedCovs { d, data });
+            out.push(PackedCovs { d, data, means });
         }
         Ok(out)
     }
@@ -247,6 +263,7 @@ impl CovEngine for SharedEngine {
             return Ok(out);
         };
         for (r, idx) in &bands {
+            self.built = None;
             self.prepare(frame, *r, set);
             let mut o = vec![0.0; idx.len()];
             score_windows(&self.integral, &batch.windows, Some(idx), si.as_ref(), model, &mut o, false);
@@ -258,7 +275,7 @@ impl CovEngine for SharedEngine {
     }
 }
 
-/// Wraps any engine and counts the work of its `score` calls (same formula as the
+/// Wraps any engine and counts the work of its `score` and `covariances` calls (same formula as the
 /// population pass, so counted costs do not depend on the scoring path).
 pub struct CountingEngine<'a> {
     pub inner: &'a mut dyn CovEngine,
@@ -281,7 +298,13 @@ impl CovEngine for CountingEngine<'_> {
         set: FeatureSet,
         batches: &[WindowBatch],
     ) -> Result<Vec<PackedCovs>> {
+        for b in batches {
+            self.work += work_units(b.windows.len(), b.region.area(), b.sub.len());
+        }
         self.inner.covariances(frame, set, batches)
+    }
+    fn same_frame(&mut self, on: bool) {
+        self.inner.same_frame(on)
     }
     fn score(
         &mut self,

@@ -25,6 +25,31 @@ pub struct EvalAllArgs {
     /// Write the table as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Temporal robustness (OTB's TRE): also start at K-1 later frames, evenly spaced
+    /// over the first 80% of each sequence (at the first labelled frame from there,
+    /// initialised with its ground truth), each run to the end; AUC and P@20 are the mean
+    /// over the K runs, frames/s the pooled rate. 1: one-pass evaluation (OPE).
+    #[arg(long, default_value_t = 1)]
+    pub tre: usize,
+}
+
+/// Start frames of `tre` runs over `n` frames with labels `gt`: 0, then evenly spaced
+/// over the first 80%, each moved to the next labelled frame (duplicates dropped).
+pub fn tre_starts(gt: &[Option<crate::geometry::BBox>], tre: usize) -> Vec<usize> {
+    let n = gt.len();
+    let mut v: Vec<usize> = Vec::new();
+    for i in 0..tre.max(1) {
+        let s0 = i * (n * 8 / 10) / tre.max(1);
+        if let Some(s) = (s0..n.saturating_sub(2)).find(|&s| gt[s].is_some_and(|b| b.is_valid())) {
+            if !v.contains(&s) {
+                v.push(s);
+            }
+        }
+    }
+    if v.is_empty() {
+        v.push(0);
+    }
+    v
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -69,35 +94,45 @@ pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
     let cfg = a.tracker.config()?;
     let mut engine = make_engine(a.tracker.backend)?;
     let mut rows = Vec::new();
-    println!("mode {:?}, features {}, backend {} ({})", cfg.mode, cfg.features, engine.backend(), engine.device());
+    println!("mode {:?}, features {}, backend {} ({}){}", cfg.mode, cfg.features, engine.backend(), engine.device(), if a.tre > 1 { format!(", TRE {} starts per sequence", a.tre) } else { String::new() });
     println!("{:<12} {:>6} {:>7} {:>7} {:>9} {:>6} {:>5} {:>6} {:>8}", "sequence", "frames", "AUC", "P@20", "frames/s", "lost", "recov", "conf", "cand/fr");
     for p in &a.seqs {
         let seq = Sequence::open(p)?;
         if seq.ground_truth.is_none() {
             return Err(Error::input(format!("{}: no ground truth (groundtruth_rect.txt) to evaluate against", p.display())));
         }
-        let mut best = None;
-        for _ in 0..a.repeat.max(1) {
-            let r = run_sequence(&seq, &cfg, engine.as_mut(), RunOptions::default())?;
-            if let Some(e) = &r.error {
-                return Err(Error::Other(format!("{}: {e}", p.display())));
+        let starts = tre_starts(seq.ground_truth.as_deref().unwrap_or(&[]), a.tre);
+        let mut runs = Vec::new();
+        for &start in &starts {
+            let mut sub = seq.clone();
+            sub.truncate(start, None);
+            let mut best = None;
+            for _ in 0..a.repeat.max(1) {
+                let r = run_sequence(&sub, &cfg, engine.as_mut(), RunOptions::default())?;
+                if let Some(e) = &r.error {
+                    return Err(Error::Other(format!("{} (from frame {}): {e}", p.display(), start + 1)));
+                }
+                if best.as_ref().map_or(true, |b: &crate::runner::TrackReport| r.fps > b.fps) {
+                    best = Some(r);
+                }
             }
-            if best.as_ref().map_or(true, |b: &crate::runner::TrackReport| r.fps > b.fps) {
-                best = Some(r);
-            }
+            runs.push(best.unwrap());
         }
-        let r = best.unwrap();
-        let m = r.metrics.clone().unwrap_or_default();
-        let cand = r.per_frame.iter().skip(1).map(|f| f.candidates as f64).sum::<f64>() / (r.frames.max(2) - 1) as f64;
+        let k = runs.len() as f64;
+        let mean = |f: &dyn Fn(&crate::runner::TrackReport) -> f64| runs.iter().map(f).sum::<f64>() / k;
+        let frames: usize = runs.iter().map(|r| r.frames).sum();
+        let secs: f64 = runs.iter().map(|r| r.frames as f64 / r.fps.max(1e-12)).sum();
+        let cand = runs.iter().flat_map(|r| r.per_frame.iter().skip(1)).map(|f| f.candidates as f64).sum::<f64>() / (frames as f64 - k).max(1.0);
+        let r0 = &runs[0];
         let row = EvalRow {
-            sequence: r.sequence.clone(),
-            frames: r.frames,
-            success_auc: m.success_auc,
-            precision_at_20: m.precision_at_20,
-            fps: r.fps,
-            lost_frames: r.lost_frames,
-            recoveries: r.recoveries,
-            mean_confidence: r.mean_confidence,
+            sequence: r0.sequence.clone(),
+            frames: r0.frames,
+            success_auc: mean(&|r| r.metrics.as_ref().map_or(0.0, |m| m.success_auc)),
+            precision_at_20: mean(&|r| r.metrics.as_ref().map_or(0.0, |m| m.precision_at_20)),
+            fps: frames as f64 / secs.max(1e-12),
+            lost_frames: runs.iter().map(|r| r.lost_frames).sum(),
+            recoveries: runs.iter().map(|r| r.recoveries).sum(),
+            mean_confidence: mean(&|r| r.mean_confidence),
             candidates_per_frame: cand,
         };
         println!(

@@ -5,18 +5,27 @@
 //!    over `search_factor` x the box (grown by `search_grow` per lost frame up to
 //!    `max_search_factor`: re-detection); the step grows so there are at most
 //!    `max_coarse` windows, so a large region stays cheap.
-//! 3. **Fine search** around the `top_k` best coarse windows on a `step` px grid,
-//!    then `scale_steps` scales (ratio `scale_ratio`) at the best position; size
+//! 3. **Fine search** around the `top_k` best coarse windows on a `step` px grid, then a
+//!    local descent at 1 px (to the best of the 8 neighbours while one is better, at
+//!    most `REFINE_MOVES` moves), then `scale_steps` scales (ratio `scale_ratio`) at the best position; size
 //!    follows the winning scale with rate `scale_lr`.
-//! 4. **Part-based distance** (`parts`): whole box + top/bottom/left/right halves,
-//!    each with its own model; the distance is the sum over parts minus the worst
-//!    part (Tuzel, Porikli, Meer 2006), so a partly hidden target still matches.
-//! 5. **Model update on the SPD manifold** (Porikli, Tuzel, Meer 2006): the model of
+//! 4. **Part-based distance** (`parts`): the whole box plus `grid` x `grid` cells
+//!    (`grid` < 2: the top/bottom/left/right halves), each with its own model; the
+//!    distance is the sum over parts minus the worst part (Tuzel, Porikli, Meer 2006),
+//!    so a partly hidden target still matches. A covariance barely changes when the
+//!    window slides over the target; the cells keep the layout and localise.
+//! 5. **Means** (`mean_weight`): each descriptor is the Gaussian embedding of
+//!    (window mean, covariance) into SPD(d+1), the mean taken relative to the first
+//!    frame's and scaled by `mean_weight` (0: covariance only); X and Y have no mean
+//!    (it is only the window's position). A covariance ignores the target's colour.
+//!    Each part covariance's diagonal gets a relative ridge (`ridge`): small cells with
+//!    11 features have tiny eigenvalues whose noise the LogDet distances amplify.
+//! 6. **Model update on the SPD manifold** (Porikli, Tuzel, Meer 2006): the model of
 //!    each part is the weighted log-Euclidean mean of the first frame's descriptor
 //!    (weight `anchor_weight`, against drift) and the last `model_window` accepted
 //!    descriptors; frames whose match is poor (see [`super::Confidence`]) are not
 //!    taken in, so an occluder does not become the model.
-//! 6. **Size-normalised coordinates** (`normalise_xy`): the X, Y features' rows and
+//! 7. **Size-normalised coordinates** (`normalise_xy`): the X, Y features' rows and
 //!    columns are divided by the window's width/height, so descriptors of windows of
 //!    different sizes are comparable (X's variance otherwise grows with w^2 and pins
 //!    the scale).
@@ -41,8 +50,15 @@ use std::collections::VecDeque;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ImprovedConfig {
-    /// whole box + 4 halves, worst part discarded
+    /// part-based distance (whole box + cells), worst part discarded
     pub parts: bool,
+    /// cells per side of the part grid (< 2: the four halves instead)
+    pub grid: usize,
+    /// weight of the window mean in the descriptor (Gaussian embedding; 0: covariance only)
+    pub mean_weight: f64,
+    /// relative ridge on each part covariance's diagonal, `C_aa (1 + ridge)`: small cells
+    /// with many features have tiny, noisy eigenvalues that LogDet distances amplify
+    pub ridge: f64,
     /// T: accepted descriptors kept for the model mean (0: fixed first-frame model)
     pub model_window: usize,
     /// weight of the first frame's descriptor in the model mean, 0..=1
@@ -91,6 +107,9 @@ impl Default for ImprovedConfig {
     fn default() -> Self {
         ImprovedConfig {
             parts: true,
+            grid: 3,
+            mean_weight: 1.0,
+            ridge: 0.001,
             model_window: 10,
             anchor_weight: 0.3,
             accept_ratio: 2.0,
@@ -136,6 +155,9 @@ pub struct Gene {
 /// next to the feature bits and `TrackerConfig::{step, search_factor, metric}`).
 pub const GENES: &[Gene] = &[
     Gene { name: "parts", kind: GeneKind::Bool, min: 0.0, max: 1.0 },
+    Gene { name: "grid", kind: GeneKind::Int, min: 0.0, max: MAX_GRID as f64 },
+    Gene { name: "mean_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
+    Gene { name: "ridge", kind: GeneKind::Real, min: 0.0, max: 0.1 },
     Gene { name: "model_window", kind: GeneKind::Int, min: 0.0, max: 30.0 },
     Gene { name: "anchor_weight", kind: GeneKind::Real, min: 0.0, max: 1.0 },
     Gene { name: "accept_ratio", kind: GeneKind::Real, min: 1.0, max: 4.0 },
@@ -170,6 +192,9 @@ impl ImprovedConfig {
         let s = &mut c;
         match name {
             "parts" => s.parts = b,
+            "grid" => s.grid = u,
+            "mean_weight" => s.mean_weight = v,
+            "ridge" => s.ridge = v,
             "model_window" => s.model_window = u,
             "anchor_weight" => s.anchor_weight = v,
             "accept_ratio" => s.accept_ratio = v,
@@ -214,6 +239,15 @@ impl ImprovedConfig {
                 return bad(n, v, "must be a finite number >= 1");
             }
         }
+        if self.grid > MAX_GRID {
+            return bad("grid", self.grid as f64, &format!("must be at most {MAX_GRID}"));
+        }
+        if !(self.ridge >= 0.0) || !self.ridge.is_finite() {
+            return bad("ridge", self.ridge, "must be a finite number >= 0");
+        }
+        if !(self.mean_weight >= 0.0) || !self.mean_weight.is_finite() {
+            return bad("mean_weight", self.mean_weight, "must be a finite number >= 0");
+        }
         if !(self.motion_weight >= 0.0) || !self.motion_weight.is_finite() {
             return bad("motion_weight", self.motion_weight, "must be a finite number >= 0");
         }
@@ -238,11 +272,31 @@ impl ImprovedConfig {
     }
 }
 
-/// Sub-windows of `r`: the whole window, then (with `parts`) top, bottom, left and
-/// right halves.
-pub fn part_rects(r: &IRect, parts: bool) -> Vec<IRect> {
+/// Largest part grid (`grid` x `grid` cells).
+pub const MAX_GRID: usize = 4;
+/// Most parts of a window: the whole box and the cells of the largest grid.
+const MAX_PARTS: usize = 1 + MAX_GRID * MAX_GRID;
+/// Packed upper triangle of the largest descriptor.
+const PACKED_MAX: usize = crate::features::MAX_FEATURES * (crate::features::MAX_FEATURES + 1) / 2;
+
+/// Sub-windows of `r`: the whole window, then (with `parts`) the `grid` x `grid` cells
+/// row by row (they tile `r`), or for `grid` < 2 the top, bottom, left and right halves.
+pub fn part_rects(r: &IRect, parts: bool, grid: usize) -> Vec<IRect> {
     if !parts {
         return vec![*r];
+    }
+    if grid >= 2 {
+        let g = grid.min(MAX_GRID) as i32;
+        let mut v = Vec::with_capacity((1 + g * g) as usize);
+        v.push(*r);
+        for j in 0..g {
+            let (y0, y1) = (r.y + j * r.h / g, r.y + (j + 1) * r.h / g);
+            for i in 0..g {
+                let (x0, x1) = (r.x + i * r.w / g, r.x + (i + 1) * r.w / g);
+                v.push(IRect::new(x0, y0, x1 - x0, y1 - y0));
+            }
+        }
+        return v;
     }
     let (hw, hh) = (r.w / 2, r.h / 2);
     vec![
@@ -255,7 +309,11 @@ pub fn part_rects(r: &IRect, parts: bool) -> Vec<IRect> {
 }
 
 /// Whether every part of a `w x h` window is a valid window for `d` features.
-pub fn parts_fit(w: i32, h: i32, d: usize) -> bool {
+pub fn parts_fit(w: i32, h: i32, d: usize, grid: usize) -> bool {
+    if grid >= 2 {
+        let g = grid.min(MAX_GRID) as i32;
+        return min_window_ok(w / g, h / g, d);
+    }
     min_window_ok(w / 2, h, d) && min_window_ok(w, h / 2, d)
 }
 
@@ -363,6 +421,9 @@ fn union_all(ws: &[IRect]) -> IRect {
     ws.iter().skip(1).fold(ws[0], |a, b| a.union(b))
 }
 
+/// Most 1 px moves of the local descent after the fine grid.
+const REFINE_MOVES: usize = 4;
+
 /// Fraction of the median coarse distance below which the confidence reference never
 /// falls.
 const REF_FLOOR_FRAC: f64 = 0.02;
@@ -380,7 +441,18 @@ pub(crate) struct ImprovedState {
     set: FeatureSet,
     d: usize,
     xy: (Option<usize>, Option<usize>),
+    /// positions of X and Y (they get no mean in the embedding)
+    xy_pos: (Option<usize>, Option<usize>),
     use_parts: bool,
+    grid: usize,
+    /// parts per window
+    np: usize,
+    /// mean weight of the embedding (0: plain covariances)
+    beta: f64,
+    /// relative ridge on the diagonal of the part covariances
+    ridge: f64,
+    /// per part: the first frame's feature means (origin of the embedding's means)
+    mu0: Vec<Vec<f64>>,
     /// per part: log of the first frame's (normalised) descriptor
     anchor_logs: Vec<DMatrix<f64>>,
     /// per accepted frame, per part: logs of the descriptors
@@ -420,7 +492,10 @@ impl ImprovedState {
         let side = ((r0.w as f64) * (r0.h as f64)).sqrt();
         let mut k = if ic.work_side > 0.0 { (side / ic.work_side).floor().max(1.0) as u32 } else { 1 };
         // never so small that the parts (or the window) stop being valid
-        while k > 1 && !parts_fit(r0.w / k as i32, r0.h / k as i32, d) {
+        if ic.mean_weight > 0.0 && d + 1 > crate::features::MAX_FEATURES {
+            return Err(Error::input(format!("mean_weight > 0 embeds {d} features in {} dimensions, more than {}; set mean_weight=0", d + 1, crate::features::MAX_FEATURES)));
+        }
+        while k > 1 && ic.parts && !parts_fit(r0.w / k as i32, r0.h / k as i32, d, ic.grid) {
             k -= 1;
         }
         let scaled = engine.downscaled(full, k);
@@ -428,13 +503,20 @@ impl ImprovedState {
         let kf = k as f64;
         let winit = BBox::new((r0.x as f64) / kf + 1.0, (r0.y as f64) / kf + 1.0, r0.w as f64 / kf, r0.h as f64 / kf);
         let r = validate_box(&winit, frame, d)?;
-        let use_parts = ic.parts && parts_fit(r.w, r.h, d);
+        let use_parts = ic.parts && parts_fit(r.w, r.h, d, ic.grid);
         let xy = if ic.normalise_xy { xy_indices(set) } else { (None, None) };
+        let np = part_rects(&r, use_parts, ic.grid).len();
         let mut st = ImprovedState {
             set,
             d,
             xy,
+            xy_pos: xy_indices(set),
             use_parts,
+            grid: ic.grid,
+            np,
+            beta: ic.mean_weight,
+            ridge: ic.ridge,
+            mu0: Vec::new(),
             anchor_logs: Vec::new(),
             recent: VecDeque::new(),
             models: Vec::new(),
@@ -448,17 +530,31 @@ impl ImprovedState {
         };
         // smallest size: parts (if used) stay valid windows, and at most 4x shrinkage
         let side = |k: f64| ((d + 2) as f64).sqrt().ceil() * k;
-        let k = if use_parts { 2.0 } else { 1.0 };
+        let k = if !use_parts { 1.0 } else if ic.grid >= 2 { ic.grid.min(MAX_GRID) as f64 } else { 2.0 };
         st.min_size = ((r.w as f64 / 4.0).max(side(k)).max(2.0 * k), (r.h as f64 / 4.0).max(side(k)).max(2.0 * k));
-        let covs = st.part_covs(engine, frame, &[r])?;
-        let parts = part_rects(&r, use_parts);
-        for (k, pr) in parts.iter().enumerate() {
-            let mut c = covs.get(k);
-            st.normalise(&mut c, pr);
+        let covs = st.part_covs(engine, frame, &[r], None)?;
+        st.mu0 = (0..np).map(|k| covs.mean(k).to_vec()).collect();
+        for (k, pr) in part_rects(&r, use_parts, ic.grid).iter().enumerate() {
+            let c = st.descriptor(&covs, k, pr, k);
             st.anchor_logs.push(spd_log(&c));
             st.models.push(Model::new(cfg.metric, c));
         }
         Ok(st)
+    }
+
+    /// Moves the track to `init` (full-frame coordinates of `full`), keeping the models,
+    /// their history and the scale limits; the motion estimate restarts.
+    pub(crate) fn reseat(&mut self, full: &Frame, init: BBox) -> Result<()> {
+        let r0 = validate_box(&init, full, self.d)?;
+        let kf = self.k as f64;
+        let c = rect_centre(&r0);
+        let (fw, fh) = ((full.width / self.k).max(1) as f64, (full.height / self.k).max(1) as f64);
+        self.centre = ((c.0 / kf).clamp(0.0, fw), (c.1 / kf).clamp(0.0, fh));
+        self.anchor_centre = self.centre;
+        self.velocity = (0.0, 0.0);
+        self.size = ((r0.w as f64 / kf).clamp(self.min_size.0, fw), (r0.h as f64 / kf).clamp(self.min_size.1, fh));
+        self.bbox = BBox::from_irect(&r0);
+        Ok(())
     }
 
     pub(crate) fn set_whole_model(&mut self, m: Model) {
@@ -469,38 +565,94 @@ impl ImprovedState {
         &self.models[0]
     }
 
-    fn normalise(&self, c: &mut SymMat, r: &IRect) {
-        if self.xy != (None, None) {
-            scale_xy(c, self.xy, 1.0 / r.w as f64, 1.0 / r.h as f64);
-        }
+
+    /// Descriptor of window `i` of `covs` (rectangle `pr`) as part `part` of a window:
+    /// its covariance, size-normalised, and with `beta` > 0 embedded with its mean.
+    fn descriptor(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize) -> SymMat {
+        let mut u = [0.0f64; PACKED_MAX];
+        let e = self.descriptor_packed(covs, i, pr, part, &mut u);
+        SymMat::from_upper(e, &u)
     }
 
-    /// Covariances of every part of every window, one engine call, one region.
-    fn part_covs(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect]) -> Result<PackedCovs> {
-        let windows: Vec<IRect> = wins.iter().flat_map(|w| part_rects(w, self.use_parts)).collect();
-        let region = union_all(&windows);
+    /// [`Self::descriptor`] as a packed upper triangle (the scoring loop: no matrix
+    /// copies); returns its dimension (`d`, or `d + 1` embedded). The same values as
+    /// `SymMat::gaussian_embedding` of the normalised covariance.
+    fn descriptor_packed(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, out: &mut [f64; PACKED_MAX]) -> usize {
+        let d = self.d;
+        let t = d * (d + 1) / 2;
+        let c = &covs.data[i * t..(i + 1) * t];
+        let ridge = 1.0 + self.ridge;
+        let mut s = [1.0f64; crate::features::MAX_FEATURES];
+        if let Some(k) = self.xy.0 {
+            s[k] = 1.0 / pr.w as f64;
+        }
+        if let Some(k) = self.xy.1 {
+            s[k] = 1.0 / pr.h as f64;
+        }
+        if self.beta == 0.0 {
+            let mut k = 0;
+            for a in 0..d {
+                for b in a..d {
+                    out[k] = c[k] * (s[a] * s[b]) * if a == b { ridge } else { 1.0 };
+                    k += 1;
+                }
+            }
+            return d;
+        }
+        let mut delta = [0.0f64; crate::features::MAX_FEATURES];
+        for (k, (m, m0)) in covs.mean(i).iter().zip(&self.mu0[part]).enumerate() {
+            if Some(k) != self.xy_pos.0 && Some(k) != self.xy_pos.1 {
+                delta[k] = self.beta * (m - m0);
+            }
+        }
+        let (mut k, mut o) = (0, 0);
+        for a in 0..d {
+            for b in a..d {
+                out[o] = c[k] * (s[a] * s[b]) * if a == b { ridge } else { 1.0 } + delta[a] * delta[b];
+                k += 1;
+                o += 1;
+            }
+            out[o] = delta[a];
+            o += 1;
+        }
+        out[o] = 1.0;
+        d + 1
+    }
+
+    /// Distance of part `part`'s model to window `i` of `covs`.
+    #[inline]
+    fn part_distance(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize) -> f64 {
+        let mut u = [0.0f64; PACKED_MAX];
+        let e = self.descriptor_packed(covs, i, pr, part, &mut u);
+        self.models[part].distance_packed(&u[..e * (e + 1) / 2])
+    }
+
+    /// Covariances of every part of every window, one engine call, over `region` (the
+    /// frame's search region, so the engine can reuse its tensors) or the windows' union.
+    fn part_covs(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: Option<IRect>) -> Result<PackedCovs> {
+        let windows: Vec<IRect> = wins.iter().flat_map(|w| part_rects(w, self.use_parts, self.grid)).collect();
+        let u = union_all(&windows);
+        let region = region.map_or(u, |r| if r.contains_rect(&u) { r } else { r.union(&u) });
         let batch = WindowBatch { region, windows, sub: self.set };
         let mut out = engine.covariances(frame, self.set, std::slice::from_ref(&batch))?;
         out.pop().ok_or_else(|| Error::Other("backend returned no covariances".into()))
     }
 
     /// Scores windows with the part models; returns them in input order.
-    fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
-        let covs = std::sync::Arc::new(self.part_covs(engine, frame, wins)?);
-        let np = if self.use_parts { 5 } else { 1 };
-        if covs.len() != wins.len() * np {
+    fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: IRect, prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
+        let covs = std::sync::Arc::new(self.part_covs(engine, frame, wins, Some(region))?);
+        let np = self.np;
+        if covs.len() != wins.len() * np || covs.means.len() != covs.len() * covs.d {
             return Err(Error::Other(format!("backend returned {} covariances for {} windows", covs.len(), wins.len() * np)));
         }
         let dists: Vec<f64> = wins
             .par_iter()
             .enumerate()
             .map(|(i, w)| {
-                let parts = part_rects(w, self.use_parts);
-                let mut ds = [0.0f64; 5];
+                let parts = part_rects(w, self.use_parts, self.grid);
+                let mut ds = [0.0f64; MAX_PARTS];
                 for (k, pr) in parts.iter().enumerate() {
-                    let mut c = covs.get(i * np + k);
-                    self.normalise(&mut c, pr);
-                    ds[k] = self.models[k].distance(&c);
+                    ds[k] = self.part_distance(&covs, i * np + k, pr, k);
                 }
                 combine_parts(&ds[..np])
             })
@@ -515,15 +667,7 @@ impl ImprovedState {
 
     /// The normalised part covariances of a scored window (as they were scored).
     fn part_covariances(&self, s: &Scored) -> Vec<SymMat> {
-        part_rects(&s.win, self.use_parts)
-            .iter()
-            .enumerate()
-            .map(|(k, pr)| {
-                let mut c = s.src.get(s.first + k);
-                self.normalise(&mut c, pr);
-                c
-            })
-            .collect()
+        part_rects(&s.win, self.use_parts, self.grid).iter().enumerate().map(|(k, pr)| self.descriptor(&s.src, s.first + k, pr, k)).collect()
     }
 
     fn best(scored: Vec<Scored>) -> Option<Scored> {
@@ -540,6 +684,14 @@ impl ImprovedState {
     }
 
     pub(crate) fn step(&mut self, cfg: &TrackerConfig, conf: &mut Confidence, engine: &mut dyn CovEngine, full: &Frame) -> Result<ImprovedStep> {
+        // all of this frame's engine calls see the same frame (and mostly one region)
+        engine.same_frame(true);
+        let r = self.step_frame(cfg, conf, engine, full);
+        engine.same_frame(false);
+        r
+    }
+
+    fn step_frame(&mut self, cfg: &TrackerConfig, conf: &mut Confidence, engine: &mut dyn CovEngine, full: &Frame) -> Result<ImprovedStep> {
         let ic = &cfg.improved;
         let scaled_frame;
         let frame = if self.k > 1 {
@@ -583,6 +735,12 @@ impl ImprovedState {
             sy = ((sy as f64 * k).ceil() as i32).max(sy + 1);
         }
         let coarse = grid(&region, ww, wh, sx, sy);
+        // the region all of this frame's windows lie in: fine positions reach half a
+        // coarse step beyond the coarse grid, scales half their growth beyond that
+        let smax = ic.scale_ratio.powf((ic.scale_steps.max(1) / 2) as f64 + 0.5);
+        let mx = (sx + 1) / 2 + ((self.size.0 * smax - ww as f64) / 2.0).ceil().max(0.0) as i32 + 1;
+        let my = (sy + 1) / 2 + ((self.size.1 * smax - wh as f64) / 2.0).ceil().max(0.0) as i32 + 1;
+        let region = IRect::new(region.x - mx, region.y - my, region.w + 2 * mx, region.h + 2 * my).intersect(&bounds);
         let mut cm = self.models[0].cov;
         if self.xy != (None, None) {
             scale_xy(&mut cm, self.xy, ww as f64, wh as f64);
@@ -595,7 +753,16 @@ impl ImprovedState {
             let c = rect_centre(r);
             1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2))
         };
-        let raw = engine.score(frame, self.set, &batch, &cmodel)?;
+        let raw = if self.beta == 0.0 {
+            engine.score(frame, self.set, &batch, &cmodel)?
+        } else {
+            // whole-box descriptors with their means (the fused path knows covariances only)
+            let covs = engine.covariances(frame, self.set, std::slice::from_ref(&batch))?.pop().ok_or_else(|| Error::Other("backend returned no covariances".into()))?;
+            if covs.len() != batch.windows.len() || covs.means.len() != covs.len() * covs.d {
+                return Err(Error::Other(format!("backend returned {} covariances for {} windows", covs.len(), batch.windows.len())));
+            }
+            batch.windows.par_iter().enumerate().map(|(i, w)| self.part_distance(&covs, i, w, 0)).collect()
+        };
         // reference floor: 2% of the median coarse distance (background vs model)
         let finite: Vec<f64> = raw.iter().copied().filter(|d| d.is_finite()).collect();
         if !finite.is_empty() {
@@ -633,7 +800,30 @@ impl ImprovedState {
         fine.sort_by_key(|r| (r.y, r.x));
         fine.dedup();
         let mut candidates = batch.windows.len() + fine.len();
-        let best1 = Self::best(self.score_parts(engine, frame, &fine, &prior)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
+        let mut best1 = Self::best(self.score_parts(engine, frame, &fine, region, &prior)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
+        // 3a'. local descent at 1 px from the best fine window (the cells' descriptors
+        // change quickly with position, and a fine step above 1 px can straddle the
+        // minimum): the 8 neighbours, moving while one is better, a few moves at most
+        let mut seen: Vec<(i32, i32)> = fine.iter().map(|r| (r.x, r.y)).collect();
+        for _ in 0..REFINE_MOVES {
+            let b = best1.win;
+            let mut near = Vec::new();
+            for (i, j) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+                let (x, y) = ((b.x + i).clamp(0, bounds.w - ww), (b.y + j).clamp(0, bounds.h - wh));
+                if !seen.contains(&(x, y)) {
+                    seen.push((x, y));
+                    near.push(IRect::new(x, y, ww, wh));
+                }
+            }
+            if near.is_empty() {
+                break;
+            }
+            candidates += near.len();
+            match Self::best(self.score_parts(engine, frame, &near, region, &prior)?) {
+                Some(n) if n.cost < best1.cost => best1 = n,
+                _ => break,
+            }
+        }
         // 3b. scales at the best position
         let c1 = rect_centre(&best1.win);
         let m = (ic.scale_steps.max(1) as i32 - 1) / 2;
@@ -646,7 +836,7 @@ impl ImprovedState {
             let w = (self.size.0 * s).max(self.min_size.0).round() as i32;
             let h = (self.size.1 * s).max(self.min_size.1).round() as i32;
             let r = window_at(&bounds, c1, w, h);
-            if (r.w, r.h) != (ww, wh) && (!self.use_parts || parts_fit(r.w, r.h, self.d)) && min_window_ok(r.w, r.h, self.d) {
+            if (r.w, r.h) != (ww, wh) && (!self.use_parts || parts_fit(r.w, r.h, self.d, self.grid)) && min_window_ok(r.w, r.h, self.d) {
                 scaled.push((s, r));
             }
         }
@@ -655,7 +845,7 @@ impl ImprovedState {
         if !scaled.is_empty() {
             let wins: Vec<IRect> = scaled.iter().map(|s| s.1).collect();
             candidates += wins.len();
-            for (sc, (s, _)) in self.score_parts(engine, frame, &wins, &prior)?.into_iter().zip(&scaled) {
+            for (sc, (s, _)) in self.score_parts(engine, frame, &wins, region, &prior)?.into_iter().zip(&scaled) {
                 if sc.cost < best.cost {
                     best = sc;
                     best_scale = *s;
@@ -714,7 +904,7 @@ mod tests {
     #[test]
     fn parts_cover_the_window() {
         let r = IRect::new(3, 4, 11, 9);
-        let p = part_rects(&r, true);
+        let p = part_rects(&r, true, 0);
         assert_eq!(p.len(), 5);
         assert_eq!(p[0], r);
         // top + bottom and left + right tile the window exactly
@@ -722,8 +912,73 @@ mod tests {
         assert_eq!(p[3].area() + p[4].area(), r.area());
         assert_eq!(p[1].union(&p[2]), r);
         assert_eq!(p[3].union(&p[4]), r);
-        assert_eq!(part_rects(&r, false), vec![r]);
-        assert!(parts_fit(20, 20, 11) && !parts_fit(4, 4, 11));
+        assert_eq!(part_rects(&r, false, 3), vec![r]);
+        assert!(parts_fit(20, 20, 11, 0) && !parts_fit(4, 4, 11, 0));
+        // g x g cells tile the window: no overlap, no gap, whatever the remainder
+        for g in 2..=MAX_GRID {
+            for r in [IRect::new(3, 4, 11, 9), IRect::new(0, 0, 17, 50), IRect::new(5, 2, 8, 8)] {
+                let p = part_rects(&r, true, g);
+                assert_eq!(p.len(), 1 + g * g);
+                assert_eq!(p[0], r);
+                assert_eq!(p[1..].iter().map(|c| c.area()).sum::<i64>(), r.area(), "{g}: {r:?}");
+                assert_eq!(union_all(&p[1..]), r);
+                for (i, a) in p[1..].iter().enumerate() {
+                    for b in &p[i + 2..] {
+                        assert_eq!(a.intersect(b).area(), 0, "{a:?} overlaps {b:?}");
+                    }
+                }
+            }
+        }
+        assert!(parts_fit(30, 30, 11, 3) && !parts_fit(9, 9, 11, 3));
+    }
+
+    #[test]
+    fn packed_descriptor_is_the_gaussian_embedding() {
+        // the scoring loop's packed descriptor == SymMat::gaussian_embedding of the
+        // normalised covariance with the mean offset; X, Y get no mean
+        let set = FeatureSet::parse("R,X,Y,Ix").unwrap();
+        let mut frame_rgb = Vec::new();
+        for i in 0..40 * 30 {
+            frame_rgb.extend([(i * 7 % 251) as u8, (i * 13 % 241) as u8, (i * 3 % 239) as u8]);
+        }
+        let frame = Frame::new(40, 30, frame_rgb);
+        let mut eng = crate::engine::CpuEngine::new();
+        let r = IRect::new(5, 4, 24, 18);
+        for (beta, nxy, ridge) in [(0.0, false, 0.0), (1.0, false, 0.01), (0.5, true, 0.1)] {
+            let mut cfg = TrackerConfig { features: set, ..Default::default() };
+            cfg.improved.mean_weight = beta;
+            cfg.improved.ridge = ridge;
+            cfg.improved.normalise_xy = nxy;
+            let st = ImprovedState::new(&cfg, &mut eng, &frame, BBox::from_irect(&r)).unwrap();
+            assert_eq!(st.k, 1);
+            let w = IRect::new(8, 6, 24, 18);
+            let covs = st.part_covs(&mut eng, &frame, &[w], None).unwrap();
+            let parts = part_rects(&w, st.use_parts, st.grid);
+            assert_eq!(covs.len(), parts.len());
+            for (k, pr) in parts.iter().enumerate() {
+                let got = st.descriptor(&covs, k, pr, k);
+                let mut c = covs.get(k);
+                if nxy {
+                    scale_xy(&mut c, xy_indices(set), 1.0 / pr.w as f64, 1.0 / pr.h as f64);
+                }
+                for a in 0..4 {
+                    c.set(a, a, c.get(a, a) * (1.0 + cfg.improved.ridge));
+                }
+                let want = if beta == 0.0 {
+                    c
+                } else {
+                    let m = covs.mean(k);
+                    let delta: Vec<f64> = (0..4).map(|i| if i == 1 || i == 2 { 0.0 } else { beta * (m[i] - st.mu0[k][i]) }).collect();
+                    assert!(delta[0] != 0.0);
+                    c.gaussian_embedding(&delta)
+                };
+                assert_eq!(got.d, if beta == 0.0 { 4 } else { 5 });
+                assert!(got.rel_frobenius(&want) < 1e-14, "beta {beta} part {k}");
+                // the model of a part scores the first frame's own part at zero
+                let c0 = st.part_covs(&mut eng, &frame, &[r], None).unwrap();
+                assert!(st.part_distance(&c0, k, &part_rects(&r, st.use_parts, st.grid)[k], k) < 1e-9);
+            }
+        }
     }
 
     #[test]

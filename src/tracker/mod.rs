@@ -360,6 +360,22 @@ impl Tracker {
         self.model = m;
     }
 
+    /// Moves the tracker to `b` in `frame` (after a camera move), keeping what it has
+    /// learned: the models (every part in improved mode, with their history) and the
+    /// confidence reference. A box that does not fit the frame is an error and
+    /// changes nothing.
+    pub fn reseat(&mut self, frame: &Frame, b: BBox) -> Result<()> {
+        match &mut self.inner {
+            Inner::Original(s) => s.reseat(&self.cfg, frame, b)?,
+            Inner::Improved(s) => s.reseat(frame, b)?,
+        }
+        self.bbox = match &self.inner {
+            Inner::Original(s) => s.bbox,
+            Inner::Improved(s) => s.bbox,
+        };
+        Ok(())
+    }
+
     /// Consecutive lost frames so far (0 while tracking).
     pub fn lost_frames(&self) -> usize {
         self.conf.lost_frames

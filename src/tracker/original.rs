@@ -196,6 +196,15 @@ impl OriginalState {
         Ok(OriginalState { model, centres: vec![bbox.centre()], size: (r.w as f64, r.h as f64), bbox })
     }
 
+    /// Moves the track to `init` (as [`Self::new`] would place it), keeping the model.
+    pub(crate) fn reseat(&mut self, cfg: &TrackerConfig, frame: &Frame, init: BBox) -> Result<()> {
+        let r = validate_box(&init, frame, cfg.features.len())?;
+        self.bbox = BBox::from_irect(&r);
+        self.centres = vec![self.bbox.centre()];
+        self.size = (r.w as f64, r.h as f64);
+        Ok(())
+    }
+
     /// Tracks one frame.
     pub(crate) fn step(&mut self, cfg: &TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame) -> Result<OriginalStep> {
         let d = cfg.features.len();
