@@ -214,28 +214,52 @@ fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize,
         let here = &mut below[..row];
         for x in 0..w {
             let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
-            // straight into the running sums (a per-pixel temporary block was zero-filled
-            // by a memset call every pixel)
-            for k in 0..D {
-                acc[k] += f[k];
-            }
-            let mut k = D;
-            for i in 0..D {
-                let fi = f[i];
-                for j in i..D {
-                    acc[k] += fi * f[j];
-                    k += 1;
+            // the same additions either way (product rounded, then added): a block of
+            // products first vectorises best for small blocks; for large ones its
+            // per-pixel zero-fill became a memset call, so the products go straight in
+            if S <= SMALL_BLOCK {
+                let mut v = [0.0f64; S];
+                v[..D].copy_from_slice(f);
+                let mut k = D;
+                for i in 0..D {
+                    let fi = f[i];
+                    for j in i..D {
+                        v[k] = fi * f[j];
+                        k += 1;
+                    }
                 }
-            }
-            let o = (x + 1) * S;
-            let hv: &mut [f64; S] = (&mut here[o..o + S]).try_into().unwrap();
-            let uv: &[f64; S] = (&up[o..o + S]).try_into().unwrap();
-            for k in 0..S {
-                hv[k] = acc[k] + uv[k];
+                let o = (x + 1) * S;
+                let hv: &mut [f64; S] = (&mut here[o..o + S]).try_into().unwrap();
+                let uv: &[f64; S] = (&up[o..o + S]).try_into().unwrap();
+                for k in 0..S {
+                    acc[k] += v[k];
+                    hv[k] = acc[k] + uv[k];
+                }
+            } else {
+                for k in 0..D {
+                    acc[k] += f[k];
+                }
+                let mut k = D;
+                for i in 0..D {
+                    let fi = f[i];
+                    for j in i..D {
+                        acc[k] += fi * f[j];
+                        k += 1;
+                    }
+                }
+                let o = (x + 1) * S;
+                let hv: &mut [f64; S] = (&mut here[o..o + S]).try_into().unwrap();
+                let uv: &[f64; S] = (&up[o..o + S]).try_into().unwrap();
+                for k in 0..S {
+                    hv[k] = acc[k] + uv[k];
+                }
             }
         }
     }
 }
+
+/// Largest block (values per pixel) built through a temporary block of products.
+const SMALL_BLOCK: usize = 54;
 
 /// Integral tensors of at least this many values are built with two threads.
 pub const PAR_VALUES: usize = 8_000_000;
