@@ -70,7 +70,8 @@ pub struct TrackerOpts {
     pub backend: Backend,
     /// Tracker: `improved` (model update, parts, multi-scale, re-detection) or
     /// `original` (the original work's reference tracker). Default: improved
-    /// (`follow`: original, the mode its re-seating loop was measured with).
+    /// (`follow`: improved with one scale unless `--scale-steps` is given: the loop
+    /// rescales the box from the zoom).
     #[arg(long)]
     pub mode: Option<Mode>,
     /// Improved mode: accepted descriptors averaged into the model (0: fixed model).

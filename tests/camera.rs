@@ -242,9 +242,10 @@ fn follow_woman_servo_keeps_target_in_view() {
     let servo = follow_run(&p, Strategy::Servo, Faults::default_faults(), None, Some(0.5));
     eprintln!("Woman servo: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..servo.clone() }).unwrap());
     assert!(servo.frames >= 580, "{} frames", servo.frames);
-    // The target is >= 95%. With the reference tracker (which alone reaches
-    // precision@20 0.315 on Woman) servo measured 0.877: the floor here guards that.
-    assert!(servo.in_view_fraction.unwrap() >= 0.8, "servo in view {:?}", servo.in_view_fraction);
+    // The target is >= 95%: the loop's tracker (improved mode, one scale, the
+    // loop rescaling the box on zoom) measured 0.963; the reference tracker 0.874 and
+    // the improved one with its own scale search 0.69.
+    assert!(servo.in_view_fraction.unwrap() >= 0.95, "servo in view {:?}", servo.in_view_fraction);
     let limits = follow_run(&p, Strategy::Limits, Faults::default_faults(), None, Some(0.5));
     eprintln!("Woman limits: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..limits.clone() }).unwrap());
     assert!(limits.frames >= 580 && limits.in_view_fraction.is_some());

@@ -316,8 +316,9 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
     cfg.gain = a.gain;
     cfg.max_speed = a.max_speed;
     cfg.tracker = a.tracker.config()?;
-    if a.tracker.mode.is_none() {
-        cfg.tracker.mode = crate::tracker::Mode::Original;
+    // the loop owns the size (see FollowConfig::loop_tracker) unless scales are asked for
+    if a.tracker.scale_steps.is_none() && !a.tracker.set.iter().any(|s| s.trim_start().starts_with("scale_steps")) {
+        cfg.tracker.improved.scale_steps = FollowConfig::loop_tracker().improved.scale_steps;
     }
     cfg.frames = a.frames;
     cfg.max_errors = a.max_errors.max(1);

@@ -72,6 +72,16 @@ pub struct FollowConfig {
 }
 
 impl FollowConfig {
+    /// The loop's tracker: the improved mode with one scale (`scale_steps = 1`). The loop
+    /// owns the size: each zoom change rescales the box by the focal-length ratio; the
+    /// tracker's own scale search pulled the box back towards the model's size between
+    /// re-seats (Woman, servo, default faults: in view 0.69 with it, 0.96 without).
+    pub fn loop_tracker() -> TrackerConfig {
+        let mut t = TrackerConfig::default();
+        t.improved.scale_steps = 1;
+        t
+    }
+
     pub fn new(strategy: Strategy, intrinsics: ZoomTable) -> FollowConfig {
         FollowConfig {
             strategy,
@@ -81,8 +91,7 @@ impl FollowConfig {
             zoom_gain: 60.0,
             max_speed: 40.0,
             intrinsics,
-            // the loop re-seats the tracker after each move; measured with the reference mode
-            tracker: TrackerConfig::original(),
+            tracker: FollowConfig::loop_tracker(),
             frames: None,
             max_errors: 10,
             use_stream: false,
