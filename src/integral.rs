@@ -236,17 +236,7 @@ fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize,
                     hv[k] = acc[k] + uv[k];
                 }
             } else {
-                for k in 0..D {
-                    acc[k] += f[k];
-                }
-                let mut k = D;
-                for i in 0..D {
-                    let fi = f[i];
-                    for j in i..D {
-                        acc[k] += fi * f[j];
-                        k += 1;
-                    }
-                }
+                accumulate_pixel(&mut acc, f);
                 let o = (x + 1) * S;
                 let hv: &mut [f64; S] = (&mut here[o..o + S]).try_into().unwrap();
                 let uv: &[f64; S] = (&up[o..o + S]).try_into().unwrap();
@@ -254,6 +244,23 @@ fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize,
                     hv[k] = acc[k] + uv[k];
                 }
             }
+        }
+    }
+}
+
+/// Adds one pixel's features and their products (upper triangle, row by row) to the
+/// running sums `acc` (`D` + `D(D+1)/2` values).
+#[inline(always)]
+fn accumulate_pixel<const D: usize>(acc: &mut [f64], f: &[f64; D]) {
+    for k in 0..D {
+        acc[k] += f[k];
+    }
+    let mut k = D;
+    for i in 0..D {
+        let fi = f[i];
+        for j in i..D {
+            acc[k] += fi * f[j];
+            k += 1;
         }
     }
 }
@@ -277,17 +284,7 @@ fn build_fixed<const D: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64
         let acc = &mut acc[..s];
         for x in 0..w {
             let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
-            for k in 0..D {
-                acc[k] += f[k];
-            }
-            let mut k = D;
-            for i in 0..D {
-                let fi = f[i];
-                for j in i..D {
-                    acc[k] += fi * f[j];
-                    k += 1;
-                }
-            }
+            accumulate_pixel(acc, f);
             let o = (x + 1) * s;
             here_row[o..o + s].copy_from_slice(acc);
         }
