@@ -490,11 +490,11 @@ impl ImprovedState {
         let ic = &cfg.improved;
         let r0 = validate_box(&init, full, d)?;
         let side = ((r0.w as f64) * (r0.h as f64)).sqrt();
-        let mut k = if ic.work_side > 0.0 { (side / ic.work_side).floor().max(1.0) as u32 } else { 1 };
-        // never so small that the parts (or the window) stop being valid
         if ic.mean_weight > 0.0 && d + 1 > crate::features::MAX_FEATURES {
             return Err(Error::input(format!("mean_weight > 0 embeds {d} features in {} dimensions, more than {}; set mean_weight=0", d + 1, crate::features::MAX_FEATURES)));
         }
+        let mut k = if ic.work_side > 0.0 { (side / ic.work_side).floor().max(1.0) as u32 } else { 1 };
+        // never so small that the parts (or the window) stop being valid
         while k > 1 && ic.parts && !parts_fit(r0.w / k as i32, r0.h / k as i32, d, ic.grid) {
             k -= 1;
         }
@@ -565,7 +565,6 @@ impl ImprovedState {
         &self.models[0]
     }
 
-
     /// Descriptor of window `i` of `covs` (rectangle `pr`) as part `part` of a window:
     /// its covariance, size-normalised, and with `beta` > 0 embedded with its mean.
     fn descriptor(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize) -> SymMat {
@@ -589,34 +588,34 @@ impl ImprovedState {
         if let Some(k) = self.xy.1 {
             s[k] = 1.0 / pr.h as f64;
         }
-        if self.beta == 0.0 {
-            let mut k = 0;
-            for a in 0..d {
-                for b in a..d {
-                    out[k] = c[k] * (s[a] * s[b]) * if a == b { ridge } else { 1.0 };
-                    k += 1;
-                }
-            }
-            return d;
-        }
+        let embed = self.beta != 0.0;
         let mut delta = [0.0f64; crate::features::MAX_FEATURES];
-        for (k, (m, m0)) in covs.mean(i).iter().zip(&self.mu0[part]).enumerate() {
-            if Some(k) != self.xy_pos.0 && Some(k) != self.xy_pos.1 {
-                delta[k] = self.beta * (m - m0);
+        if embed {
+            for (k, (m, m0)) in covs.mean(i).iter().zip(&self.mu0[part]).enumerate() {
+                if Some(k) != self.xy_pos.0 && Some(k) != self.xy_pos.1 {
+                    delta[k] = self.beta * (m - m0);
+                }
             }
         }
         let (mut k, mut o) = (0, 0);
         for a in 0..d {
             for b in a..d {
-                out[o] = c[k] * (s[a] * s[b]) * if a == b { ridge } else { 1.0 } + delta[a] * delta[b];
+                let v = c[k] * (s[a] * s[b]) * if a == b { ridge } else { 1.0 };
+                out[o] = if embed { v + delta[a] * delta[b] } else { v };
                 k += 1;
                 o += 1;
             }
-            out[o] = delta[a];
-            o += 1;
+            if embed {
+                out[o] = delta[a];
+                o += 1;
+            }
         }
-        out[o] = 1.0;
-        d + 1
+        if embed {
+            out[o] = 1.0;
+            d + 1
+        } else {
+            d
+        }
     }
 
     /// Distance of part `part`'s model to window `i` of `covs`.
@@ -627,24 +626,28 @@ impl ImprovedState {
         self.models[part].distance_packed(&u[..e * (e + 1) / 2])
     }
 
+    /// One batch's covariances and means from the engine, checked to cover its windows.
+    fn batch_covs(&self, engine: &mut dyn CovEngine, frame: &Frame, batch: &WindowBatch) -> Result<PackedCovs> {
+        let covs = engine.covariances(frame, self.set, std::slice::from_ref(batch))?.pop().ok_or_else(|| Error::Other("backend returned no covariances".into()))?;
+        if covs.len() != batch.windows.len() || covs.means.len() != covs.len() * covs.d {
+            return Err(Error::Other(format!("backend returned {} covariances for {} windows", covs.len(), batch.windows.len())));
+        }
+        Ok(covs)
+    }
+
     /// Covariances of every part of every window, one engine call, over `region` (the
     /// frame's search region, so the engine can reuse its tensors) or the windows' union.
     fn part_covs(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: Option<IRect>) -> Result<PackedCovs> {
         let windows: Vec<IRect> = wins.iter().flat_map(|w| part_rects(w, self.use_parts, self.grid)).collect();
         let u = union_all(&windows);
         let region = region.map_or(u, |r| if r.contains_rect(&u) { r } else { r.union(&u) });
-        let batch = WindowBatch { region, windows, sub: self.set };
-        let mut out = engine.covariances(frame, self.set, std::slice::from_ref(&batch))?;
-        out.pop().ok_or_else(|| Error::Other("backend returned no covariances".into()))
+        self.batch_covs(engine, frame, &WindowBatch { region, windows, sub: self.set })
     }
 
     /// Scores windows with the part models; returns them in input order.
     fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: IRect, prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
         let covs = std::sync::Arc::new(self.part_covs(engine, frame, wins, Some(region))?);
         let np = self.np;
-        if covs.len() != wins.len() * np || covs.means.len() != covs.len() * covs.d {
-            return Err(Error::Other(format!("backend returned {} covariances for {} windows", covs.len(), wins.len() * np)));
-        }
         let dists: Vec<f64> = wins
             .par_iter()
             .enumerate()
@@ -741,11 +744,6 @@ impl ImprovedState {
         let mx = (sx + 1) / 2 + ((self.size.0 * smax - ww as f64) / 2.0).ceil().max(0.0) as i32 + 1;
         let my = (sy + 1) / 2 + ((self.size.1 * smax - wh as f64) / 2.0).ceil().max(0.0) as i32 + 1;
         let region = IRect::new(region.x - mx, region.y - my, region.w + 2 * mx, region.h + 2 * my).intersect(&bounds);
-        let mut cm = self.models[0].cov;
-        if self.xy != (None, None) {
-            scale_xy(&mut cm, self.xy, ww as f64, wh as f64);
-        }
-        let cmodel = Model::new(cfg.metric, cm);
         let batch = WindowBatch { region, windows: coarse, sub: self.set };
         let mw = ic.motion_weight;
         let (pw, ph) = (self.size.0.max(1.0), self.size.1.max(1.0));
@@ -754,13 +752,16 @@ impl ImprovedState {
             1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2))
         };
         let raw = if self.beta == 0.0 {
-            engine.score(frame, self.set, &batch, &cmodel)?
+            // the fused path: the model brought to this window size instead of every
+            // candidate normalised
+            let mut cm = self.models[0].cov;
+            if self.xy != (None, None) {
+                scale_xy(&mut cm, self.xy, ww as f64, wh as f64);
+            }
+            engine.score(frame, self.set, &batch, &Model::new(cfg.metric, cm))?
         } else {
             // whole-box descriptors with their means (the fused path knows covariances only)
-            let covs = engine.covariances(frame, self.set, std::slice::from_ref(&batch))?.pop().ok_or_else(|| Error::Other("backend returned no covariances".into()))?;
-            if covs.len() != batch.windows.len() || covs.means.len() != covs.len() * covs.d {
-                return Err(Error::Other(format!("backend returned {} covariances for {} windows", covs.len(), batch.windows.len())));
-            }
+            let covs = self.batch_covs(engine, frame, &batch)?;
             batch.windows.par_iter().enumerate().map(|(i, w)| self.part_distance(&covs, i, w, 0)).collect()
         };
         // reference floor: 2% of the median coarse distance (background vs model)
