@@ -99,6 +99,12 @@ pub struct TrackerOpts {
 
 impl TrackerOpts {
     pub fn config(&self) -> Result<TrackerConfig> {
+        self.config_over(ImprovedConfig::default())
+    }
+
+    /// [`Self::config`] with the improved-mode settings the options do not name taken
+    /// from `improved` (a command's own defaults) instead of `ImprovedConfig::default()`.
+    pub fn config_over(&self, improved: ImprovedConfig) -> Result<TrackerConfig> {
         let scales = self
             .scales
             .split(',')
@@ -107,7 +113,7 @@ impl TrackerOpts {
         if !(self.search_factor >= 1.0) {
             return Err(Error::input(format!("--search-factor {} must be at least 1", self.search_factor)));
         }
-        let mut improved = ImprovedConfig::default();
+        let mut improved = improved;
         let named = [
             ("model_window", self.model_window.map(|v| v as f64)),
             ("parts", self.parts.map(|b| if b { 1.0 } else { 0.0 })),

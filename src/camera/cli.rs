@@ -315,11 +315,9 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
     cfg.inner = a.inner;
     cfg.gain = a.gain;
     cfg.max_speed = a.max_speed;
-    cfg.tracker = a.tracker.config()?;
-    // the loop owns the size (see FollowConfig::loop_tracker) unless scales are asked for
-    if a.tracker.scale_steps.is_none() && !a.tracker.set.iter().any(|s| s.trim_start().starts_with("scale_steps")) {
-        cfg.tracker.improved.scale_steps = FollowConfig::loop_tracker().improved.scale_steps;
-    }
+    // the loop's own tracker defaults (one scale, see FollowConfig::loop_tracker), then
+    // whatever the options set
+    cfg.tracker = a.tracker.config_over(FollowConfig::loop_tracker().improved)?;
     cfg.frames = a.frames;
     cfg.max_errors = a.max_errors.max(1);
     cfg.use_stream = a.stream;
