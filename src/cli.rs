@@ -128,13 +128,7 @@ impl TrackerOpts {
             }
         }
         for kv in &self.set {
-            let (n, v) = kv.split_once('=').ok_or_else(|| Error::input(format!("--set '{kv}': expected NAME=VALUE")))?;
-            let v: f64 = match v.trim() {
-                "true" => 1.0,
-                "false" => 0.0,
-                t => t.parse().map_err(|_| Error::input(format!("--set '{kv}': '{t}' is not a number")))?,
-            };
-            improved.set_gene(n.trim(), v).map_err(|e| Error::input(format!("--set '{kv}': {e}")))?;
+            improved.set_assignment(kv)?;
         }
         let cfg = TrackerConfig {
             features: FeatureSet::parse(&self.features)?,

@@ -232,6 +232,13 @@ pub struct OptimizeArgs {
     /// Grid step of candidate windows, px (tracker setting).
     #[arg(long, default_value_t = 2)]
     pub step: u32,
+    /// Tracker whose descriptor is optimised: `improved` (default, what `track` runs)
+    /// or `original` (the original work's tracker, as in its study).
+    #[arg(long, default_value = "improved")]
+    pub mode: crate::tracker::Mode,
+    /// Improved-mode tracker gene NAME=VALUE held fixed during the study (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    pub set: Vec<String>,
 }
 
 #[derive(Args, Clone, Debug)]
@@ -343,11 +350,24 @@ impl OptimizeArgs {
             mct_samples: self.mct_samples.max(1),
             mct_repeats: self.mct_repeats.max(1),
             independent: self.independent,
-            tracker: TrackerConfig {
-                step: self.step.max(1),
-                ..TrackerConfig::default()
-            },
+            tracker: self.tracker_config()?,
         })
+    }
+
+    /// The tracker settings of the study (`--mode`, `--step`, `--set`).
+    fn tracker_config(&self) -> Result<TrackerConfig> {
+        let mut improved = crate::tracker::ImprovedConfig::default();
+        for kv in &self.set {
+            improved.set_assignment(kv)?;
+        }
+        let cfg = TrackerConfig {
+            step: self.step.max(1),
+            mode: self.mode,
+            improved,
+            ..TrackerConfig::default()
+        };
+        cfg.validate()?;
+        Ok(cfg)
     }
 }
 

@@ -225,6 +225,22 @@ impl ImprovedConfig {
         Ok(())
     }
 
+    /// Applies a `NAME=VALUE` assignment (`true`/`false` for booleans), as given to
+    /// `--set`; errors quote the assignment.
+    pub fn set_assignment(&mut self, kv: &str) -> Result<()> {
+        let (n, v) = kv
+            .split_once('=')
+            .ok_or_else(|| Error::input(format!("--set '{kv}': expected NAME=VALUE")))?;
+        let v: f64 = match v.trim() {
+            "true" => 1.0,
+            "false" => 0.0,
+            t => t
+                .parse()
+                .map_err(|_| Error::input(format!("--set '{kv}': '{t}' is not a number")))?,
+        };
+        self.set_gene(n.trim(), v).map_err(|e| Error::input(format!("--set '{kv}': {e}")))
+    }
+
     /// Checks ranges; errors name the setting and its value.
     pub fn validate(&self) -> Result<()> {
         let bad = |n: &str, v: f64, why: &str| Err(Error::input(format!("tracker setting {n} = {v}: {why}")));
