@@ -8,7 +8,9 @@
 //! 3. **Fine search** around the `top_k` best coarse windows on a `step` px grid, then a
 //!    local descent at 1 px (to the best of the 8 neighbours while one is better, at
 //!    most `REFINE_MOVES` moves), then `scale_steps` scales (ratio `scale_ratio`) at the best position; size
-//!    follows the winning scale with rate `scale_lr`.
+//!    follows the winning scale with rate `scale_lr`. A changed size must win by a margin
+//!    (`scale_penalty`, and `grow_penalty` more for a larger one): a slightly larger
+//!    window still holds the whole target, and without the margin the box creeps up.
 //! 4. **Part-based distance** (`parts`): the whole box plus `grid` x `grid` cells
 //!    (`grid` < 2: the top/bottom/left/right halves), each with its own model; the
 //!    distance is the sum over parts minus the worst part (Tuzel, Porikli, Meer 2006),
@@ -101,6 +103,12 @@ pub struct ImprovedConfig {
     /// working resolution: frames are box-filtered down by an integer factor so the
     /// initial box's geometric-mean side is at most about this many px (0: full size)
     pub work_side: f64,
+    /// a changed size must beat the current one by this fraction of its cost
+    pub scale_penalty: f64,
+    /// and a larger one by this much more: a window a little larger than the target
+    /// still holds all of it and matches nearly as well, so without it the box creeps
+    /// up (measured: larger than the truth on 7 of the 8 shared sequences)
+    pub grow_penalty: f64,
 }
 
 impl Default for ImprovedConfig {
@@ -130,6 +138,8 @@ impl Default for ImprovedConfig {
             search_scale: 1.5,
             motion_weight: 0.5,
             work_side: 32.0,
+            scale_penalty: 0.01,
+            grow_penalty: 0.02,
         }
     }
 }
@@ -178,6 +188,8 @@ pub const GENES: &[Gene] = &[
     Gene { name: "search_scale", kind: GeneKind::Real, min: 1.0, max: 3.0 },
     Gene { name: "motion_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
     Gene { name: "work_side", kind: GeneKind::Real, min: 0.0, max: 128.0 },
+    Gene { name: "scale_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
+    Gene { name: "grow_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
 ];
 
 impl ImprovedConfig {
@@ -215,6 +227,8 @@ impl ImprovedConfig {
             "search_scale" => s.search_scale = v,
             "motion_weight" => s.motion_weight = v,
             "work_side" => s.work_side = v,
+            "scale_penalty" => s.scale_penalty = v,
+            "grow_penalty" => s.grow_penalty = v,
             _ => {
                 let names: Vec<&str> = GENES.iter().map(|g| g.name).collect();
                 return Err(Error::input(format!("unknown tracker gene '{name}' (known: {})", names.join(", "))));
@@ -272,6 +286,12 @@ impl ImprovedConfig {
         }
         if !(self.work_side >= 0.0) || !self.work_side.is_finite() {
             return bad("work_side", self.work_side, "must be a finite number >= 0");
+        }
+        if !(self.scale_penalty >= 0.0) || !self.scale_penalty.is_finite() {
+            return bad("scale_penalty", self.scale_penalty, "must be a finite number >= 0");
+        }
+        if !(self.grow_penalty >= 0.0) || !self.grow_penalty.is_finite() {
+            return bad("grow_penalty", self.grow_penalty, "must be a finite number >= 0");
         }
         if !(self.scale_ratio > 1.0) || !self.scale_ratio.is_finite() {
             return bad("scale_ratio", self.scale_ratio, "must be > 1");
@@ -860,10 +880,23 @@ impl ImprovedState {
         let mut best = best1;
         let mut best_scale = 1.0;
         if !scaled.is_empty() {
+            // a change of size has to earn its place (see `scale_penalty`, `grow_penalty`)
+            let size_cost = |s: f64| {
+                1.0 + if s > 1.0 {
+                    ic.scale_penalty + ic.grow_penalty
+                } else if s < 1.0 {
+                    ic.scale_penalty
+                } else {
+                    0.0
+                }
+            };
+            let mut best_cost = best.cost;
             let wins: Vec<IRect> = scaled.iter().map(|s| s.1).collect();
             candidates += wins.len();
             for (sc, (s, _)) in self.score_parts(engine, frame, &wins, region, &prior)?.into_iter().zip(&scaled) {
-                if sc.cost < best.cost {
+                let c = sc.cost * size_cost(*s);
+                if c < best_cost {
+                    best_cost = c;
                     best = sc;
                     best_scale = *s;
                 }
