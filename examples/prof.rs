@@ -15,6 +15,7 @@ fn main() {
     let cfg = TrackerConfig { features: FeatureSet::parse(&a[2]).unwrap(), mode, ..Default::default() };
     let n: usize = a[3].parse().unwrap();
     let mut e = CpuEngine::new();
+    e.single_thread = std::env::var("SINGLE").is_ok();
     let mut fps = Vec::new();
     for _ in 0..n {
         let t = std::time::Instant::now();

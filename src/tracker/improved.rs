@@ -27,7 +27,12 @@
 //!    (weight `anchor_weight`, against drift) and the last `model_window` accepted
 //!    descriptors; frames whose match is poor (see [`super::Confidence`]) are not
 //!    taken in, so an occluder does not become the model.
-//! 7. **Size-normalised coordinates** (`normalise_xy`): the X, Y features' rows and
+//! 7. **Colour** (`colour_weight`): every cost is also multiplied by `1 + w (1 - L)`, L
+//!    the window's mean target likelihood under colour histograms of the target and of
+//!    the ring around it (Staple-like; the histograms follow accepted frames at rate
+//!    `colour_lr`). Covariances of the parts say little about which colours a window
+//!    holds when the target turns or blurs; the histograms do, and know the background.
+//! 8. **Size-normalised coordinates** (`normalise_xy`): the X, Y features' rows and
 //!    columns are divided by the window's width/height, so descriptors of windows of
 //!    different sizes are comparable (X's variance otherwise grows with w^2 and pins
 //!    the scale).
@@ -109,6 +114,12 @@ pub struct ImprovedConfig {
     /// still holds all of it and matches nearly as well, so without it the box creeps
     /// up (measured: larger than the truth on 7 of the 8 shared sequences)
     pub grow_penalty: f64,
+    /// weight of the colour term: costs are multiplied by `1 + this x (1 - L)`, L the
+    /// window's mean target likelihood from colour histograms of the target and of the
+    /// ring around it (0: off)
+    pub colour_weight: f64,
+    /// rate at which the colour histograms follow accepted frames, 0..=1
+    pub colour_lr: f64,
 }
 
 impl Default for ImprovedConfig {
@@ -140,6 +151,8 @@ impl Default for ImprovedConfig {
             work_side: 32.0,
             scale_penalty: 0.01,
             grow_penalty: 0.02,
+            colour_weight: 0.5,
+            colour_lr: 0.04,
         }
     }
 }
@@ -190,6 +203,8 @@ pub const GENES: &[Gene] = &[
     Gene { name: "work_side", kind: GeneKind::Real, min: 0.0, max: 128.0 },
     Gene { name: "scale_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
     Gene { name: "grow_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
+    Gene { name: "colour_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
+    Gene { name: "colour_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
 ];
 
 impl ImprovedConfig {
@@ -229,6 +244,8 @@ impl ImprovedConfig {
             "work_side" => s.work_side = v,
             "scale_penalty" => s.scale_penalty = v,
             "grow_penalty" => s.grow_penalty = v,
+            "colour_weight" => s.colour_weight = v,
+            "colour_lr" => s.colour_lr = v,
             _ => {
                 let names: Vec<&str> = GENES.iter().map(|g| g.name).collect();
                 return Err(Error::input(format!("unknown tracker gene '{name}' (known: {})", names.join(", "))));
@@ -292,6 +309,12 @@ impl ImprovedConfig {
         }
         if !(self.grow_penalty >= 0.0) || !self.grow_penalty.is_finite() {
             return bad("grow_penalty", self.grow_penalty, "must be a finite number >= 0");
+        }
+        if !(self.colour_weight >= 0.0) || !self.colour_weight.is_finite() {
+            return bad("colour_weight", self.colour_weight, "must be a finite number >= 0");
+        }
+        if !(0.0..=1.0).contains(&self.colour_lr) {
+            return bad("colour_lr", self.colour_lr, "must be in 0..=1");
         }
         if !(self.scale_ratio > 1.0) || !self.scale_ratio.is_finite() {
             return bad("scale_ratio", self.scale_ratio, "must be > 1");
@@ -425,6 +448,109 @@ pub fn downscale(frame: &Frame, k: u32) -> Frame {
     Frame::new(w as u32, h as u32, rgb)
 }
 
+/// Colour histograms (8 x 8 x 8 RGB bins) of the target box and of the ring around it
+/// (the box grown to twice its size, minus the box); a pixel's target likelihood is
+/// `p_t / (p_t + p_b)` of its bin's normalised frequencies (0.5 where neither has seen it).
+#[derive(Clone, Debug)]
+pub struct ColourModel {
+    fg: Vec<f64>,
+    bg: Vec<f64>,
+}
+
+#[inline]
+fn colour_bin(p: &[u8]) -> usize {
+    ((p[0] as usize >> 5) << 6) | ((p[1] as usize >> 5) << 3) | (p[2] as usize >> 5)
+}
+
+/// Prefix sums of the target likelihood over a region: window means in O(1).
+pub struct LikelihoodMap {
+    region: IRect,
+    sums: Vec<f64>,
+}
+
+impl LikelihoodMap {
+    /// Mean likelihood over `r` (clipped to the map's region; 0.5 outside it).
+    pub fn mean(&self, r: &IRect) -> f64 {
+        let c = r.intersect(&self.region);
+        if c.area() == 0 {
+            return 0.5;
+        }
+        let w1 = self.region.w as usize + 1;
+        let (x0, y0) = ((c.x - self.region.x) as usize, (c.y - self.region.y) as usize);
+        let (x1, y1) = (x0 + c.w as usize, y0 + c.h as usize);
+        let s = self.sums[y1 * w1 + x1] - self.sums[y0 * w1 + x1] - self.sums[y1 * w1 + x0] + self.sums[y0 * w1 + x0];
+        s / c.area() as f64
+    }
+}
+
+impl ColourModel {
+    fn histograms(frame: &Frame, r: &IRect) -> (Vec<f64>, Vec<f64>) {
+        let mut fg = vec![0.0; 512];
+        let mut bg = vec![0.0; 512];
+        let ring = IRect::new(r.x - r.w / 2, r.y - r.h / 2, 2 * r.w, 2 * r.h).intersect(&frame.bounds());
+        let fw = frame.width as usize;
+        for y in ring.y..ring.y + ring.h {
+            for x in ring.x..ring.x + ring.w {
+                let i = (y as usize * fw + x as usize) * 3;
+                let b = colour_bin(&frame.rgb[i..i + 3]);
+                let inside = x >= r.x && x < r.x + r.w && y >= r.y && y < r.y + r.h;
+                if inside {
+                    fg[b] += 1.0;
+                } else {
+                    bg[b] += 1.0;
+                }
+            }
+        }
+        for h in [&mut fg, &mut bg] {
+            let n: f64 = h.iter().sum();
+            if n > 0.0 {
+                h.iter_mut().for_each(|v| *v /= n);
+            }
+        }
+        (fg, bg)
+    }
+
+    pub fn new(frame: &Frame, r: &IRect) -> ColourModel {
+        let (fg, bg) = Self::histograms(frame, r);
+        ColourModel { fg, bg }
+    }
+
+    /// Blends in the histograms of box `r` with rate `lr`.
+    pub fn update(&mut self, frame: &Frame, r: &IRect, lr: f64) {
+        let (fg, bg) = Self::histograms(frame, r);
+        for (a, b) in self.fg.iter_mut().zip(fg) {
+            *a = (1.0 - lr) * *a + lr * b;
+        }
+        for (a, b) in self.bg.iter_mut().zip(bg) {
+            *a = (1.0 - lr) * *a + lr * b;
+        }
+    }
+
+    /// Target likelihood of every pixel of `region`, as prefix sums.
+    pub fn likelihood_integral(&self, frame: &Frame, region: &IRect) -> LikelihoodMap {
+        let lik: Vec<f64> = self
+            .fg
+            .iter()
+            .zip(&self.bg)
+            .map(|(f, b)| if f + b > 0.0 { f / (f + b) } else { 0.5 })
+            .collect();
+        let (w, h) = (region.w as usize, region.h as usize);
+        let w1 = w + 1;
+        let mut sums = vec![0.0; w1 * (h + 1)];
+        let fw = frame.width as usize;
+        for y in 0..h {
+            let mut acc = 0.0;
+            let row = (region.y as usize + y) * fw + region.x as usize;
+            for x in 0..w {
+                let i = (row + x) * 3;
+                acc += lik[colour_bin(&frame.rgb[i..i + 3])];
+                sums[(y + 1) * w1 + x + 1] = sums[y * w1 + x + 1] + acc;
+            }
+        }
+        LikelihoodMap { region: *region, sums }
+    }
+}
+
 fn rect_centre(r: &IRect) -> (f64, f64) {
     (r.x as f64 + r.w as f64 / 2.0, r.y as f64 + r.h as f64 / 2.0)
 }
@@ -504,6 +630,8 @@ pub(crate) struct ImprovedState {
     velocity: (f64, f64),
     /// working-resolution factor (frames are downscaled by it)
     k: u32,
+    /// colour histograms of the target and its surround (with `colour_weight` > 0)
+    colour: Option<ColourModel>,
     pub(crate) bbox: BBox,
 }
 
@@ -562,6 +690,7 @@ impl ImprovedState {
             anchor_centre: rect_centre(&r),
             velocity: (0.0, 0.0),
             k,
+            colour: (ic.colour_weight > 0.0).then(|| ColourModel::new(frame, &r)),
             bbox: BBox::from_irect(&r0),
         };
         // smallest size: parts (if used) stay valid windows, and at most 4x shrinkage
@@ -783,9 +912,15 @@ impl ImprovedState {
         let batch = WindowBatch { region, windows: coarse, sub: self.set };
         let mw = ic.motion_weight;
         let (pw, ph) = (self.size.0.max(1.0), self.size.1.max(1.0));
+        let colour_map = self.colour.as_ref().map(|cm| cm.likelihood_integral(frame, &region));
+        let cw = ic.colour_weight;
         let prior = move |r: &IRect| {
             let c = rect_centre(r);
-            1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2))
+            let p = 1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2));
+            match &colour_map {
+                Some(m) => p * (1.0 + cw * (1.0 - m.mean(r))),
+                None => p,
+            }
         };
         let raw = if self.beta == 0.0 {
             // the fused path: the model brought to this window size instead of every
@@ -938,6 +1073,11 @@ impl ImprovedState {
                 }
             }
             updated = true;
+        }
+        if a.accept {
+            if let Some(cm) = self.colour.as_mut() {
+                cm.update(frame, &best.win, ic.colour_lr);
+            }
         }
         let kf = self.k as f64;
         let (w, h) = (self.size.0 * kf, self.size.1 * kf);
@@ -1104,5 +1244,56 @@ mod tests {
         assert_eq!(c.model_window, 30);
         assert!(c.set_gene("anchor_weight", 1.5).unwrap_err().to_string().contains("1.5"));
         assert!(c.set_gene("bogus", 1.0).unwrap_err().to_string().contains("bogus"));
+    }
+
+    #[test]
+    fn colour_likelihood_separates_target_from_background_and_window_means_are_exact() {
+        // red target on a blue-green background with a little noise
+        let (w, h) = (60u32, 40u32);
+        let tgt = IRect::new(20, 12, 16, 12);
+        let mut rgb = Vec::new();
+        for y in 0..h as i32 {
+            for x in 0..w as i32 {
+                let n = ((x * 31 + y * 17) % 23) as u8;
+                if tgt.contains_rect(&IRect::new(x, y, 1, 1)) {
+                    rgb.extend([200 + n, 30 + n, 20]);
+                } else {
+                    rgb.extend([20, 120 + n, 180 - n]);
+                }
+            }
+        }
+        let f = Frame::new(w, h, rgb);
+        let cm = ColourModel::new(&f, &tgt);
+        let region = IRect::new(5, 3, 50, 34);
+        let m = cm.likelihood_integral(&f, &region);
+        assert!(m.mean(&tgt) > 0.95, "target {}", m.mean(&tgt));
+        let off = IRect::new(38, 3, 16, 12);
+        assert!(m.mean(&off) < 0.05, "background {}", m.mean(&off));
+        // window means equal the brute-force mean of the per-pixel likelihood
+        let lik = |x: i32, y: i32| {
+            let i = ((y as u32 * w + x as u32) * 3) as usize;
+            let b = colour_bin(&f.rgb[i..i + 3]);
+            let (p, q) = (cm.fg[b], cm.bg[b]);
+            if p + q > 0.0 { p / (p + q) } else { 0.5 }
+        };
+        for r in [IRect::new(10, 8, 20, 15), IRect::new(5, 3, 50, 34), IRect::new(30, 20, 7, 3)] {
+            let mut s = 0.0;
+            for y in r.y..r.y + r.h {
+                for x in r.x..r.x + r.w {
+                    s += lik(x, y);
+                }
+            }
+            let want = s / r.area() as f64;
+            assert!((m.mean(&r) - want).abs() < 1e-12, "{r:?}: {} vs {want}", m.mean(&r));
+        }
+        // a window partly outside the map is clipped to it; wholly outside: undecided
+        assert!((m.mean(&IRect::new(0, 0, 10, 10)) - m.mean(&IRect::new(5, 3, 5, 7))).abs() < 1e-12);
+        assert_eq!(m.mean(&IRect::new(56, 38, 3, 2)), 0.5);
+        // updating with rate 0 changes nothing, rate 1 takes the new box's histograms
+        let mut c2 = cm.clone();
+        c2.update(&f, &off, 0.0);
+        assert_eq!(c2.fg, cm.fg);
+        c2.update(&f, &off, 1.0);
+        assert_eq!(c2.fg, ColourModel::new(&f, &off).fg);
     }
 }
