@@ -109,11 +109,23 @@ impl Model {
     #[inline]
     pub fn distance_window(&self, it: &crate::integral::IntegralTensor, r: &crate::geometry::IRect, sub: Option<&crate::integral::SubIndex>, sc: &mut Scratch) -> f64 {
         it.window_sums(r, sub, &mut sc.sums);
+        self.distance_from_sums(r.area() as f64, sc)
+    }
+
+    /// [`Self::distance_window`] for window `r` (frame coordinates) of a region cut in two.
+    #[inline]
+    pub fn distance_window_split(&self, it: &crate::integral::SplitTensor, r: &crate::geometry::IRect, sub: Option<&crate::integral::SubIndex>, sc: &mut Scratch) -> f64 {
+        it.window_sums(r, sub, &mut sc.sums);
+        self.distance_from_sums(r.area() as f64, sc)
+    }
+
+    /// Distance from the model to the window whose `n` pixels' sums are in `sc.sums`.
+    #[inline]
+    fn distance_from_sums(&self, n: f64, sc: &mut Scratch) -> f64 {
         let d = self.cov.d;
         match self.metric {
-            Metric::Jbld => crate::dispatch_d!(d, jbld_from_sums(r.area() as f64, &self.upper, self.logdet, sc)),
+            Metric::Jbld => crate::dispatch_d!(d, jbld_from_sums(n, &self.upper, self.logdet, sc)),
             _ => {
-                let n = r.area() as f64;
                 let (p, q) = sc.sums.split_at(d);
                 crate::dispatch_d!(d, packed_cov_from_sums(p, q, n, &mut sc.c));
                 self.distance(&SymMat::from_upper(d, &sc.c))

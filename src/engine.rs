@@ -9,9 +9,9 @@
 use crate::covariance::{Scratch, SymMat};
 use crate::distance::Model;
 use crate::error::Result;
-use crate::features::{compute_features_into, FeatureSet, FeatureStack, Frame};
+use crate::features::{compute_features_from, compute_features_into, FeatureSet, FeatureStack, Frame};
 use crate::geometry::IRect;
-use crate::integral::{IntegralTensor, SubIndex};
+use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
 use rayon::prelude::*;
 
 /// Windows of one region, all evaluated for the sub-descriptor `sub`.
@@ -94,6 +94,8 @@ pub struct CpuEngine {
     integral: IntegralTensor,
     /// features and integral tensors of the second row band (see [`bands`])
     band2: (FeatureStack, IntegralTensor),
+    /// the first thread's copy of the second band's rows its windows reach
+    band3: (FeatureStack, IntegralTensor),
     /// inside a [`CovEngine::same_frame`] run
     keep: bool,
     /// region and set `integral` holds for the current same-frame run
@@ -138,12 +140,14 @@ pub const BAND_WORK: usize = 2_000;
 const RAYON_WORK: usize = 400_000;
 
 /// The two row bands a frame's windows are scored in, when its work reaches
-/// [`BAND_WORK`]: windows whose top row is above the median top row go to the first,
-/// the rest to the second; each band's region is the frame region's rows its windows
-/// cover. Each band gets its own feature images and integral tensors, so two threads
-/// can each build and read their own (sharing one tensor made every rebuild wait for
-/// the other core's cached copies to be invalidated: slower than one thread). Rows in
-/// both bands are computed twice. The split depends only on the windows, never on the
+/// [`BAND_WORK`]: windows whose top row is above the median top row `m` go to the
+/// first, the rest to the second. The region is cut at row `m`: the first band's
+/// region is the rows above it, the second's the rows from it down to the lowest
+/// window bottom. Each band gets its own feature images and integral tensors, so two
+/// threads can each build their own (sharing one tensor made every rebuild wait for the
+/// other core's cached copies to be invalidated: slower than one thread), and no row is
+/// summed twice; a first-band window reaching below the cut adds the sums of its two
+/// parts ([`SplitTensor`]). The split depends only on the windows, never on the
 /// threads, so every engine that follows it (this one, single-threaded or not, and the
 /// optimiser's shared engine) gets the same bits.
 pub fn bands(batch: &WindowBatch) -> Option<[(IRect, Vec<usize>); 2]> {
@@ -170,17 +174,16 @@ pub fn bands(batch: &WindowBatch) -> Option<[(IRect, Vec<usize>); 2]> {
         return None;
     }
     let (mut a, mut b) = (Vec::with_capacity(n / 2 + 1), Vec::with_capacity(n / 2 + 1));
-    let (mut a_bottom, mut b_bottom) = (r.y, m);
+    let mut bottom = m + 1;
     for (i, w) in batch.windows.iter().enumerate() {
         if w.y < m {
             a.push(i);
-            a_bottom = a_bottom.max(w.y + w.h);
         } else {
             b.push(i);
-            b_bottom = b_bottom.max(w.y + w.h);
         }
+        bottom = bottom.max(w.y + w.h);
     }
-    Some([(IRect::new(r.x, r.y, r.w, a_bottom - r.y), a), (IRect::new(r.x, m, r.w, b_bottom - m), b)])
+    Some([(IRect::new(r.x, r.y, r.w, m - r.y), a), (IRect::new(r.x, m, r.w, bottom - m), b)])
 }
 
 thread_local! {
@@ -188,12 +191,19 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
+/// Where a batch's window sums come from: one region's integral tensors, or the two
+/// bands of [`bands`].
+#[derive(Clone, Copy)]
+pub enum Sums<'a> {
+    One(&'a IntegralTensor),
+    Split(SplitTensor<'a>),
+}
+
 /// Distances of the windows `idx` of `windows` (all of them when `None`; frame
-/// coordinates inside `it`'s region) to `model`, written to `out` in order; rayon over
-/// chunks when `par`. The one per-window loop of every CPU engine (so their distances
-/// are bit-identical).
-pub fn score_windows(it: &IntegralTensor, windows: &[IRect], idx: Option<&[usize]>, si: Option<&SubIndex>, model: &Model, out: &mut [f64], par: bool) {
-    let region = it.region;
+/// coordinates inside the region of `src`) to `model`, written to `out` in order;
+/// rayon over chunks when `par`. The one per-window loop of every CPU engine (so their
+/// distances are bit-identical).
+pub fn score_windows(src: Sums, windows: &[IRect], idx: Option<&[usize]>, si: Option<&SubIndex>, model: &Model, out: &mut [f64], par: bool) {
     let work = |(k0, ds): (usize, &mut [f64])| {
         SCRATCH.with(|sc| {
             let sc = &mut *sc.borrow_mut();
@@ -202,7 +212,10 @@ pub fn score_windows(it: &IntegralTensor, windows: &[IRect], idx: Option<&[usize
                     Some(ix) => &windows[ix[k0 + k]],
                     None => &windows[k0 + k],
                 };
-                *d = model.distance_window(it, &w.relative_to(&region), si, sc);
+                *d = match src {
+                    Sums::One(it) => model.distance_window(it, &w.relative_to(&it.region), si, sc),
+                    Sums::Split(st) => model.distance_window_split(&st, w, si, sc),
+                };
             }
         })
     };
@@ -262,25 +275,46 @@ impl CovEngine for CpuEngine {
             let par = par(batch.windows.len());
             self.prepare(frame, batch.region, set);
             let mut out = vec![0.0; batch.windows.len()];
-            score_windows(&self.integral, &batch.windows, None, si, model, &mut out, par);
+            score_windows(Sums::One(&self.integral), &batch.windows, None, si, model, &mut out, par);
             return Ok(out);
         };
         // the bands overwrite the region tensor
         self.built = None;
         let (pa, pb) = (par(ia.len()), par(ib.len()));
         let (mut oa, mut ob) = (vec![0.0; ia.len()], vec![0.0; ib.len()]);
-        let band = |st: &mut FeatureStack, it: &mut IntegralTensor, r: IRect, idx: &[usize], out: &mut [f64], par: bool| {
-            compute_features_into(frame, r, set, st);
+        // Y counts from the region's top row in both bands
+        let build = |st: &mut FeatureStack, it: &mut IntegralTensor, r: IRect| {
+            compute_features_from(frame, r, ra.y, set, st);
             it.rebuild(st);
-            score_windows(it, &batch.windows, Some(idx), si, model, out, par);
         };
         let (st2, it2) = &mut self.band2;
         let (st1, it1) = (&mut self.stack, &mut self.integral);
         if self.single_thread {
-            band(st1, it1, ra, &ia, &mut oa, pa);
-            band(st2, it2, rb, &ib, &mut ob, pb);
+            // no row built twice: the first band's windows read the second's tensor
+            build(st1, it1, ra);
+            build(st2, it2, rb);
+            score_windows(Sums::Split(SplitTensor { top: it1, bottom: it2 }), &batch.windows, Some(&ia), si, model, &mut oa, pa);
+            score_windows(Sums::One(it2), &batch.windows, Some(&ib), si, model, &mut ob, pb);
         } else {
-            crate::duo::join(|| band(st1, it1, ra, &ia, &mut oa, pa), || band(st2, it2, rb, &ib, &mut ob, pb));
+            // each thread builds and reads only its own tensors (reading the other
+            // core's freshly written tensor, and having it invalidated again by the next
+            // frame's rebuild, made two threads slower than one): the first thread
+            // also builds the second band's rows its windows reach, which are the first
+            // rows of the second band's tensor (same origin, same additions, same bits)
+            let reach = ia.iter().map(|&i| batch.windows[i].y + batch.windows[i].h).max().unwrap_or(rb.y);
+            let rc = IRect::new(rb.x, rb.y, rb.w, (reach - rb.y).clamp(1, rb.h));
+            let (st3, it3) = &mut self.band3;
+            crate::duo::join(
+                || {
+                    build(st1, it1, ra);
+                    build(st3, it3, rc);
+                    score_windows(Sums::Split(SplitTensor { top: it1, bottom: it3 }), &batch.windows, Some(&ia), si, model, &mut oa, pa);
+                },
+                || {
+                    build(st2, it2, rb);
+                    score_windows(Sums::One(it2), &batch.windows, Some(&ib), si, model, &mut ob, pb);
+                },
+            );
         }
         let mut out = vec![0.0; batch.windows.len()];
         for (i, v) in ia.iter().zip(oa).chain(ib.iter().zip(ob)) {
@@ -318,13 +352,21 @@ mod tests {
         let batch = WindowBatch { region, windows, sub: FeatureSet::all() };
         let [(ra, ia), (rb, ib)] = bands(&batch).expect("a frame this size is split");
         let mut seen = vec![0; batch.windows.len()];
+        // the bands are the region's rows cut at one row: no row in both
+        assert_eq!((ra.x, ra.w, rb.x, rb.w), (region.x, region.w, region.x, region.w));
+        assert_eq!((ra.y, ra.y + ra.h), (region.y, rb.y));
+        assert!(ra.h > 0 && rb.h > 0 && region.contains_rect(&rb));
+        let both = ra.union(&rb);
         for (r, idx) in [(ra, &ia), (rb, &ib)] {
-            assert!(region.contains_rect(&r));
             for &i in idx.iter() {
                 seen[i] += 1;
-                assert!(r.contains_rect(&batch.windows[i]), "window {i} outside its band");
+                let w = batch.windows[i];
+                // a window starts in its band and lies in the two together
+                assert!(w.y >= r.y && w.y < r.y + r.h, "window {i} does not start in its band");
+                assert!(both.contains_rect(&w), "window {i} outside the bands");
             }
         }
+        assert!(ia.iter().any(|&i| batch.windows[i].y + batch.windows[i].h > rb.y), "no window crosses the cut");
         assert!(seen.iter().all(|&c| c == 1));
         assert!(ia.len().abs_diff(ib.len()) <= batch.windows.len() / 4, "{} vs {}", ia.len(), ib.len());
         // tiny frames are not split
@@ -354,7 +396,8 @@ mod tests {
                 let d = model.distance_window(&it, &w.relative_to(&region), None, &mut sc);
                 assert!((d - banded[i]).abs() <= 1e-9 * d.abs().max(1.0), "{set} window {i}: {d} vs {}", banded[i]);
             }
-            assert_eq!(banded[7], 0.0);
+            // the model's own window (summed over the two bands: rounding only)
+            assert!(banded[7].abs() <= 1e-12, "{}", banded[7]);
         }
     }
 }

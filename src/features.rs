@@ -315,6 +315,13 @@ impl FeatureStack {
 /// Computes the features of `set` (in canonical order) for every pixel of `region`
 /// (which must lie inside the frame). Reuses `out`'s allocation.
 pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out: &mut FeatureStack) {
+    compute_features_from(frame, region, region.y, set, out)
+}
+
+/// [`compute_features_into`] with Y counted from frame row `y0` instead of the
+/// region's top row (the lower band of a region cut in two keeps the whole region's
+/// coordinates, so sums over both bands add up: see `integral::SplitTensor`).
+pub fn compute_features_from(frame: &Frame, region: IRect, y0: i32, set: FeatureSet, out: &mut FeatureStack) {
     assert!(frame.bounds().contains_rect(&region), "region {region:?} outside frame");
     let feats = set.features();
     let d = feats.len();
@@ -398,7 +405,7 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
                     put(col, w, d, |x| rgb[3 * x + c] as f64)
                 }
                 Feature::X => put(col, w, d, |x| x as f64),
-                Feature::Y => put(col, w, d, |_| y as f64),
+                Feature::Y => put(col, w, d, |_| (y as i32 + region.y - y0) as f64),
                 Feature::Ix => put(col, w, d, |x| grad[0][x]),
                 Feature::Iy => put(col, w, d, |x| grad[1][x]),
                 Feature::Ixx => put(col, w, d, |x| grad[2][x]),

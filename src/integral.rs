@@ -200,6 +200,44 @@ impl IntegralTensor {
     }
 }
 
+/// The integral tensors of a region cut in two at a row: `top` over the rows above the
+/// cut, `bottom` over the rows from it down (each with its own origin, so two threads
+/// can build them at once and no row is summed twice). A window's sums are those of
+/// its part above the cut plus those of its part below.
+#[derive(Clone, Copy)]
+pub struct SplitTensor<'a> {
+    pub top: &'a IntegralTensor,
+    pub bottom: &'a IntegralTensor,
+}
+
+impl SplitTensor<'_> {
+    /// Window sums of `r` (frame coordinates, inside the union of the two regions), as
+    /// [`IntegralTensor::window_sums`].
+    #[inline]
+    pub fn window_sums(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64]) {
+        let cut = self.bottom.region.y;
+        if r.y >= cut {
+            return self.bottom.window_sums(&r.relative_to(&self.bottom.region), sub, out);
+        }
+        if r.y + r.h <= cut {
+            return self.top.window_sums(&r.relative_to(&self.top.region), sub, out);
+        }
+        let above = IRect::new(r.x, r.y, r.w, cut - r.y);
+        let below = IRect::new(r.x, cut, r.w, r.y + r.h - cut);
+        const MAXS: usize = MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2;
+        let mut b = [0.0f64; MAXS];
+        let k = match sub {
+            None => self.top.stride,
+            Some(si) => si.d + si.q.len(),
+        };
+        self.top.window_sums(&above.relative_to(&self.top.region), sub, &mut out[..k]);
+        self.bottom.window_sums(&below.relative_to(&self.bottom.region), sub, &mut b[..k]);
+        for (o, v) in out[..k].iter_mut().zip(&b[..k]) {
+            *o += v;
+        }
+    }
+}
+
 /// Prefix sums in one pass (regions below [`PAR_VALUES`]): each corner block is the
 /// row's running sums plus the block above, `acc + above`, the same additions as the
 /// two-pass [`build_fixed`], so the same values. With the block size `S` known at compile
@@ -325,6 +363,47 @@ impl SyncPtr {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_region_cut_in_two_gives_every_windows_sums() {
+        use crate::features::{compute_features_from, compute_features_into, Frame};
+        let (fw, fh) = (48u32, 40u32);
+        let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
+        let f = Frame::new(fw, fh, rgb);
+        let region = IRect::new(5, 4, 30, 31);
+        for (set, exact) in [(FeatureSet::parse("R,G,B,X,Y").unwrap(), true), (FeatureSet::all(), false)] {
+            let mut st = FeatureStack { set, region, d: 0, data: Vec::new() };
+            compute_features_into(&f, region, set, &mut st);
+            let whole = IntegralTensor::build(&st);
+            let cut = 17;
+            let (ra, rb) = (IRect::new(5, 4, 30, cut - 4), IRect::new(5, cut, 30, 35 - cut));
+            compute_features_from(&f, ra, region.y, set, &mut st);
+            let top = IntegralTensor::build(&st);
+            compute_features_from(&f, rb, region.y, set, &mut st);
+            let bottom = IntegralTensor::build(&st);
+            let split = SplitTensor { top: &top, bottom: &bottom };
+            let sub = SubIndex::new(FeatureSet::parse("G,X,Y").unwrap(), set);
+            let k = whole.stride;
+            for w in [IRect::new(6, 5, 9, 20), IRect::new(10, 16, 12, 2), IRect::new(5, 4, 30, 31), IRect::new(7, 5, 4, 3), IRect::new(9, 20, 5, 9)] {
+                let (mut a, mut b) = (vec![0.0; k], vec![0.0; k]);
+                whole.window_sums(&w.relative_to(&region), None, &mut a);
+                split.window_sums(&w, None, &mut b);
+                for (x, y) in a.iter().zip(&b) {
+                    // colour and position are integers: their sums are exact either way
+                    if exact {
+                        assert_eq!(x, y, "{set} {w:?}");
+                    } else {
+                        assert!((x - y).abs() <= 1e-11 * x.abs().max(1.0), "{set} {w:?}: {x} vs {y}");
+                    }
+                }
+                let n = sub.d + sub.q.len();
+                let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+                whole.window_sums(&w.relative_to(&region), Some(&sub), &mut a);
+                split.window_sums(&w, Some(&sub), &mut b);
+                assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= 1e-11 * x.abs().max(1.0)), "{set} {w:?} sub");
+            }
+        }
+    }
 
     #[test]
     fn fused_and_two_pass_builds_agree() {

@@ -25,11 +25,11 @@
 use super::chromosome::Record;
 use crate::backend::{make_engine, Backend};
 use crate::distance::Model;
-use crate::engine::{score_windows, CovEngine, PackedCovs, WindowBatch};
+use crate::engine::{score_windows, CovEngine, PackedCovs, Sums, WindowBatch};
 use crate::error::{Error, Result};
-use crate::features::{compute_features_into, FeatureSet, FeatureStack, Frame};
+use crate::features::{compute_features_from, FeatureSet, FeatureStack, Frame};
 use crate::geometry::{BBox, IRect};
-use crate::integral::{IntegralTensor, SubIndex};
+use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
 use crate::metrics::evaluate;
 use crate::sequence::Sequence;
 use crate::tracker::{Tracker, TrackerConfig};
@@ -102,7 +102,8 @@ pub struct FrameShared {
     pub union: FeatureSet,
     /// keyed by region and the size of the frame it is in (trackers may work on the
     /// frame downscaled by different factors)
-    map: Mutex<HashMap<(IRect, u32, u32), Vec<Arc<FeatureStack>>>>,
+    /// (and the row Y counts from)
+    map: Mutex<HashMap<(IRect, i32, u32, u32), Vec<Arc<FeatureStack>>>>,
     /// the frame downscaled by each factor asked for
     scaled: Mutex<HashMap<u32, Arc<Frame>>>,
 }
@@ -112,8 +113,8 @@ impl FrameShared {
         FrameShared { union, map: Mutex::new(HashMap::new()), scaled: Mutex::new(HashMap::new()) }
     }
 
-    fn stack(&self, frame: &Frame, region: IRect, set: FeatureSet) -> Arc<FeatureStack> {
-        let key = (region, frame.width, frame.height);
+    fn stack(&self, frame: &Frame, region: IRect, y0: i32, set: FeatureSet) -> Arc<FeatureStack> {
+        let key = (region, y0, frame.width, frame.height);
         {
             let m = self.map.lock().unwrap_or_else(|e| e.into_inner());
             if let Some(v) = m.get(&key) {
@@ -123,7 +124,7 @@ impl FrameShared {
             }
         }
         let mut st = FeatureStack { set, region, d: 0, data: Vec::new() };
-        compute_features_into(frame, region, set, &mut st);
+        compute_features_from(frame, region, y0, set, &mut st);
         let st = Arc::new(st);
         let mut m = self.map.lock().unwrap_or_else(|e| e.into_inner());
         m.entry(key).or_default().push(st.clone());
@@ -150,6 +151,8 @@ pub struct SharedEngine {
     pub shared: Arc<FrameShared>,
     sub: FeatureStack,
     integral: IntegralTensor,
+    /// the bottom band's tensor (see [`crate::engine::bands`])
+    band2: IntegralTensor,
     /// inside a [`CovEngine::same_frame`] run, and what `integral` holds in it
     keep: bool,
     built: Option<(IRect, FeatureSet)>,
@@ -168,6 +171,7 @@ impl SharedEngine {
                 data: Vec::new(),
             },
             integral: IntegralTensor::default(),
+            band2: IntegralTensor::default(),
             keep: false,
             built: None,
             work: 0.0,
@@ -177,11 +181,16 @@ impl SharedEngine {
     /// Builds this chromosome's integral tensors of `set` over `region` from the
     /// shared union images.
     fn prepare(&mut self, frame: &Frame, region: IRect, set: FeatureSet) {
-        if self.built == Some((region, set)) {
+        self.prepare_from(frame, region, region.y, set)
+    }
+
+    /// [`Self::prepare`] with Y counted from frame row `y0` (a region's lower band).
+    fn prepare_from(&mut self, frame: &Frame, region: IRect, y0: i32, set: FeatureSet) {
+        if self.built == Some((region, set)) && y0 == region.y {
             return;
         }
-        self.built = self.keep.then_some((region, set));
-        let full = self.shared.stack(frame, region, set);
+        self.built = (self.keep && y0 == region.y).then_some((region, set));
+        let full = self.shared.stack(frame, region, y0, set);
         if full.set == set {
             self.integral.rebuild(&full);
             return;
@@ -257,16 +266,23 @@ impl CovEngine for SharedEngine {
         let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
         self.work += work_units(batch.windows.len(), batch.region.area(), batch.sub.len());
         let mut out = vec![0.0; batch.windows.len()];
-        let Some(bands) = crate::engine::bands(batch) else {
+        let Some([(ra, ia), (rb, ib)]) = crate::engine::bands(batch) else {
             self.prepare(frame, batch.region, set);
-            score_windows(&self.integral, &batch.windows, None, si.as_ref(), model, &mut out, false);
+            score_windows(Sums::One(&self.integral), &batch.windows, None, si.as_ref(), model, &mut out, false);
             return Ok(out);
         };
-        for (r, idx) in &bands {
-            self.built = None;
-            self.prepare(frame, *r, set);
+        // the bottom band into the second tensor, then the top band into the first
+        self.built = None;
+        self.prepare_from(frame, rb, ra.y, set);
+        std::mem::swap(&mut self.integral, &mut self.band2);
+        self.built = None;
+        self.prepare(frame, ra, set);
+        self.built = None;
+        // the same sums as `CpuEngine::score`'s (so bit-identical distances)
+        let split = Sums::Split(SplitTensor { top: &self.integral, bottom: &self.band2 });
+        for (idx, src) in [(&ia, split), (&ib, Sums::One(&self.band2))] {
             let mut o = vec![0.0; idx.len()];
-            score_windows(&self.integral, &batch.windows, Some(idx), si.as_ref(), model, &mut o, false);
+            score_windows(src, &batch.windows, Some(idx), si.as_ref(), model, &mut o, false);
             for (&i, v) in idx.iter().zip(o) {
                 out[i] = v;
             }
