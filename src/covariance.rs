@@ -151,7 +151,7 @@ impl SymMat {
     pub fn logdet(&self) -> Option<f64> {
         let d = self.d;
         let mut l = self.a;
-        let mut acc = 0.0;
+        let mut piv = [0.0f64; MAX_FEATURES];
         for j in 0..d {
             let mut s = l[j * d + j];
             for k in 0..j {
@@ -162,7 +162,7 @@ impl SymMat {
             }
             let ljj = s.sqrt();
             l[j * d + j] = ljj;
-            acc += s.ln();
+            piv[j] = s;
             let inv = 1.0 / ljj;
             for i in j + 1..d {
                 let mut t = l[i * d + j];
@@ -172,7 +172,7 @@ impl SymMat {
                 l[i * d + j] = t * inv;
             }
         }
-        Some(acc)
+        Some(log_product(&piv[..d]))
     }
 
     /// Log-determinant that never fails: a matrix that is not positive definite (only
@@ -339,10 +339,22 @@ pub fn logdet_packed<const D: usize>(u: &[f64]) -> Option<f64> {
     chol_logdet::<D>(&mut l)
 }
 
+/// `ln` of the product of positive `v` (one logarithm; the sum of logarithms where the
+/// product under- or overflows).
+#[inline(always)]
+pub fn log_product(v: &[f64]) -> f64 {
+    let p: f64 = v.iter().product();
+    if p.is_normal() {
+        p.ln()
+    } else {
+        v.iter().map(|x| x.ln()).sum()
+    }
+}
+
 /// Cholesky in place on the lower triangle of `l`; returns the log-determinant.
 #[inline(always)]
 pub fn chol_logdet<const D: usize>(l: &mut [[f64; D]; D]) -> Option<f64> {
-    let mut acc = 0.0;
+    let mut piv = [0.0f64; D];
     for j in 0..D {
         let mut s = l[j][j];
         for k in 0..j {
@@ -353,7 +365,7 @@ pub fn chol_logdet<const D: usize>(l: &mut [[f64; D]; D]) -> Option<f64> {
         }
         let ljj = s.sqrt();
         l[j][j] = ljj;
-        acc += s.ln();
+        piv[j] = s;
         let inv = 1.0 / ljj;
         for i in j + 1..D {
             let mut t = l[i][j];
@@ -363,7 +375,7 @@ pub fn chol_logdet<const D: usize>(l: &mut [[f64; D]; D]) -> Option<f64> {
             l[i][j] = t * inv;
         }
     }
-    Some(acc)
+    Some(log_product(&piv))
 }
 
 /// Per-thread scratch space of the hot path (reused across windows, never re-zeroed:
@@ -461,11 +473,16 @@ fn ldl2_logdet<const D: usize>(m: &mut [[[f64; 2]; MAX_FEATURES]; MAX_FEATURES])
 /// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`).
 pub fn jbld_packed<const D: usize>(c: &[f64], m: &[f64], ld_m: f64) -> f64 {
     let t = D * (D + 1) / 2;
-    let mut mix = [0.0f64; MAX_FEATURES * (MAX_FEATURES + 1) / 2];
-    for k in 0..t {
-        mix[k] = 0.5 * (c[k] + m[k]);
+    // the mixture straight into the factorisation's matrix (lower triangle)
+    let mut l = [[0.0f64; D]; D];
+    let mut k = 0;
+    for i in 0..D {
+        for j in i..D {
+            l[j][i] = 0.5 * (c[k] + m[k]);
+            k += 1;
+        }
     }
     let ldc = logdet_packed::<D>(c).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).logdet_robust());
-    let ldm = logdet_packed::<D>(&mix).unwrap_or_else(|| SymMat::from_upper(D, &mix[..t]).logdet_robust());
+    let ldm = chol_logdet::<D>(&mut l).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust());
     (ldm - 0.5 * (ldc + ld_m)).max(0.0)
 }

@@ -138,27 +138,8 @@ impl IntegralTensor {
     /// [`Self::window_packed`], and with `mean` the window's feature means (`d` values).
     #[inline]
     pub fn window_moments(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64], mean: Option<&mut [f64]>) {
-        const MAXS: usize = MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2;
-        let mut sums = [0.0f64; MAXS];
-        let n = r.area() as f64;
-        let d = match sub {
-            None => {
-                let s = self.stride;
-                self.sums_at(r, 0..s, &mut sums[..s]);
-                self.d
-            }
-            Some(si) => {
-                self.sums_at(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums[..si.d + si.q.len()]);
-                si.d
-            }
-        };
-        let (p, q) = sums.split_at(d);
-        crate::dispatch_d!(d, packed_cov_from_sums(p, q, n, out));
-        if let Some(m) = mean {
-            for (m, p) in m.iter_mut().zip(p) {
-                *m = p / n;
-            }
-        }
+        let d = sub.map_or(self.d, |si| si.d);
+        dispatch_ds!(d, moments_fixed(self, r, sub, out, mean))
     }
 
     #[inline]
@@ -234,6 +215,25 @@ impl SplitTensor<'_> {
         self.bottom.window_sums(&below.relative_to(&self.bottom.region), sub, &mut b[..k]);
         for (o, v) in out[..k].iter_mut().zip(&b[..k]) {
             *o += v;
+        }
+    }
+}
+
+/// [`IntegralTensor::window_moments`] for `D` features (`S` sums: a buffer of the size
+/// needed, not of the largest descriptor, to zero per window).
+#[inline(always)]
+fn moments_fixed<const D: usize, const S: usize>(it: &IntegralTensor, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64], mean: Option<&mut [f64]>) {
+    let mut sums = [0.0f64; S];
+    let n = r.area() as f64;
+    match sub {
+        None => it.sums_at(r, 0..S, &mut sums),
+        Some(si) => it.sums_at(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums),
+    }
+    let (p, q) = sums.split_at(D);
+    packed_cov_from_sums::<D>(p, q, n, out);
+    if let Some(m) = mean {
+        for (m, p) in m.iter_mut().zip(p) {
+            *m = p / n;
         }
     }
 }

@@ -783,11 +783,11 @@ impl ImprovedState {
         }
     }
 
-    /// Distance of part `part`'s model to window `i` of `covs`.
+    /// Distance of part `part`'s model to window `i` of `covs` (`u`: scratch, reused by
+    /// the caller across parts: zeroing a fresh one per part was a memset per distance).
     #[inline]
-    fn part_distance(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize) -> f64 {
-        let mut u = [0.0f64; PACKED_MAX];
-        let e = self.descriptor_packed(covs, i, pr, part, &mut u);
+    fn part_distance(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, u: &mut [f64; PACKED_MAX]) -> f64 {
+        let e = self.descriptor_packed(covs, i, pr, part, u);
         self.models[part].distance_packed(&u[..e * (e + 1) / 2])
     }
 
@@ -819,8 +819,9 @@ impl ImprovedState {
             .map(|(i, w)| {
                 let parts = part_rects(w, self.use_parts, self.grid);
                 let mut ds = [0.0f64; MAX_PARTS];
+                let mut u = [0.0f64; PACKED_MAX];
                 for (k, pr) in parts.iter().enumerate() {
-                    ds[k] = self.part_distance(&covs, i * np + k, pr, k);
+                    ds[k] = self.part_distance(&covs, i * np + k, pr, k, &mut u);
                 }
                 combine_parts(&ds[..np])
             })
@@ -933,7 +934,7 @@ impl ImprovedState {
         } else {
             // whole-box descriptors with their means (the fused path knows covariances only)
             let covs = self.batch_covs(engine, frame, &batch)?;
-            batch.windows.par_iter().enumerate().map(|(i, w)| self.part_distance(&covs, i, w, 0)).collect()
+            batch.windows.par_iter().enumerate().map_init(|| [0.0f64; PACKED_MAX], |u, (i, w)| self.part_distance(&covs, i, w, 0, u)).collect()
         };
         // reference floor: 2% of the median coarse distance (background vs model)
         let finite: Vec<f64> = raw.iter().copied().filter(|d| d.is_finite()).collect();
@@ -1166,7 +1167,7 @@ mod tests {
                 assert!(got.rel_frobenius(&want) < 1e-14, "beta {beta} part {k}");
                 // the model of a part scores the first frame's own part at zero
                 let c0 = st.part_covs(&mut eng, &frame, &[r], None).unwrap();
-                assert!(st.part_distance(&c0, k, &part_rects(&r, st.use_parts, st.grid)[k], k) < 1e-9);
+                assert!(st.part_distance(&c0, k, &part_rects(&r, st.use_parts, st.grid)[k], k, &mut [0.0; PACKED_MAX]) < 1e-9);
             }
         }
     }
