@@ -56,6 +56,9 @@ fn sets(names: &[&str]) -> Vec<FeatureSet> {
 fn population_pass_equals_independent_runs() {
     let seq = load_sequence(&crossing(), Some(25)).unwrap();
     let cfg = TrackerConfig::default();
+    // enough trackers that together they would compute more than a whole frame's
+    // pixels: the pass then computes the features once over the frame (14 x a ~60x160
+    // region of a 360x240 frame); the single-tracker pass below uses region images
     let ss = sets(&[
         "all",
         "R,G,B,X,Y",
@@ -63,6 +66,14 @@ fn population_pass_equals_independent_runs() {
         "X,Y,Mag",
         "R,Ix,Dir",
         "B,Y,Ixx,Iyy,Mag",
+        "R,G,B",
+        "X,Y,Ix,Iy",
+        "G,Ixx,Dir",
+        "R,B,Y,Mag",
+        "Ix,Iy,Ixx,Iyy",
+        "R,G,X,Dir",
+        "B,X,Iyy",
+        "G,Y,Ix,Mag,Dir",
     ]);
     let pop = track_population(&seq, &cfg, &ss).unwrap();
     let mut cpu = CpuEngine::new();

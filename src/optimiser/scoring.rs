@@ -27,7 +27,7 @@ use crate::backend::{make_engine, Backend};
 use crate::distance::Model;
 use crate::engine::{score_windows, CovEngine, PackedCovs, Sums, WindowBatch};
 use crate::error::{Error, Result};
-use crate::features::{compute_features_from, FeatureSet, FeatureStack, Frame};
+use crate::features::{compute_features_from, Feature, FeatureSet, FeatureStack, Frame};
 use crate::geometry::{BBox, IRect};
 use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
 use crate::metrics::evaluate;
@@ -96,10 +96,17 @@ pub fn work_units(windows: usize, region_px: i64, d: usize) -> f64 {
 /// Per-frame shared state of a population pass: feature images per distinct region.
 /// A tracker asking for features `S` over a region reuses any stack already built
 /// there for a superset of `S`; otherwise it builds one for `S` (never more work than
-/// a standalone run) and leaves it for the others. Values are per-pixel functions of
-/// the frame and the region, so which stack is reused never changes a result.
+/// a standalone run) and leaves it for the others. Where the pass's trackers together
+/// would compute at least a whole frame's pixels, the union's features (less X, Y) are
+/// computed once over the whole frame instead and each tracker copies its region's
+/// columns out of it, writing X, Y itself. Values are per-pixel functions of the frame
+/// (X, Y of the region), so which stack is used never changes a result.
 pub struct FrameShared {
     pub union: FeatureSet,
+    /// trackers in the pass
+    trackers: usize,
+    /// the union less X, Y over the whole frame, per frame size
+    whole: Mutex<HashMap<(u32, u32), Arc<std::sync::OnceLock<Arc<FeatureStack>>>>>,
     /// keyed by region and the size of the frame it is in (trackers may work on the
     /// frame downscaled by different factors)
     /// (and the row Y counts from)
@@ -109,8 +116,46 @@ pub struct FrameShared {
 }
 
 impl FrameShared {
-    pub fn new(union: FeatureSet) -> FrameShared {
-        FrameShared { union, map: Mutex::new(HashMap::new()), scaled: Mutex::new(HashMap::new()) }
+    pub fn new(union: FeatureSet, trackers: usize) -> FrameShared {
+        FrameShared {
+            union,
+            trackers,
+            whole: Mutex::new(HashMap::new()),
+            map: Mutex::new(HashMap::new()),
+            scaled: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// The whole-frame images (see the type's header), when the pass's trackers would
+    /// together compute at least a frame's pixels over regions like `region`.
+    fn whole_stack(&self, frame: &Frame, region: IRect) -> Option<Arc<FeatureStack>> {
+        let set = FeatureSet::from_features(
+            &self
+                .union
+                .features()
+                .into_iter()
+                .filter(|f| !matches!(f, Feature::X | Feature::Y))
+                .collect::<Vec<_>>(),
+        );
+        let frame_px = frame.width as i64 * frame.height as i64;
+        if set.is_empty() || (self.trackers as i64) * region.area() < frame_px {
+            return None;
+        }
+        let cell = self
+            .whole
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .entry((frame.width, frame.height))
+            .or_default()
+            .clone();
+        Some(
+            cell.get_or_init(|| {
+                let mut st = FeatureStack { set, region: frame.bounds(), d: 0, data: Vec::new() };
+                compute_features_from(frame, frame.bounds(), 0, set, &mut st);
+                Arc::new(st)
+            })
+            .clone(),
+        )
     }
 
     fn stack(&self, frame: &Frame, region: IRect, y0: i32, set: FeatureSet) -> Arc<FeatureStack> {
@@ -190,6 +235,52 @@ impl SharedEngine {
             return;
         }
         self.built = (self.keep && y0 == region.y).then_some((region, set));
+        if let Some(wh) = self.shared.whole_stack(frame, region) {
+            // the region's columns out of the whole-frame images; X, Y as
+            // `compute_features_from` writes them
+            enum Src {
+                Col(usize),
+                X,
+                Y,
+            }
+            let cols = wh.set.features();
+            let srcs: Vec<Src> = set
+                .features()
+                .into_iter()
+                .map(|f| match f {
+                    Feature::X => Src::X,
+                    Feature::Y => Src::Y,
+                    f => Src::Col(cols.iter().position(|c| *c == f).expect("feature in the union")),
+                })
+                .collect();
+            let (w, h) = (region.w as usize, region.h as usize);
+            let (fw, dw) = (wh.region.w as usize, wh.d);
+            self.sub.set = set;
+            self.sub.region = region;
+            self.sub.d = srcs.len();
+            let d = srcs.len();
+            // every value is written below (the buffer only grows)
+            if self.sub.data.len() < w * h * d {
+                self.sub.data.resize(w * h * d, 0.0);
+            }
+            for y in 0..h {
+                let gy = region.y as usize + y;
+                let yv = (y as i32 + region.y - y0) as f64;
+                let row = &wh.data[(gy * fw + region.x as usize) * dw..][..w * dw];
+                let out = &mut self.sub.data[y * w * d..(y + 1) * w * d];
+                // one feature at a time: a branch-free strided copy each
+                for (k, src) in srcs.iter().enumerate() {
+                    let col = out[k..].iter_mut().step_by(d);
+                    match *src {
+                        Src::Col(i) => col.zip(row[i..].iter().step_by(dw)).for_each(|(o, v)| *o = *v),
+                        Src::X => col.enumerate().for_each(|(x, o)| *o = x as f64),
+                        Src::Y => col.for_each(|o| *o = yv),
+                    }
+                }
+            }
+            self.integral.rebuild(&self.sub);
+            return;
+        }
         let full = self.shared.stack(frame, region, y0, set);
         if full.set == set {
             self.integral.rebuild(&full);
@@ -360,7 +451,7 @@ pub fn track_population(
 ) -> Result<Vec<Track>> {
     let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
     let n = seq.frames.len();
-    let first = Arc::new(FrameShared::new(union));
+    let first = Arc::new(FrameShared::new(union, sets.len()));
     struct State {
         tracker: Option<Tracker>,
         engine: SharedEngine,
@@ -392,7 +483,7 @@ pub fn track_population(
         })
         .collect::<Result<_>>()?;
     for k in 1..n {
-        let shared = Arc::new(FrameShared::new(union));
+        let shared = Arc::new(FrameShared::new(union, sets.len()));
         let frame = &seq.frames[k];
         states.par_iter_mut().with_max_len(1).for_each(|st| {
             st.engine.shared = shared.clone();
