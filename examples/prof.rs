@@ -1,6 +1,7 @@
 // Profiling loop: tracks a sequence N times with one feature set (decode excluded),
 // prints the best and median pass in frames/s.
-// cargo run --release --example prof -- SEQ FEATURES REPEAT   (IMPROVED=1: improved mode)
+// cargo run --release --example prof -- SEQ FEATURES REPEAT   (IMPROVED=1: improved mode;
+// SINGLE=1: the engine single-threaded, a steadier figure on a noisy VM)
 use covtrack::engine::CpuEngine;
 use covtrack::features::{FeatureSet, Frame};
 use covtrack::sequence::Sequence;

@@ -145,9 +145,10 @@ const RAYON_WORK: usize = 400_000;
 /// region is the rows above it, the second's the rows from it down to the lowest
 /// window bottom. Each band gets its own feature images and integral tensors, so two
 /// threads can each build their own (sharing one tensor made every rebuild wait for the
-/// other core's cached copies to be invalidated: slower than one thread), and no row is
-/// summed twice; a first-band window reaching below the cut adds the sums of its two
-/// parts ([`SplitTensor`]). The split depends only on the windows, never on the
+/// other core's cached copies to be invalidated: slower than one thread); a first-band
+/// window reaching below the cut adds the sums of its two parts ([`SplitTensor`]).
+/// Single-threaded, no row is summed twice; with two threads the first also builds the
+/// second band's rows its windows reach (the same values). The split depends only on the windows, never on the
 /// threads, so every engine that follows it (this one, single-threaded or not, and the
 /// optimiser's shared engine) gets the same bits.
 pub fn bands(batch: &WindowBatch) -> Option<[(IRect, Vec<usize>); 2]> {

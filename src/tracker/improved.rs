@@ -275,7 +275,7 @@ impl ImprovedConfig {
     /// Checks ranges; errors name the setting and its value.
     pub fn validate(&self) -> Result<()> {
         let bad = |n: &str, v: f64, why: &str| Err(Error::input(format!("tracker setting {n} = {v}: {why}")));
-        let unit = [("anchor_weight", self.anchor_weight), ("scale_lr", self.scale_lr), ("velocity_gain", self.velocity_gain)];
+        let unit = [("anchor_weight", self.anchor_weight), ("scale_lr", self.scale_lr), ("velocity_gain", self.velocity_gain), ("colour_lr", self.colour_lr)];
         for (n, v) in unit {
             if !(0.0..=1.0).contains(&v) {
                 return bad(n, v, "must be in 0..=1");
@@ -289,32 +289,22 @@ impl ImprovedConfig {
         if self.grid > MAX_GRID {
             return bad("grid", self.grid as f64, &format!("must be at most {MAX_GRID}"));
         }
-        if !(self.ridge >= 0.0) || !self.ridge.is_finite() {
-            return bad("ridge", self.ridge, "must be a finite number >= 0");
-        }
-        if !(self.mean_weight >= 0.0) || !self.mean_weight.is_finite() {
-            return bad("mean_weight", self.mean_weight, "must be a finite number >= 0");
-        }
-        if !(self.motion_weight >= 0.0) || !self.motion_weight.is_finite() {
-            return bad("motion_weight", self.motion_weight, "must be a finite number >= 0");
+        let non_negative = [
+            ("ridge", self.ridge),
+            ("mean_weight", self.mean_weight),
+            ("motion_weight", self.motion_weight),
+            ("work_side", self.work_side),
+            ("scale_penalty", self.scale_penalty),
+            ("grow_penalty", self.grow_penalty),
+            ("colour_weight", self.colour_weight),
+        ];
+        for (n, v) in non_negative {
+            if !(v >= 0.0) || !v.is_finite() {
+                return bad(n, v, "must be a finite number >= 0");
+            }
         }
         if !(self.search_scale >= 1.0) || !self.search_scale.is_finite() {
             return bad("search_scale", self.search_scale, "must be a finite number >= 1");
-        }
-        if !(self.work_side >= 0.0) || !self.work_side.is_finite() {
-            return bad("work_side", self.work_side, "must be a finite number >= 0");
-        }
-        if !(self.scale_penalty >= 0.0) || !self.scale_penalty.is_finite() {
-            return bad("scale_penalty", self.scale_penalty, "must be a finite number >= 0");
-        }
-        if !(self.grow_penalty >= 0.0) || !self.grow_penalty.is_finite() {
-            return bad("grow_penalty", self.grow_penalty, "must be a finite number >= 0");
-        }
-        if !(self.colour_weight >= 0.0) || !self.colour_weight.is_finite() {
-            return bad("colour_weight", self.colour_weight, "must be a finite number >= 0");
-        }
-        if !(0.0..=1.0).contains(&self.colour_lr) {
-            return bad("colour_lr", self.colour_lr, "must be in 0..=1");
         }
         if !(self.scale_ratio > 1.0) || !self.scale_ratio.is_finite() {
             return bad("scale_ratio", self.scale_ratio, "must be > 1");
