@@ -105,8 +105,8 @@ pub struct FrameShared {
     pub union: FeatureSet,
     /// trackers in the pass
     trackers: usize,
-    /// the union less X, Y over the whole frame, per frame size
-    whole: Mutex<HashMap<(u32, u32), Arc<std::sync::OnceLock<Arc<FeatureStack>>>>>,
+    /// the union less X, Y over the whole frame, per frame size (`None`: being computed)
+    whole: Mutex<HashMap<(u32, u32), Option<Arc<FeatureStack>>>>,
     /// keyed by region and the size of the frame it is in (trackers may work on the
     /// frame downscaled by different factors)
     /// (and the row Y counts from)
@@ -141,21 +141,25 @@ impl FrameShared {
         if set.is_empty() || (self.trackers as i64) * region.area() < frame_px {
             return None;
         }
-        let cell = self
-            .whole
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .entry((frame.width, frame.height))
-            .or_default()
-            .clone();
-        Some(
-            cell.get_or_init(|| {
-                let mut st = FeatureStack { set, region: frame.bounds(), d: 0, data: Vec::new() };
-                compute_features_from(frame, frame.bounds(), 0, set, &mut st);
-                Arc::new(st)
-            })
-            .clone(),
-        )
+        let key = (frame.width, frame.height);
+        {
+            let mut m = self.whole.lock().unwrap_or_else(|e| e.into_inner());
+            match m.get(&key) {
+                Some(Some(st)) => return Some(st.clone()),
+                // another tracker is computing them: use region images meanwhile (never
+                // wait: the computation runs on rayon, whose waiting threads may run
+                // this very call)
+                Some(None) => return None,
+                None => {
+                    m.insert(key, None);
+                }
+            }
+        }
+        let mut st = FeatureStack { set, region: frame.bounds(), d: 0, data: Vec::new() };
+        compute_features_from(frame, frame.bounds(), 0, set, &mut st);
+        let st = Arc::new(st);
+        self.whole.lock().unwrap_or_else(|e| e.into_inner()).insert(key, Some(st.clone()));
+        Some(st)
     }
 
     fn stack(&self, frame: &Frame, region: IRect, y0: i32, set: FeatureSet) -> Arc<FeatureStack> {
