@@ -328,15 +328,22 @@ pub fn packed_cov_from_sums<const D: usize>(p: &[f64], q: &[f64], n: f64, out: &
 /// [`SymMat::logdet`]); `None` if not positive definite.
 #[inline(always)]
 pub fn logdet_packed<const D: usize>(u: &[f64]) -> Option<f64> {
+    chol_logdet::<D>(&mut lower_from_packed::<D>(|k| u[k]))
+}
+
+/// The lower triangle of a symmetric matrix whose packed upper triangle's `k`-th entry
+/// is `v(k)`.
+#[inline(always)]
+fn lower_from_packed<const D: usize>(v: impl Fn(usize) -> f64) -> [[f64; D]; D] {
     let mut l = [[0.0f64; D]; D];
     let mut k = 0;
     for i in 0..D {
         for j in i..D {
-            l[j][i] = u[k];
+            l[j][i] = v(k);
             k += 1;
         }
     }
-    chol_logdet::<D>(&mut l)
+    l
 }
 
 /// `ln` of the product of positive `v` (one logarithm; the sum of logarithms where the
@@ -473,15 +480,8 @@ fn ldl2_logdet<const D: usize>(m: &mut [[[f64; 2]; MAX_FEATURES]; MAX_FEATURES])
 /// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`).
 pub fn jbld_packed<const D: usize>(c: &[f64], m: &[f64], ld_m: f64) -> f64 {
     let t = D * (D + 1) / 2;
-    // the mixture straight into the factorisation's matrix (lower triangle)
-    let mut l = [[0.0f64; D]; D];
-    let mut k = 0;
-    for i in 0..D {
-        for j in i..D {
-            l[j][i] = 0.5 * (c[k] + m[k]);
-            k += 1;
-        }
-    }
+    // the mixture straight into the factorisation's matrix
+    let mut l = lower_from_packed::<D>(|k| 0.5 * (c[k] + m[k]));
     let ldc = logdet_packed::<D>(c).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).logdet_robust());
     let ldm = chol_logdet::<D>(&mut l).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust());
     (ldm - 0.5 * (ldc + ld_m)).max(0.0)

@@ -187,6 +187,27 @@ pub fn bands(batch: &WindowBatch) -> Option<[(IRect, Vec<usize>); 2]> {
     Some([(IRect::new(r.x, r.y, r.w, m - r.y), a), (IRect::new(r.x, m, r.w, bottom - m), b)])
 }
 
+/// Covariances and means of every window of `b` from `it` (built over `b.region` for
+/// `set`); rayon over windows when `par`. The one per-window loop of every CPU engine's
+/// `covariances`.
+pub fn batch_moments(it: &IntegralTensor, set: FeatureSet, b: &WindowBatch, par: bool) -> PackedCovs {
+    let si = SubIndex::new(b.sub, set);
+    let d = si.d;
+    let t = d * (d + 1) / 2;
+    let mut data = vec![0.0; b.windows.len() * t];
+    let mut means = vec![0.0; b.windows.len() * d];
+    let sub = (b.sub != set).then_some(&si);
+    let work = |((chunk, mean), w): ((&mut [f64], &mut [f64]), &IRect)| {
+        it.window_moments(&w.relative_to(&b.region), sub, chunk, Some(mean));
+    };
+    if par {
+        data.par_chunks_mut(t).zip(means.par_chunks_mut(d)).zip(b.windows.par_iter()).for_each(work);
+    } else {
+        data.chunks_mut(t).zip(means.chunks_mut(d)).zip(b.windows.iter()).for_each(work);
+    }
+    PackedCovs { d, data, means }
+}
+
 thread_local! {
     /// Per-thread scratch of the distance hot path (allocated once per thread).
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
@@ -242,22 +263,8 @@ impl CovEngine for CpuEngine {
         let mut out = Vec::with_capacity(batches.len());
         for b in batches {
             self.prepare(frame, b.region, set);
-            let it = &self.integral;
-            let si = SubIndex::new(b.sub, set);
-            let d = si.d;
-            let t = d * (d + 1) / 2;
-            let mut data = vec![0.0; b.windows.len() * t];
-            let mut means = vec![0.0; b.windows.len() * d];
-            let sub = (b.sub != set).then_some(&si);
-            let work = |((chunk, mean), w): ((&mut [f64], &mut [f64]), &IRect)| {
-                it.window_moments(&w.relative_to(&b.region), sub, chunk, Some(mean));
-            };
-            if self.single_thread || b.windows.len() < PAR_MIN {
-                data.chunks_mut(t).zip(means.chunks_mut(d)).zip(b.windows.iter()).for_each(work);
-            } else {
-                data.par_chunks_mut(t).zip(means.par_chunks_mut(d)).zip(b.windows.par_iter()).for_each(work);
-            }
-            out.push(PackedCovs { d, data, means });
+            let par = !self.single_thread && b.windows.len() >= PAR_MIN;
+            out.push(batch_moments(&self.integral, set, b, par));
         }
         Ok(out)
     }

@@ -119,11 +119,17 @@ impl IntegralTensor {
     /// those of a sub-descriptor, written to the front of `out`.
     #[inline]
     pub fn window_sums(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64]) {
+        self.window_sums_op::<false>(r, sub, out)
+    }
+
+    /// [`Self::window_sums`] added to `out` instead of written (`ADD`).
+    #[inline]
+    fn window_sums_op<const ADD: bool>(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64]) {
         match sub {
-            None => self.sums_at(r, 0..self.stride, &mut out[..self.stride]),
+            None => self.sums_at::<ADD>(r, 0..self.stride, &mut out[..self.stride]),
             Some(si) => {
                 let k = si.d + si.q.len();
-                self.sums_at(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut out[..k])
+                self.sums_at::<ADD>(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut out[..k])
             }
         }
     }
@@ -148,9 +154,10 @@ impl IntegralTensor {
         &self.data[o..o + self.stride]
     }
 
-    /// Sums over window `r` (region-local coordinates) for the entries in `offsets`.
+    /// Sums over window `r` (region-local coordinates) for the entries in `offsets`,
+    /// written to `out` (or added to it: `ADD`).
     #[inline]
-    fn sums_at(&self, r: &IRect, offsets: impl Iterator<Item = usize>, out: &mut [f64]) {
+    fn sums_at<const ADD: bool>(&self, r: &IRect, offsets: impl Iterator<Item = usize>, out: &mut [f64]) {
         debug_assert!(r.x >= 0 && r.y >= 0 && (r.x + r.w) as usize <= self.w && (r.y + r.h) as usize <= self.h);
         let (x0, y0) = (r.x as usize, r.y as usize);
         let (x1, y1) = (x0 + r.w as usize, y0 + r.h as usize);
@@ -159,7 +166,12 @@ impl IntegralTensor {
         let c = self.corner(x0, y1);
         let e = self.corner(x1, y1);
         for (o, k) in out.iter_mut().zip(offsets) {
-            *o = e[k] - b[k] - c[k] + a[k];
+            let v = e[k] - b[k] - c[k] + a[k];
+            if ADD {
+                *o += v;
+            } else {
+                *o = v;
+            }
         }
     }
 
@@ -205,17 +217,8 @@ impl SplitTensor<'_> {
         }
         let above = IRect::new(r.x, r.y, r.w, cut - r.y);
         let below = IRect::new(r.x, cut, r.w, r.y + r.h - cut);
-        const MAXS: usize = MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2;
-        let mut b = [0.0f64; MAXS];
-        let k = match sub {
-            None => self.top.stride,
-            Some(si) => si.d + si.q.len(),
-        };
-        self.top.window_sums(&above.relative_to(&self.top.region), sub, &mut out[..k]);
-        self.bottom.window_sums(&below.relative_to(&self.bottom.region), sub, &mut b[..k]);
-        for (o, v) in out[..k].iter_mut().zip(&b[..k]) {
-            *o += v;
-        }
+        self.top.window_sums(&above.relative_to(&self.top.region), sub, out);
+        self.bottom.window_sums_op::<true>(&below.relative_to(&self.bottom.region), sub, out);
     }
 }
 
@@ -226,8 +229,8 @@ fn moments_fixed<const D: usize, const S: usize>(it: &IntegralTensor, r: &IRect,
     let mut sums = [0.0f64; S];
     let n = r.area() as f64;
     match sub {
-        None => it.sums_at(r, 0..S, &mut sums),
-        Some(si) => it.sums_at(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums),
+        None => it.sums_at::<false>(r, 0..S, &mut sums),
+        Some(si) => it.sums_at::<false>(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums),
     }
     let (p, q) = sums.split_at(D);
     packed_cov_from_sums::<D>(p, q, n, out);

@@ -25,7 +25,7 @@
 use super::chromosome::Record;
 use crate::backend::{make_engine, Backend};
 use crate::distance::Model;
-use crate::engine::{score_windows, CovEngine, PackedCovs, Sums, WindowBatch};
+use crate::engine::{batch_moments, score_windows, CovEngine, PackedCovs, Sums, WindowBatch};
 use crate::error::{Error, Result};
 use crate::features::{compute_features_from, Feature, FeatureSet, FeatureStack, Frame};
 use crate::geometry::{BBox, IRect};
@@ -195,6 +195,54 @@ impl FrameShared {
     }
 }
 
+/// The features `set` over `region` into `out`, copied out of `src` (a stack over
+/// `region` or over a larger one, for a superset of `set`, or of it less X and Y): a
+/// feature `src` has is copied, X and Y it lacks are written as
+/// `compute_features_from(.., region, y0, ..)` writes them.
+fn copy_columns(src: &FeatureStack, region: IRect, y0: i32, set: FeatureSet, out: &mut FeatureStack) {
+    enum Src {
+        Col(usize),
+        X,
+        Y,
+    }
+    let cols = src.set.features();
+    let srcs: Vec<Src> = set
+        .features()
+        .into_iter()
+        .map(|f| match cols.iter().position(|c| *c == f) {
+            Some(i) => Src::Col(i),
+            None if f == Feature::X => Src::X,
+            None if f == Feature::Y => Src::Y,
+            None => panic!("feature {f:?} is not in the shared images"),
+        })
+        .collect();
+    debug_assert!(src.region.contains_rect(&region));
+    let (w, h) = (region.w as usize, region.h as usize);
+    let (sw, dw, d) = (src.region.w as usize, src.d, srcs.len());
+    let (ox, oy) = ((region.x - src.region.x) as usize, (region.y - src.region.y) as usize);
+    out.set = set;
+    out.region = region;
+    out.d = d;
+    // every value is written below (the buffer only grows)
+    if out.data.len() < w * h * d {
+        out.data.resize(w * h * d, 0.0);
+    }
+    for y in 0..h {
+        let yv = (y as i32 + region.y - y0) as f64;
+        let row = &src.data[((oy + y) * sw + ox) * dw..][..w * dw];
+        let o = &mut out.data[y * w * d..(y + 1) * w * d];
+        // one feature at a time: a branch-free strided copy each
+        for (k, s) in srcs.iter().enumerate() {
+            let col = o[k..].iter_mut().step_by(d);
+            match *s {
+                Src::Col(i) => col.zip(row[i..].iter().step_by(dw)).for_each(|(o, v)| *o = *v),
+                Src::X => col.enumerate().for_each(|(x, o)| *o = x as f64),
+                Src::Y => col.for_each(|o| *o = yv),
+            }
+        }
+    }
+}
+
 /// One chromosome's view of a population pass (see the module header).
 pub struct SharedEngine {
     pub shared: Arc<FrameShared>,
@@ -240,48 +288,7 @@ impl SharedEngine {
         }
         self.built = (self.keep && y0 == region.y).then_some((region, set));
         if let Some(wh) = self.shared.whole_stack(frame, region) {
-            // the region's columns out of the whole-frame images; X, Y as
-            // `compute_features_from` writes them
-            enum Src {
-                Col(usize),
-                X,
-                Y,
-            }
-            let cols = wh.set.features();
-            let srcs: Vec<Src> = set
-                .features()
-                .into_iter()
-                .map(|f| match f {
-                    Feature::X => Src::X,
-                    Feature::Y => Src::Y,
-                    f => Src::Col(cols.iter().position(|c| *c == f).expect("feature in the union")),
-                })
-                .collect();
-            let (w, h) = (region.w as usize, region.h as usize);
-            let (fw, dw) = (wh.region.w as usize, wh.d);
-            self.sub.set = set;
-            self.sub.region = region;
-            self.sub.d = srcs.len();
-            let d = srcs.len();
-            // every value is written below (the buffer only grows)
-            if self.sub.data.len() < w * h * d {
-                self.sub.data.resize(w * h * d, 0.0);
-            }
-            for y in 0..h {
-                let gy = region.y as usize + y;
-                let yv = (y as i32 + region.y - y0) as f64;
-                let row = &wh.data[(gy * fw + region.x as usize) * dw..][..w * dw];
-                let out = &mut self.sub.data[y * w * d..(y + 1) * w * d];
-                // one feature at a time: a branch-free strided copy each
-                for (k, src) in srcs.iter().enumerate() {
-                    let col = out[k..].iter_mut().step_by(d);
-                    match *src {
-                        Src::Col(i) => col.zip(row[i..].iter().step_by(dw)).for_each(|(o, v)| *o = *v),
-                        Src::X => col.enumerate().for_each(|(x, o)| *o = x as f64),
-                        Src::Y => col.for_each(|o| *o = yv),
-                    }
-                }
-            }
+            copy_columns(&wh, region, y0, set, &mut self.sub);
             self.integral.rebuild(&self.sub);
             return;
         }
@@ -290,19 +297,7 @@ impl SharedEngine {
             self.integral.rebuild(&full);
             return;
         }
-        let idx = set.indices_in(full.set);
-        let d = idx.len();
-        let n = (region.w as usize) * (region.h as usize);
-        self.sub.set = set;
-        self.sub.region = region;
-        self.sub.d = d;
-        self.sub.data.clear();
-        self.sub.data.reserve(n * d);
-        let du = full.d;
-        for p in 0..n {
-            let px = &full.data[p * du..(p + 1) * du];
-            self.sub.data.extend(idx.iter().map(|&i| px[i]));
-        }
+        copy_columns(&full, region, y0, set, &mut self.sub);
         self.integral.rebuild(&self.sub);
     }
 }
@@ -335,16 +330,7 @@ impl CovEngine for SharedEngine {
         for b in batches {
             self.work += work_units(b.windows.len(), b.region.area(), b.sub.len());
             self.prepare(frame, b.region, set);
-            let si = SubIndex::new(b.sub, set);
-            let d = si.d;
-            let t = d * (d + 1) / 2;
-            let sub = (b.sub != set).then_some(&si);
-            let mut data = vec![0.0; b.windows.len() * t];
-            let mut means = vec![0.0; b.windows.len() * d];
-            for ((chunk, mean), w) in data.chunks_mut(t).zip(means.chunks_mut(d)).zip(&b.windows) {
-                self.integral.window_moments(&w.relative_to(&b.region), sub, chunk, Some(mean));
-            }
-            out.push(PackedCovs { d, data, means });
+            out.push(batch_moments(&self.integral, set, b, false));
         }
         Ok(out)
     }

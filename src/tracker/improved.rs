@@ -508,11 +508,10 @@ impl ColourModel {
     /// Blends in the histograms of box `r` with rate `lr`.
     pub fn update(&mut self, frame: &Frame, r: &IRect, lr: f64) {
         let (fg, bg) = Self::histograms(frame, r);
-        for (a, b) in self.fg.iter_mut().zip(fg) {
-            *a = (1.0 - lr) * *a + lr * b;
-        }
-        for (a, b) in self.bg.iter_mut().zip(bg) {
-            *a = (1.0 - lr) * *a + lr * b;
+        for (h, new) in [(&mut self.fg, fg), (&mut self.bg, bg)] {
+            for (a, b) in h.iter_mut().zip(new) {
+                *a = (1.0 - lr) * *a + lr * b;
+            }
         }
     }
 
