@@ -272,6 +272,68 @@ mod tests {
         assert!(jb(&c.gaussian_embedding(&m), &c.gaussian_embedding(&m)).abs() < 1e-12);
     }
 
+    /// Window sums (`p` then packed `q`) of pixels' `d` features.
+    fn sums_of(px: &[Vec<f64>], d: usize) -> Vec<f64> {
+        let mut s = vec![0.0; d + d * (d + 1) / 2];
+        for f in px {
+            let mut k = d;
+            for i in 0..d {
+                s[i] += f[i];
+                for j in i..d {
+                    s[k] += f[i] * f[j];
+                    k += 1;
+                }
+            }
+        }
+        s
+    }
+
+    fn pair_matches_singles<const D: usize>() {
+        let mut seed = 12345u64;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let px = |rnd: &mut dyn FnMut() -> f64, n: usize, flat: bool| -> Vec<Vec<f64>> {
+            (0..n).map(|_| (0..D).map(|i| if flat { 7.0 } else { rnd() * 255.0 + i as f64 }).collect()).collect()
+        };
+        let ms = sums_of(&px(&mut rnd, 60, false), D);
+        let mut mc = vec![0.0; D * (D + 1) / 2];
+        packed_cov_from_sums::<D>(&ms[..D], &ms[D..], 60.0, &mut mc);
+        let ld_m = SymMat::from_upper(D, &mc).logdet_robust();
+        // ordinary windows, a flat one and a one-pixel one (only the regularisation
+        // keeps those two SPD, with a tiny determinant), in every pairing
+        let wins = [px(&mut rnd, 40, false), px(&mut rnd, 25, true), px(&mut rnd, 1, false), px(&mut rnd, 90, false)];
+        let mut sc = Scratch::default();
+        for a in &wins {
+            for b in &wins {
+                let (sa, sb) = (sums_of(a, D), sums_of(b, D));
+                let (na, nb) = (a.len() as f64, b.len() as f64);
+                sc.sums[..sa.len()].copy_from_slice(&sa);
+                let da = jbld_from_sums::<D>(na, &mc, ld_m, &mut sc);
+                sc.sums[..sb.len()].copy_from_slice(&sb);
+                let db = jbld_from_sums::<D>(nb, &mc, ld_m, &mut sc);
+                sc.sums[..sa.len()].copy_from_slice(&sa);
+                sc.sums2[..sb.len()].copy_from_slice(&sb);
+                let [pa, pb] = jbld_from_sums2::<D>([na, nb], &mc, ld_m, &mut sc);
+                assert_eq!((pa.to_bits(), pb.to_bits()), (da.to_bits(), db.to_bits()), "D={D}");
+                // and it is the divergence the general code computes
+                let mut ca = vec![0.0; D * (D + 1) / 2];
+                packed_cov_from_sums::<D>(&sa[..D], &sa[D..], na, &mut ca);
+                let r = crate::distance::distance(crate::distance::Metric::Jbld, &SymMat::from_upper(D, &ca), &SymMat::from_upper(D, &mc));
+                assert!(da.is_finite() && (da - r).abs() <= 1e-9 * (1.0 + r), "D={D}: {da} vs {r}");
+            }
+        }
+    }
+
+    #[test]
+    fn two_windows_at_once_give_each_windows_own_divergence() {
+        pair_matches_singles::<1>();
+        pair_matches_singles::<3>();
+        pair_matches_singles::<5>();
+        pair_matches_singles::<11>();
+    }
+
     #[test]
     fn logdet_matches_nalgebra_and_flat_is_finite() {
         let m = SymMat::from_rows(&[vec![4.0, 1.0, 0.5], vec![1.0, 3.0, 0.2], vec![0.5, 0.2, 2.0]]);
@@ -393,6 +455,11 @@ pub struct Scratch {
     /// lower triangles of the candidate (lane 0) and of the mixture (lane 1),
     /// interleaved so that the two factorisations run in the same vector registers
     l2: [[[f64; 2]; MAX_FEATURES]; MAX_FEATURES],
+    /// a second window's sums and covariance, and the four lanes of two windows'
+    /// factorisations ([`jbld_from_sums2`])
+    pub sums2: [f64; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2],
+    pub c2: [f64; MAX_FEATURES * (MAX_FEATURES + 1) / 2],
+    l4: [[[f64; 4]; MAX_FEATURES]; MAX_FEATURES],
 }
 
 impl Default for Scratch {
@@ -401,6 +468,9 @@ impl Default for Scratch {
             sums: [0.0; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2],
             c: [0.0; MAX_FEATURES * (MAX_FEATURES + 1) / 2],
             l2: [[[0.0; 2]; MAX_FEATURES]; MAX_FEATURES],
+            sums2: [0.0; MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2],
+            c2: [0.0; MAX_FEATURES * (MAX_FEATURES + 1) / 2],
+            l4: [[[0.0; 4]; MAX_FEATURES]; MAX_FEATURES],
         }
     }
 }
@@ -412,69 +482,133 @@ impl Default for Scratch {
 pub fn jbld_from_sums<const D: usize>(n: f64, m: &[f64], ld_m: f64, sc: &mut Scratch) -> f64 {
     let (p, q) = sc.sums.split_at(D);
     packed_cov_from_sums::<D>(p, q, n, &mut sc.c);
+    fill_lanes::<D, 2>(&sc.c, m, 0, &mut sc.l2);
+    let f = ldl_factor::<D, 2>(&mut sc.l2);
+    jbld_finish::<D, 2>(&f, 0, &sc.c, m, ld_m)
+}
+
+/// [`jbld_from_sums`] for two windows at once (sums in `sc.sums` and `sc.sums2`, `n`
+/// pixels each; their covariances left in `sc.c` and `sc.c2`): the two windows' four
+/// factorisations run side by side, each lane's arithmetic that of a lone one, so each
+/// distance has the same bits as from [`jbld_from_sums`] (a factorisation is a chain of
+/// dependent divisions: two independent chains keep the core busy).
+#[inline(always)]
+pub fn jbld_from_sums2<const D: usize>(n: [f64; 2], m: &[f64], ld_m: f64, sc: &mut Scratch) -> [f64; 2] {
+    let (p, q) = sc.sums.split_at(D);
+    packed_cov_from_sums::<D>(p, q, n[0], &mut sc.c);
+    let (p, q) = sc.sums2.split_at(D);
+    packed_cov_from_sums::<D>(p, q, n[1], &mut sc.c2);
+    fill_lanes::<D, 4>(&sc.c, m, 0, &mut sc.l4);
+    fill_lanes::<D, 4>(&sc.c2, m, 2, &mut sc.l4);
+    let f = ldl_factor::<D, 4>(&mut sc.l4);
+    [jbld_finish::<D, 4>(&f, 0, &sc.c, m, ld_m), jbld_finish::<D, 4>(&f, 2, &sc.c2, m, ld_m)]
+}
+
+/// Lanes `l` and `l + 1` of `out`'s lower triangle: the candidate `c` and its mixture
+/// with the model `m` (both packed upper).
+#[inline(always)]
+fn fill_lanes<const D: usize, const L: usize>(c: &[f64], m: &[f64], l: usize, out: &mut [[[f64; L]; MAX_FEATURES]; MAX_FEATURES]) {
     let mut k = 0;
     for i in 0..D {
         for j in i..D {
-            let v = sc.c[k];
-            sc.l2[j][i] = [v, 0.5 * (v + m[k])];
+            let v = c[k];
+            out[j][i][l] = v;
+            out[j][i][l + 1] = 0.5 * (v + m[k]);
             k += 1;
         }
     }
+}
+
+/// The divergence from factorisation lanes `l` (the candidate, packed upper `c`) and
+/// `l + 1` (its mixture with the model `m`): one logarithm where it can
+/// ([`Ldl::half_log_ratio`]), else each log-determinant, robustly for a matrix that is
+/// not positive definite.
+#[inline(always)]
+fn jbld_finish<const D: usize, const L: usize>(f: &Ldl<D, L>, l: usize, c: &[f64], m: &[f64], ld_m: f64) -> f64 {
+    if let Some(v) = f.half_log_ratio(l) {
+        return (v - 0.5 * ld_m).max(0.0);
+    }
     let t = D * (D + 1) / 2;
-    let (ldc, ldmix) = ldl2_logdet::<D>(&mut sc.l2);
-    let ldc = match ldc {
-        Some(v) => v,
-        None => SymMat::from_upper(D, &sc.c[..t]).logdet_robust(),
-    };
-    let ldmix = match ldmix {
-        Some(v) => v,
-        None => SymMat::from_upper(D, &sc.c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust(),
-    };
+    let ldc = f.logdet(l).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).logdet_robust());
+    let ldmix = f.logdet(l + 1).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust());
     (ldmix - 0.5 * (ldc + ld_m)).max(0.0)
 }
 
-/// Log-determinants of two SPD matrices (lower triangles of the leading `D x D` blocks,
-/// lane 0 and lane 1 of `m`, overwritten) by square-root-free LDL^T factorisations run
-/// side by side: each step is the same operation on both lanes, so it compiles to
-/// two-wide vector instructions, and each lane's arithmetic is exactly that of a lone
-/// factorisation. `None` for a matrix that is not positive definite.
+/// `L` square-root-free LDL^T factorisations' pivots, their products and whether each
+/// matrix was positive definite.
+struct Ldl<const D: usize, const L: usize> {
+    dd: [[f64; L]; D],
+    p: [f64; L],
+    ok: [bool; L],
+}
+
+impl<const D: usize, const L: usize> Ldl<D, L> {
+    /// Log-determinant of lane `l`; `None` if it is not positive definite.
+    #[inline(always)]
+    fn logdet(&self, l: usize) -> Option<f64> {
+        if !self.ok[l] {
+            None
+        } else if self.p[l].is_normal() {
+            Some(self.p[l].ln())
+        } else {
+            Some(self.dd.iter().map(|v| v[l].ln()).sum())
+        }
+    }
+
+    /// `ln det(lane l + 1) - ln det(lane l) / 2` from one logarithm,
+    /// `ln(p1 * (p1 / p0)) / 2`, where both are positive definite and that product is
+    /// a normal number; `None` otherwise (the caller takes the two log-determinants).
+    #[inline(always)]
+    fn half_log_ratio(&self, l: usize) -> Option<f64> {
+        let (p0, p1) = (self.p[l], self.p[l + 1]);
+        if !(self.ok[l] && self.ok[l + 1] && p0.is_normal() && p1.is_normal()) {
+            return None;
+        }
+        let r = p1 * (p1 / p0);
+        r.is_normal().then(|| 0.5 * r.ln())
+    }
+}
+
+/// Square-root-free LDL^T factorisations of `L` SPD matrices (lower triangles of the
+/// leading `D x D` blocks, one per lane of `m`, overwritten) run side by side: each
+/// step is the same operation on every lane, so it compiles to vector instructions,
+/// and each lane's arithmetic is exactly that of a lone factorisation.
 #[inline(always)]
-fn ldl2_logdet<const D: usize>(m: &mut [[[f64; 2]; MAX_FEATURES]; MAX_FEATURES]) -> (Option<f64>, Option<f64>) {
-    let mut dd = [[0.0f64; 2]; MAX_FEATURES];
-    let mut ww = [[0.0f64; 2]; MAX_FEATURES];
-    let mut p = [1.0f64; 2];
-    let mut ok = [true; 2];
+fn ldl_factor<const D: usize, const L: usize>(m: &mut [[[f64; L]; MAX_FEATURES]; MAX_FEATURES]) -> Ldl<D, L> {
+    let mut dd = [[0.0f64; L]; D];
+    let mut ww = [[0.0f64; L]; D];
+    let mut p = [1.0f64; L];
+    let mut ok = [true; L];
     for j in 0..D {
         let mut s = m[j][j];
         for k in 0..j {
-            let w = [m[j][k][0] * dd[k][0], m[j][k][1] * dd[k][1]];
+            let mut w = [0.0f64; L];
+            for l in 0..L {
+                w[l] = m[j][k][l] * dd[k][l];
+                s[l] -= m[j][k][l] * w[l];
+            }
             ww[k] = w;
-            s = [s[0] - m[j][k][0] * w[0], s[1] - m[j][k][1] * w[1]];
         }
-        for l in 0..2 {
+        let mut r = [0.0f64; L];
+        for l in 0..L {
             ok[l] &= s[l] > 0.0 && s[l].is_finite();
             p[l] *= s[l];
+            r[l] = 1.0 / s[l];
         }
         dd[j] = s;
-        let r = [1.0 / s[0], 1.0 / s[1]];
         for i in j + 1..D {
             let mut t = m[i][j];
             for k in 0..j {
-                t = [t[0] - m[i][k][0] * ww[k][0], t[1] - m[i][k][1] * ww[k][1]];
+                for l in 0..L {
+                    t[l] -= m[i][k][l] * ww[k][l];
+                }
             }
-            m[i][j] = [t[0] * r[0], t[1] * r[1]];
+            for l in 0..L {
+                m[i][j][l] = t[l] * r[l];
+            }
         }
     }
-    let ld = |l: usize| {
-        if !ok[l] {
-            None
-        } else if p[l].is_normal() {
-            Some(p[l].ln())
-        } else {
-            Some(dd[..D].iter().map(|v| v[l].ln()).sum())
-        }
-    };
-    (ld(0), ld(1))
+    Ldl { dd, p, ok }
 }
 
 /// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`).

@@ -7,7 +7,7 @@
 //!   `sqrt(sum ln^2 lambda_i(B^-1/2 A B^-1/2))`; the model's Cholesky inverse is cached.
 //! All are symmetric, zero on equal inputs and never NaN on regularised inputs.
 
-use crate::covariance::{jbld_from_sums, jbld_packed, packed_cov_from_sums, Scratch, SymMat};
+use crate::covariance::{jbld_from_sums, jbld_from_sums2, jbld_packed, packed_cov_from_sums, Scratch, SymMat};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
@@ -119,9 +119,26 @@ impl Model {
         self.distance_from_sums(r.area() as f64, sc)
     }
 
+    /// Distances from the model to two windows whose sums are in `sc.sums` and
+    /// `sc.sums2` (`n` pixels each): the same values as two [`Self::distance_from_sums`]
+    /// calls, faster for JBLD (the two factorisations interleave).
+    #[inline]
+    pub fn distance_from_sums2(&self, n: [f64; 2], sc: &mut Scratch) -> [f64; 2] {
+        match self.metric {
+            Metric::Jbld => crate::dispatch_d!(self.cov.d, jbld_from_sums2(n, &self.upper, self.logdet, sc)),
+            _ => {
+                let a = self.distance_from_sums(n[0], sc);
+                std::mem::swap(&mut sc.sums, &mut sc.sums2);
+                let b = self.distance_from_sums(n[1], sc);
+                std::mem::swap(&mut sc.sums, &mut sc.sums2);
+                [a, b]
+            }
+        }
+    }
+
     /// Distance from the model to the window whose `n` pixels' sums are in `sc.sums`.
     #[inline]
-    fn distance_from_sums(&self, n: f64, sc: &mut Scratch) -> f64 {
+    pub fn distance_from_sums(&self, n: f64, sc: &mut Scratch) -> f64 {
         let d = self.cov.d;
         match self.metric {
             Metric::Jbld => crate::dispatch_d!(d, jbld_from_sums(n, &self.upper, self.logdet, sc)),

@@ -229,15 +229,28 @@ pub fn score_windows(src: Sums, windows: &[IRect], idx: Option<&[usize]>, si: Op
     let work = |(k0, ds): (usize, &mut [f64])| {
         SCRATCH.with(|sc| {
             let sc = &mut *sc.borrow_mut();
-            for (k, d) in ds.iter_mut().enumerate() {
-                let w = match idx {
-                    Some(ix) => &windows[ix[k0 + k]],
-                    None => &windows[k0 + k],
-                };
-                *d = match src {
-                    Sums::One(it) => model.distance_window(it, &w.relative_to(&it.region), si, sc),
-                    Sums::Split(st) => model.distance_window_split(&st, w, si, sc),
-                };
+            let window = |k: usize| match idx {
+                Some(ix) => &windows[ix[k0 + k]],
+                None => &windows[k0 + k],
+            };
+            let sums = |w: &IRect, out: &mut [f64]| match src {
+                Sums::One(it) => it.window_sums(&w.relative_to(&it.region), si, out),
+                Sums::Split(st) => st.window_sums(w, si, out),
+            };
+            // two windows at a time (their factorisations interleave; same values)
+            let n = ds.len();
+            let mut pairs = ds.chunks_exact_mut(2);
+            for (c, pair) in pairs.by_ref().enumerate() {
+                let (a, b) = (window(2 * c), window(2 * c + 1));
+                sums(a, &mut sc.sums);
+                sums(b, &mut sc.sums2);
+                let v = model.distance_from_sums2([a.area() as f64, b.area() as f64], sc);
+                pair.copy_from_slice(&v);
+            }
+            if let [last] = pairs.into_remainder() {
+                let w = window(n - 1);
+                sums(w, &mut sc.sums);
+                *last = model.distance_from_sums(w.area() as f64, sc);
             }
         })
     };

@@ -395,8 +395,9 @@ pub fn compute_features_from(frame: &Frame, region: IRect, y0: i32, set: Feature
             let col = &mut row[k..];
             #[inline(always)]
             fn put(col: &mut [f64], w: usize, d: usize, f: impl Fn(usize) -> f64) {
-                for (x, o) in col.iter_mut().step_by(d).take(w).enumerate() {
-                    *o = f(x);
+                let col = &mut col[..(w - 1) * d + 1];
+                for x in 0..w {
+                    col[x * d] = f(x);
                 }
             }
             match feat {
