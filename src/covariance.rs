@@ -482,8 +482,8 @@ impl Default for Scratch {
 pub fn jbld_from_sums<const D: usize>(n: f64, m: &[f64], ld_m: f64, sc: &mut Scratch) -> f64 {
     let (p, q) = sc.sums.split_at(D);
     packed_cov_from_sums::<D>(p, q, n, &mut sc.c);
-    fill_lanes::<D, 2>(&sc.c, m, 0, &mut sc.l2);
-    let f = ldl_factor::<D, 2>(&mut sc.l2);
+    fill_lanes::<D, 2, MAX_FEATURES>(&sc.c, m, 0, &mut sc.l2);
+    let f = ldl_factor::<D, 2, MAX_FEATURES>(&mut sc.l2);
     jbld_finish::<D, 2>(&f, 0, &sc.c, m, ld_m)
 }
 
@@ -498,16 +498,16 @@ pub fn jbld_from_sums2<const D: usize>(n: [f64; 2], m: &[f64], ld_m: f64, sc: &m
     packed_cov_from_sums::<D>(p, q, n[0], &mut sc.c);
     let (p, q) = sc.sums2.split_at(D);
     packed_cov_from_sums::<D>(p, q, n[1], &mut sc.c2);
-    fill_lanes::<D, 4>(&sc.c, m, 0, &mut sc.l4);
-    fill_lanes::<D, 4>(&sc.c2, m, 2, &mut sc.l4);
-    let f = ldl_factor::<D, 4>(&mut sc.l4);
+    fill_lanes::<D, 4, MAX_FEATURES>(&sc.c, m, 0, &mut sc.l4);
+    fill_lanes::<D, 4, MAX_FEATURES>(&sc.c2, m, 2, &mut sc.l4);
+    let f = ldl_factor::<D, 4, MAX_FEATURES>(&mut sc.l4);
     [jbld_finish::<D, 4>(&f, 0, &sc.c, m, ld_m), jbld_finish::<D, 4>(&f, 2, &sc.c2, m, ld_m)]
 }
 
 /// Lanes `l` and `l + 1` of `out`'s lower triangle: the candidate `c` and its mixture
 /// with the model `m` (both packed upper).
 #[inline(always)]
-fn fill_lanes<const D: usize, const L: usize>(c: &[f64], m: &[f64], l: usize, out: &mut [[[f64; L]; MAX_FEATURES]; MAX_FEATURES]) {
+fn fill_lanes<const D: usize, const L: usize, const N: usize>(c: &[f64], m: &[f64], l: usize, out: &mut [[[f64; L]; N]; N]) {
     let mut k = 0;
     for i in 0..D {
         for j in i..D {
@@ -574,7 +574,7 @@ impl<const D: usize, const L: usize> Ldl<D, L> {
 /// step is the same operation on every lane, so it compiles to vector instructions,
 /// and each lane's arithmetic is exactly that of a lone factorisation.
 #[inline(always)]
-fn ldl_factor<const D: usize, const L: usize>(m: &mut [[[f64; L]; MAX_FEATURES]; MAX_FEATURES]) -> Ldl<D, L> {
+fn ldl_factor<const D: usize, const L: usize, const N: usize>(m: &mut [[[f64; L]; N]; N]) -> Ldl<D, L> {
     let mut dd = [[0.0f64; L]; D];
     let mut ww = [[0.0f64; L]; D];
     let mut p = [1.0f64; L];
@@ -611,12 +611,23 @@ fn ldl_factor<const D: usize, const L: usize>(m: &mut [[[f64; L]; MAX_FEATURES];
     Ldl { dd, p, ok }
 }
 
-/// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`).
+/// JBLD divergences of two packed-upper candidates `c[i]` from two models `m[i]`
+/// (cached log-determinants `ld_m[i]`), their four LDL factorisations side by side
+/// (as [`jbld_from_sums2`]).
+#[inline(always)]
+pub fn jbld_packed2<const D: usize>(c: [&[f64]; 2], m: [&[f64]; 2], ld_m: [f64; 2]) -> [f64; 2] {
+    let mut l4 = [[[0.0f64; 4]; D]; D];
+    fill_lanes::<D, 4, D>(c[0], m[0], 0, &mut l4);
+    fill_lanes::<D, 4, D>(c[1], m[1], 2, &mut l4);
+    let f = ldl_factor::<D, 4, D>(&mut l4);
+    [jbld_finish::<D, 4>(&f, 0, c[0], m[0], ld_m[0]), jbld_finish::<D, 4>(&f, 2, c[1], m[1], ld_m[1])]
+}
+
+/// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`):
+/// the arithmetic of one lane pair of [`jbld_packed2`], so the same bits.
 pub fn jbld_packed<const D: usize>(c: &[f64], m: &[f64], ld_m: f64) -> f64 {
-    let t = D * (D + 1) / 2;
-    // the mixture straight into the factorisation's matrix
-    let mut l = lower_from_packed::<D>(|k| 0.5 * (c[k] + m[k]));
-    let ldc = logdet_packed::<D>(c).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).logdet_robust());
-    let ldm = chol_logdet::<D>(&mut l).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust());
-    (ldm - 0.5 * (ldc + ld_m)).max(0.0)
+    let mut l2 = [[[0.0f64; 2]; D]; D];
+    fill_lanes::<D, 2, D>(c, m, 0, &mut l2);
+    let f = ldl_factor::<D, 2, D>(&mut l2);
+    jbld_finish::<D, 2>(&f, 0, c, m, ld_m)
 }

@@ -7,7 +7,7 @@
 //!   `sqrt(sum ln^2 lambda_i(B^-1/2 A B^-1/2))`; the model's Cholesky inverse is cached.
 //! All are symmetric, zero on equal inputs and never NaN on regularised inputs.
 
-use crate::covariance::{jbld_from_sums, jbld_from_sums2, jbld_packed, packed_cov_from_sums, Scratch, SymMat};
+use crate::covariance::{jbld_from_sums, jbld_from_sums2, jbld_packed, jbld_packed2, packed_cov_from_sums, Scratch, SymMat};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
@@ -101,6 +101,17 @@ impl Model {
         match self.metric {
             Metric::Jbld => crate::dispatch_d!(self.cov.d, jbld_packed(c, &self.upper, self.logdet)),
             _ => self.distance(&SymMat::from_upper(self.cov.d, c)),
+        }
+    }
+
+    /// Distances from models `a` and `b` to candidates `ca` and `cb` (packed upper):
+    /// for two JBLD models of one dimension their factorisations interleave
+    /// ([`crate::covariance::jbld_packed2`]), else two [`Self::distance_packed`].
+    pub fn distance_packed2(a: &Model, b: &Model, ca: &[f64], cb: &[f64]) -> [f64; 2] {
+        if a.metric == Metric::Jbld && b.metric == Metric::Jbld && a.cov.d == b.cov.d {
+            crate::dispatch_d!(a.cov.d, jbld_packed2([ca, cb], [&a.upper, &b.upper], [a.logdet, b.logdet]))
+        } else {
+            [a.distance_packed(ca), b.distance_packed(cb)]
         }
     }
 
@@ -210,6 +221,23 @@ mod tests {
                 prop_assert!((dab - dba).abs() <= 1e-7 * (1.0 + dab), "{m:?} {dab} {dba}");
                 prop_assert!(distance(m, &a, &a) < 1e-7, "{m:?} self-distance");
             }
+        }
+
+        #[test]
+        fn two_models_at_once_give_each_its_own_distance(va in prop::collection::vec(-2.0f64..2.0, 25), vb in prop::collection::vec(-2.0f64..2.0, 25), vm in prop::collection::vec(-2.0f64..2.0, 25), vn in prop::collection::vec(-2.0f64..2.0, 25), flat in 0usize..3) {
+            // the paired path (parts of the improved tracker) against one at a time,
+            // bit for bit; a near-singular candidate among them (flat = 1 or 2)
+            let (mut a, b) = (spd_from(&va, 5), spd_from(&vb, 5));
+            if flat == 1 {
+                a = SymMat::zeros(5);
+                a.regularise();
+            }
+            let (m, n) = (Model::new(Metric::Jbld, spd_from(&vm, 5)), Model::new(Metric::Jbld, spd_from(&vn, 5)));
+            let (ua, ub) = (a.upper(), b.upper());
+            let [x, y] = Model::distance_packed2(&m, &n, &ua, &ub);
+            prop_assert_eq!((x.to_bits(), y.to_bits()), (m.distance_packed(&ua).to_bits(), n.distance_packed(&ub).to_bits()));
+            prop_assert!((x - m.distance(&a)).abs() <= 1e-9 * (1.0 + x), "{} vs {}", x, m.distance(&a));
+            prop_assert!((y - n.distance(&b)).abs() <= 1e-9 * (1.0 + y));
         }
 
         #[test]

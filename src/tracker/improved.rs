@@ -403,7 +403,8 @@ pub fn xy_indices(set: FeatureSet) -> (Option<usize>, Option<usize>) {
 
 /// Box-filter downscale by an integer factor `k` (the last partial row/column dropped).
 /// Row by row: the `k` source rows are summed into a row of u32 (a vectorisable loop),
-/// then `k` neighbouring pixels; rounding `(sum + n/2) / n` per channel.
+/// then each output pixel's `k` neighbouring sums; rounding `(sum + n/2) / n` per
+/// channel.
 pub fn downscale(frame: &Frame, k: u32) -> Frame {
     if k <= 1 {
         return frame.clone();
@@ -412,11 +413,16 @@ pub fn downscale(frame: &Frame, k: u32) -> Frame {
     let k = k as usize;
     let (w, h) = ((fw / k).max(1), (fh / k).max(1));
     let n = (k * k) as u32;
-    let mut rgb = Vec::with_capacity(w * h * 3);
-    // source columns per output pixel (clamped only when the frame is narrower than k)
+    let mut rgb = vec![0u8; w * h * 3];
+    // a frame narrower than k: the one output column repeats the last source column
     let cols: Vec<usize> = (0..w * k).map(|x| x.min(fw - 1)).collect();
     let mut acc = vec![0u32; fw * 3];
-    for y in 0..h {
+    // x / n by a multiply and shift (a division per channel was most of the time):
+    // with m = ceil(2^32 / n), floor(x m / 2^32) = floor(x / n) for x < 2^32 / n, and
+    // x <= 255 n + n / 2 here, so for n < 4096
+    let m = ((1u64 << 32) + n as u64 - 1) / n as u64;
+    let div = |x: u32| if n < 4096 { ((x as u64 * m) >> 32) as u8 } else { (x / n) as u8 };
+    for (y, out) in rgb.chunks_exact_mut(w * 3).enumerate() {
         acc.iter_mut().for_each(|a| *a = 0);
         for yy in 0..k {
             let sy = (y * k + yy).min(fh - 1);
@@ -425,14 +431,31 @@ pub fn downscale(frame: &Frame, k: u32) -> Frame {
                 *a += v as u32;
             }
         }
-        for x in 0..w {
-            let mut px = [0u32; 3];
-            for &sx in &cols[x * k..(x + 1) * k] {
-                px[0] += acc[sx * 3];
-                px[1] += acc[sx * 3 + 1];
-                px[2] += acc[sx * 3 + 2];
+        let put = |o: &mut [u8], px: [u32; 3]| {
+            for c in 0..3 {
+                o[c] = div(px[c] + n / 2);
             }
-            rgb.extend(px.map(|c| ((c + n / 2) / n) as u8));
+        };
+        if w * k <= fw {
+            for (o, blk) in out.chunks_exact_mut(3).zip(acc[..w * k * 3].chunks_exact(3 * k)) {
+                let mut px = [0u32; 3];
+                for p in blk.chunks_exact(3) {
+                    px[0] += p[0];
+                    px[1] += p[1];
+                    px[2] += p[2];
+                }
+                put(o, px);
+            }
+        } else {
+            for (x, o) in out.chunks_exact_mut(3).enumerate() {
+                let mut px = [0u32; 3];
+                for &sx in &cols[x * k..(x + 1) * k] {
+                    px[0] += acc[sx * 3];
+                    px[1] += acc[sx * 3 + 1];
+                    px[2] += acc[sx * 3 + 2];
+                }
+                put(o, px);
+            }
         }
     }
     Frame::new(w as u32, h as u32, rgb)
@@ -808,9 +831,18 @@ impl ImprovedState {
             .map(|(i, w)| {
                 let parts = part_rects(w, self.use_parts, self.grid);
                 let mut ds = [0.0f64; MAX_PARTS];
-                let mut u = [0.0f64; PACKED_MAX];
-                for (k, pr) in parts.iter().enumerate() {
-                    ds[k] = self.part_distance(&covs, i * np + k, pr, k, &mut u);
+                let (mut u, mut v) = ([0.0f64; PACKED_MAX], [0.0f64; PACKED_MAX]);
+                // two parts at a time (their factorisations interleave)
+                let mut k = 0;
+                while k + 1 < parts.len() {
+                    let e = self.descriptor_packed(&covs, i * np + k, &parts[k], k, &mut u);
+                    let f = self.descriptor_packed(&covs, i * np + k + 1, &parts[k + 1], k + 1, &mut v);
+                    let (ms, t) = (&self.models[k..k + 2], |e: usize| e * (e + 1) / 2);
+                    [ds[k], ds[k + 1]] = Model::distance_packed2(&ms[0], &ms[1], &u[..t(e)], &v[..t(f)]);
+                    k += 2;
+                }
+                if k < parts.len() {
+                    ds[k] = self.part_distance(&covs, i * np + k, &parts[k], k, &mut u);
                 }
                 combine_parts(&ds[..np])
             })
@@ -1202,7 +1234,7 @@ mod tests {
     fn downscale_equals_the_per_pixel_definition() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        for (fw, fh, k) in [(37u32, 23u32, 2u32), (40, 30, 3), (5, 9, 4), (3, 2, 5), (64, 48, 1)] {
+        for (fw, fh, k) in [(37u32, 23u32, 2u32), (40, 30, 3), (5, 9, 4), (3, 2, 5), (64, 48, 1), (150, 70, 7), (600, 130, 65)] {
             let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
             let g = downscale(&f, k);
             let (w, h) = ((fw / k).max(1), (fh / k).max(1));
