@@ -9,7 +9,7 @@
 use crate::covariance::{Scratch, SymMat};
 use crate::distance::Model;
 use crate::error::Result;
-use crate::features::{compute_features_from, compute_features_into, FeatureSet, FeatureStack, Frame};
+use crate::features::{compute_features_from, compute_features_with, FeatureSet, FeatureStack, Frame};
 use crate::geometry::IRect;
 use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
 use rayon::prelude::*;
@@ -118,8 +118,8 @@ impl CpuEngine {
     /// Builds features and integral tensors of `set` over `region`.
     pub fn prepare(&mut self, frame: &Frame, region: IRect, set: FeatureSet) -> &IntegralTensor {
         if self.built != Some((region, set)) {
-            compute_features_into(frame, region, set, &mut self.stack);
-            self.integral.rebuild(&self.stack);
+            compute_features_with(frame, region, region.y, set, &mut self.stack, !self.single_thread);
+            self.integral.rebuild_with(&self.stack, !self.single_thread);
             self.built = self.keep.then_some((region, set));
         }
         &self.integral

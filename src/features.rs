@@ -322,6 +322,13 @@ pub fn compute_features_into(frame: &Frame, region: IRect, set: FeatureSet, out:
 /// region's top row (the lower band of a region cut in two keeps the whole region's
 /// coordinates, so sums over both bands add up: see `integral::SplitTensor`).
 pub fn compute_features_from(frame: &Frame, region: IRect, y0: i32, set: FeatureSet, out: &mut FeatureStack) {
+    compute_features_with(frame, region, y0, set, out, false)
+}
+
+/// [`compute_features_from`]; with `two_threads`, a region of at least [`SPLIT_WORK`]
+/// is computed in two row halves at once ([`crate::duo::join`]; the same values, each
+/// pixel's arithmetic does not depend on who computes it).
+pub fn compute_features_with(frame: &Frame, region: IRect, y0: i32, set: FeatureSet, out: &mut FeatureStack, two_threads: bool) {
     assert!(frame.bounds().contains_rect(&region), "region {region:?} outside frame");
     let feats = set.features();
     let d = feats.len();
@@ -370,7 +377,14 @@ pub fn compute_features_from(frame: &Frame, region: IRect, y0: i32, set: Feature
             gyy[x] = ((a - 2.0 * d_ + g) + 2.0 * (b_ - 2.0 * e + h_) + (c - 2.0 * f + i)) / 4.0;
         }
     };
-    let par = w * h * (d + if need_grad { 8 } else { 0 }) >= PAR_WORK;
+    let work = w * h * (d + if need_grad { 8 } else { 0 });
+    let par = work >= PAR_WORK;
+    let split = !par && two_threads && work >= SPLIT_WORK && h >= 2;
+    // rows in two halves, one on the helper thread
+    fn halves<F: Fn((usize, &mut [f64])) + Sync>(data: &mut [f64], row: usize, h: usize, f: F) {
+        let (top, bottom) = data[..row * h].split_at_mut(row * (h / 2));
+        crate::duo::join(|| top.chunks_mut(row).enumerate().for_each(&f), || bottom.chunks_mut(row).enumerate().for_each(|(i, r)| f((i + h / 2, r))));
+    }
     if need_grad {
         use rayon::prelude::*;
         if grads.len() < 4 * w * h {
@@ -378,6 +392,8 @@ pub fn compute_features_from(frame: &Frame, region: IRect, y0: i32, set: Feature
         }
         if par {
             grads[..4 * w * h].par_chunks_mut(4 * w).enumerate().for_each(grad_row);
+        } else if split {
+            halves(&mut grads, 4 * w, h, grad_row);
         } else {
             grads[..4 * w * h].chunks_mut(4 * w).enumerate().for_each(grad_row);
         }
@@ -422,6 +438,8 @@ pub fn compute_features_from(frame: &Frame, region: IRect, y0: i32, set: Feature
     if par {
         use rayon::prelude::*;
         out.data[..w * h * d].par_chunks_mut(w * d).enumerate().for_each(row_fn);
+    } else if split {
+        halves(&mut out.data, w * d, h, row_fn);
     } else {
         out.data[..w * h * d].chunks_mut(w * d).enumerate().for_each(row_fn);
     }
@@ -484,6 +502,8 @@ pub fn atan2_first_quadrant(y: f64, x: f64) -> f64 {
 /// processed by rows on all threads (rayon); below it a fork-join costs more than it
 /// saves. Tracker frames are split in two bands by the engine instead (`engine::bands`).
 pub const PAR_WORK: usize = 1_000_000;
+/// Work from which [`compute_features_with`] may split a region in two halves.
+pub const SPLIT_WORK: usize = 60_000;
 
 pub fn compute_features(frame: &Frame, region: IRect, set: FeatureSet) -> FeatureStack {
     let mut out = FeatureStack { set, region, d: 0, data: Vec::new() };

@@ -87,6 +87,12 @@ impl IntegralTensor {
 
     /// Same as [`build`](Self::build), reusing this tensor's allocation.
     pub fn rebuild(&mut self, st: &FeatureStack) {
+        self.rebuild_with(st, false)
+    }
+
+    /// [`Self::rebuild`]; with `two_threads`, a region of at least [`SPLIT_VALUES`]
+    /// values is built on two threads ([`build_fused_split`]: the same values).
+    pub fn rebuild_with(&mut self, st: &FeatureStack, two_threads: bool) {
         let d = st.d;
         let (w, h) = (st.region.w as usize, st.region.h as usize);
         let s = d + d * (d + 1) / 2;
@@ -110,6 +116,8 @@ impl IntegralTensor {
         }
         if w * h * s >= PAR_VALUES {
             crate::dispatch_d!(d, build_fixed(&st.data, w, h, &mut self.data[..len]));
+        } else if two_threads && w * h * s >= SPLIT_VALUES && w >= 2 {
+            dispatch_ds!(d, build_fused_split(&st.data, w, h, &mut self.data[..len]));
         } else {
             dispatch_ds!(d, build_fused(&st.data, w, h, &mut self.data[..len]));
         }
@@ -255,38 +263,101 @@ fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize,
         let here = &mut below[..row];
         for x in 0..w {
             let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
-            // the same additions either way (product rounded, then added): a block of
-            // products first vectorises best for small blocks; for large ones its
-            // per-pixel zero-fill became a memset call, so the products go straight in
-            if S <= SMALL_BLOCK {
-                let mut v = [0.0f64; S];
-                v[..D].copy_from_slice(f);
-                let mut k = D;
-                for i in 0..D {
-                    let fi = f[i];
-                    for j in i..D {
-                        v[k] = fi * f[j];
-                        k += 1;
-                    }
-                }
-                let o = (x + 1) * S;
-                let hv: &mut [f64; S] = (&mut here[o..o + S]).try_into().unwrap();
-                let uv: &[f64; S] = (&up[o..o + S]).try_into().unwrap();
-                for k in 0..S {
-                    acc[k] += v[k];
-                    hv[k] = acc[k] + uv[k];
-                }
-            } else {
-                accumulate_pixel(&mut acc, f);
-                let o = (x + 1) * S;
-                let hv: &mut [f64; S] = (&mut here[o..o + S]).try_into().unwrap();
-                let uv: &[f64; S] = (&up[o..o + S]).try_into().unwrap();
-                for k in 0..S {
-                    hv[k] = acc[k] + uv[k];
-                }
+            let o = (x + 1) * S;
+            fused_pixel::<D, S>(&mut acc, f, (&mut here[o..o + S]).try_into().unwrap(), (&up[o..o + S]).try_into().unwrap());
+        }
+    }
+}
+
+/// One pixel of [`build_fused`]: its features `f` and their products added to the
+/// row's running sums `acc`, and its corner block `here = acc + up` (the block above).
+#[inline(always)]
+fn fused_pixel<const D: usize, const S: usize>(acc: &mut [f64; S], f: &[f64; D], here: &mut [f64; S], up: &[f64; S]) {
+    // the same additions either way (product rounded, then added): a block of
+    // products first vectorises best for small blocks; for large ones its
+    // per-pixel zero-fill became a memset call, so the products go straight in
+    if S <= SMALL_BLOCK {
+        let mut v = [0.0f64; S];
+        v[..D].copy_from_slice(f);
+        let mut k = D;
+        for i in 0..D {
+            let fi = f[i];
+            for j in i..D {
+                v[k] = fi * f[j];
+                k += 1;
+            }
+        }
+        for k in 0..S {
+            acc[k] += v[k];
+            here[k] = acc[k] + up[k];
+        }
+    } else {
+        accumulate_pixel(acc, f);
+        for k in 0..S {
+            here[k] = acc[k] + up[k];
+        }
+    }
+}
+
+/// [`build_fused`] on two threads ([`crate::duo::join`]), the same values: this thread
+/// builds the left half of every row's corner blocks, the helper the right half, each
+/// right half starting from the running sums its row's left half ended with (handed
+/// over row by row, so the helper trails by at most a row). Each value is the same
+/// chain of additions as in the one-thread build.
+fn build_fused_split<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::OnceLock;
+    let row = (w + 1) * S;
+    let c = w / 2;
+    // corner columns 0..=c (pixels 0..c) on the left, c+1..=w (pixels c..w) on the right
+    let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) = data[..(h + 1) * row].chunks_mut(row).map(|r| r.split_at_mut((c + 1) * S)).unzip();
+    let handed: Vec<OnceLock<[f64; S]>> = (0..h).map(|_| OnceLock::new()).collect();
+    let abandoned = AtomicBool::new(false);
+    /// Tells the right half to stop waiting if the left one unwinds.
+    struct Guard<'a>(&'a AtomicBool, bool);
+    impl Drop for Guard<'_> {
+        fn drop(&mut self) {
+            if !self.1 {
+                self.0.store(true, Ordering::Release);
             }
         }
     }
+    let pixel = |y: usize, x: usize| -> &[f64; D] { feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap() };
+    crate::duo::join(
+        || {
+            let mut g = Guard(&abandoned, false);
+            for y in 0..h {
+                let mut acc = [0.0f64; S];
+                let (above, below) = lefts.split_at_mut(y + 1);
+                let (up, here) = (&*above[y], &mut *below[0]);
+                for x in 0..c {
+                    let o = (x + 1) * S;
+                    fused_pixel::<D, S>(&mut acc, pixel(y, x), (&mut here[o..o + S]).try_into().unwrap(), (&up[o..o + S]).try_into().unwrap());
+                }
+                let _ = handed[y].set(acc);
+            }
+            g.1 = true;
+        },
+        || {
+            for y in 0..h {
+                let mut acc = loop {
+                    if let Some(a) = handed[y].get() {
+                        break *a;
+                    }
+                    if abandoned.load(Ordering::Acquire) {
+                        return;
+                    }
+                    std::hint::spin_loop();
+                };
+                let (above, below) = rights.split_at_mut(y + 1);
+                let (up, here) = (&*above[y], &mut *below[0]);
+                for x in c..w {
+                    let o = (x - c) * S;
+                    fused_pixel::<D, S>(&mut acc, pixel(y, x), (&mut here[o..o + S]).try_into().unwrap(), (&up[o..o + S]).try_into().unwrap());
+                }
+            }
+        },
+    );
 }
 
 /// Adds one pixel's features and their products (upper triangle, row by row) to the
@@ -308,6 +379,11 @@ fn accumulate_pixel<const D: usize>(acc: &mut [f64], f: &[f64; D]) {
 
 /// Largest block (values per pixel) built through a temporary block of products.
 const SMALL_BLOCK: usize = 54;
+
+/// Integral tensors of at least this many values are built on two threads when the
+/// engine allows it ([`IntegralTensor::rebuild_with`]): about 0.1 ms of work, so the
+/// hand-over per row costs little.
+pub const SPLIT_VALUES: usize = 150_000;
 
 /// Integral tensors of at least this many values are built with two threads.
 pub const PAR_VALUES: usize = 8_000_000;
@@ -405,6 +481,31 @@ mod tests {
                 split.window_sums(&w, Some(&sub), &mut b);
                 assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= 1e-11 * x.abs().max(1.0)), "{set} {w:?} sub");
             }
+        }
+    }
+
+    #[test]
+    fn two_thread_build_gives_the_one_thread_values() {
+        use crate::features::{compute_features_into, Frame};
+        let (fw, fh) = (90u32, 70u32);
+        let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
+        let f = Frame::new(fw, fh, rgb);
+        for (set, region) in [(FeatureSet::all(), IRect::new(3, 2, 81, 64)), (FeatureSet::parse("R,Ix,Mag").unwrap(), IRect::new(0, 0, 90, 70)), (FeatureSet::all(), IRect::new(10, 5, 3, 40))] {
+            let mut st = FeatureStack { set, region, d: 0, data: Vec::new() };
+            compute_features_into(&f, region, set, &mut st);
+            let one = IntegralTensor::build(&st);
+            let (w, h) = (region.w as usize, region.h as usize);
+            let mut two = vec![0.0; one.data.len()];
+            crate::dispatch_d!(set.len(), build_split_for_test(&st.data, w, h, &mut two));
+            // every corner block, bit for bit (the border of zeros included)
+            assert!(one.data.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} {region:?}");
+            // through the engine's entry point too (a region above the threshold)
+            let mut t = IntegralTensor::default();
+            t.rebuild_with(&st, true);
+            assert!(one.data.iter().zip(&t.data).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+        fn build_split_for_test<const D: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
+            dispatch_ds!(D, build_fused_split(feat, w, h, data))
         }
     }
 
