@@ -79,6 +79,13 @@ pub trait CovEngine: Send {
         let _ = on;
     }
 
+    /// Whether a tracker on this engine may split its per-window CPU work across the
+    /// machine's cores itself (`duo::fill`); `false` where the engine already runs many
+    /// trackers at once (the optimiser's population pass), which keep the cores busy.
+    fn split_windows(&self) -> bool {
+        true
+    }
+
     /// Distance of every window of `batch` to `model`. The default computes the
     /// covariances, then the distances on the CPU in parallel.
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
@@ -200,7 +207,13 @@ pub fn batch_moments(it: &IntegralTensor, set: FeatureSet, b: &WindowBatch, par:
     let work = |((chunk, mean), w): ((&mut [f64], &mut [f64]), &IRect)| {
         it.window_moments(&w.relative_to(&b.region), sub, chunk, Some(mean));
     };
-    if par {
+    if par && crate::duo::prefer() {
+        // two halves, the second on the duo helper (see `duo::fill`)
+        let h = b.windows.len() / 2;
+        let ((da, db), (ma, mb)) = (data.split_at_mut(h * t), means.split_at_mut(h * d));
+        let (wa, wb) = b.windows.split_at(h);
+        crate::duo::join(|| da.chunks_mut(t).zip(ma.chunks_mut(d)).zip(wa).for_each(work), || db.chunks_mut(t).zip(mb.chunks_mut(d)).zip(wb).for_each(work));
+    } else if par {
         data.par_chunks_mut(t).zip(means.par_chunks_mut(d)).zip(b.windows.par_iter()).for_each(work);
     } else {
         data.chunks_mut(t).zip(means.chunks_mut(d)).zip(b.windows.iter()).for_each(work);

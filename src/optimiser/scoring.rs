@@ -311,6 +311,10 @@ impl CovEngine for SharedEngine {
         "CPU, population-parallel, f64".into()
     }
 
+    fn split_windows(&self) -> bool {
+        false
+    }
+
     fn same_frame(&mut self, on: bool) {
         self.keep = on;
         self.built = None;

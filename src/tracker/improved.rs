@@ -824,12 +824,10 @@ impl ImprovedState {
     /// Scores windows with the part models; returns them in input order.
     fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: IRect, prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
         let covs = std::sync::Arc::new(self.part_covs(engine, frame, wins, Some(region))?);
+        let split = engine.split_windows() && crate::duo::prefer();
         let np = self.np;
-        let dists: Vec<f64> = wins
-            .par_iter()
-            .enumerate()
-            .map(|(i, w)| {
-                let parts = part_rects(w, self.use_parts, self.grid);
+        let score = |i: usize| {
+                let parts = part_rects(&wins[i], self.use_parts, self.grid);
                 let mut ds = [0.0f64; MAX_PARTS];
                 let (mut u, mut v) = ([0.0f64; PACKED_MAX], [0.0f64; PACKED_MAX]);
                 // two parts at a time (their factorisations interleave)
@@ -845,8 +843,14 @@ impl ImprovedState {
                     ds[k] = self.part_distance(&covs, i * np + k, &parts[k], k, &mut u);
                 }
                 combine_parts(&ds[..np])
-            })
-            .collect();
+        };
+        let dists: Vec<f64> = if split {
+            let mut d = vec![0.0; wins.len()];
+            crate::duo::fill(&mut d, score);
+            d
+        } else {
+            (0..wins.len()).into_par_iter().map(score).collect()
+        };
         Ok(wins
             .iter()
             .zip(dists)
