@@ -95,7 +95,7 @@ impl Model {
     }
 
     /// Distance from the model to a candidate given as a packed upper triangle (the
-    /// hot path of the tracker; for JBLD no allocation and a fixed-size Cholesky).
+    /// hot path of the tracker; for JBLD no allocation and a fixed-size LDL^T).
     #[inline]
     pub fn distance_packed(&self, c: &[f64]) -> f64 {
         match self.metric {
@@ -116,7 +116,7 @@ impl Model {
     }
 
     /// Distance from the model to window `r` of an integral tensor (the tracker's hot
-    /// path): sums gathered into `sc`, JBLD with fixed-size Cholesky, no allocation.
+    /// path): sums gathered into `sc`, JBLD with fixed-size LDL^T, no allocation.
     #[inline]
     pub fn distance_window(&self, it: &crate::integral::IntegralTensor, r: &crate::geometry::IRect, sub: Option<&crate::integral::SubIndex>, sc: &mut Scratch) -> f64 {
         it.window_sums(r, sub, &mut sc.sums);
@@ -224,11 +224,11 @@ mod tests {
         }
 
         #[test]
-        fn two_models_at_once_give_each_its_own_distance(va in prop::collection::vec(-2.0f64..2.0, 25), vb in prop::collection::vec(-2.0f64..2.0, 25), vm in prop::collection::vec(-2.0f64..2.0, 25), vn in prop::collection::vec(-2.0f64..2.0, 25), flat in 0usize..3) {
+        fn two_models_at_once_give_each_its_own_distance(va in prop::collection::vec(-2.0f64..2.0, 25), vb in prop::collection::vec(-2.0f64..2.0, 25), vm in prop::collection::vec(-2.0f64..2.0, 25), vn in prop::collection::vec(-2.0f64..2.0, 25), flat in proptest::bool::ANY) {
             // the paired path (parts of the improved tracker) against one at a time,
-            // bit for bit; a near-singular candidate among them (flat = 1 or 2)
+            // bit for bit; a near-singular candidate (flat: only the regularisation)
             let (mut a, b) = (spd_from(&va, 5), spd_from(&vb, 5));
-            if flat == 1 {
+            if flat {
                 a = SymMat::zeros(5);
                 a.regularise();
             }

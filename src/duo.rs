@@ -160,6 +160,19 @@ pub fn split<T: Send>(data: &mut [T], unit: usize, f: impl Fn(usize, &mut [T]) +
     join(|| f(0, lo), move || f(mid, hi));
 }
 
+/// Sets `out[i] = f(i)` for every `i`: the first half here, the second on the helper
+/// (where it is free). The way to split a frame's per-window work on a two-core
+/// machine: rayon's second worker would share its core with the spinning helper.
+pub fn fill<R: Send>(out: &mut [R], f: impl Fn(usize) -> R + Sync) {
+    split(out, 1, |first, half| half.iter_mut().enumerate().for_each(|(i, o)| *o = f(first + i)));
+}
+
+/// Whether per-window work should go to [`fill`] rather than rayon: with two threads
+/// or fewer (this machine) the helper is the second core; with more, rayon scales.
+pub fn prefer() -> bool {
+    rayon::current_num_threads() <= 2
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -212,19 +225,4 @@ mod tests {
         // the helper is still usable
         assert_eq!(join(|| 1, || 2), (1, 2));
     }
-}
-
-/// Sets `out[i] = f(i)` for every `i`: the first half here, the second on the helper
-/// (where it is free). The way to split a frame's per-window work on a two-core
-/// machine: rayon's second worker would share its core with the spinning helper.
-pub fn fill<R: Send>(out: &mut [R], f: impl Fn(usize) -> R + Sync) {
-    let h = out.len() / 2;
-    let (a, b) = out.split_at_mut(h);
-    join(|| a.iter_mut().enumerate().for_each(|(i, o)| *o = f(i)), || b.iter_mut().enumerate().for_each(|(i, o)| *o = f(h + i)));
-}
-
-/// Whether per-window work should go to [`fill`] rather than rayon: with two threads
-/// or fewer (this machine) the helper is the second core; with more, rayon scales.
-pub fn prefer() -> bool {
-    rayon::current_num_threads() <= 2
 }

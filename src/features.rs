@@ -382,8 +382,7 @@ pub fn compute_features_with(frame: &Frame, region: IRect, y0: i32, set: Feature
     let split = !par && two_threads && work >= SPLIT_WORK && h >= 2;
     // rows in two halves, one on the helper thread
     fn halves<F: Fn((usize, &mut [f64])) + Sync>(data: &mut [f64], row: usize, h: usize, f: F) {
-        let (top, bottom) = data[..row * h].split_at_mut(row * (h / 2));
-        crate::duo::join(|| top.chunks_mut(row).enumerate().for_each(&f), || bottom.chunks_mut(row).enumerate().for_each(|(i, r)| f((i + h / 2, r))));
+        crate::duo::split(&mut data[..row * h], row, |first, half| half.chunks_mut(row).enumerate().for_each(|(i, r)| f((first + i, r))));
     }
     if need_grad {
         use rayon::prelude::*;
@@ -411,6 +410,9 @@ pub fn compute_features_with(frame: &Frame, region: IRect, y0: i32, set: Feature
             let col = &mut row[k..];
             #[inline(always)]
             fn put(col: &mut [f64], w: usize, d: usize, f: impl Fn(usize) -> f64) {
+                if w == 0 {
+                    return;
+                }
                 let col = &mut col[..(w - 1) * d + 1];
                 for x in 0..w {
                     col[x * d] = f(x);

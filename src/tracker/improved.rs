@@ -827,22 +827,22 @@ impl ImprovedState {
         let split = engine.split_windows() && crate::duo::prefer();
         let np = self.np;
         let score = |i: usize| {
-                let parts = part_rects(&wins[i], self.use_parts, self.grid);
-                let mut ds = [0.0f64; MAX_PARTS];
-                let (mut u, mut v) = ([0.0f64; PACKED_MAX], [0.0f64; PACKED_MAX]);
-                // two parts at a time (their factorisations interleave)
-                let mut k = 0;
-                while k + 1 < parts.len() {
-                    let e = self.descriptor_packed(&covs, i * np + k, &parts[k], k, &mut u);
-                    let f = self.descriptor_packed(&covs, i * np + k + 1, &parts[k + 1], k + 1, &mut v);
-                    let (ms, t) = (&self.models[k..k + 2], |e: usize| e * (e + 1) / 2);
-                    [ds[k], ds[k + 1]] = Model::distance_packed2(&ms[0], &ms[1], &u[..t(e)], &v[..t(f)]);
-                    k += 2;
-                }
-                if k < parts.len() {
-                    ds[k] = self.part_distance(&covs, i * np + k, &parts[k], k, &mut u);
-                }
-                combine_parts(&ds[..np])
+            let parts = part_rects(&wins[i], self.use_parts, self.grid);
+            let mut ds = [0.0f64; MAX_PARTS];
+            let (mut u, mut v) = ([0.0f64; PACKED_MAX], [0.0f64; PACKED_MAX]);
+            // two parts at a time (their factorisations interleave)
+            let mut k = 0;
+            while k + 1 < parts.len() {
+                let e = self.descriptor_packed(&covs, i * np + k, &parts[k], k, &mut u);
+                let f = self.descriptor_packed(&covs, i * np + k + 1, &parts[k + 1], k + 1, &mut v);
+                let (ms, t) = (&self.models[k..k + 2], |e: usize| e * (e + 1) / 2);
+                [ds[k], ds[k + 1]] = Model::distance_packed2(&ms[0], &ms[1], &u[..t(e)], &v[..t(f)]);
+                k += 2;
+            }
+            if k < parts.len() {
+                ds[k] = self.part_distance(&covs, i * np + k, &parts[k], k, &mut u);
+            }
+            combine_parts(&ds[..np])
         };
         let dists: Vec<f64> = if split {
             let mut d = vec![0.0; wins.len()];
