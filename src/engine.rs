@@ -300,6 +300,10 @@ impl CovEngine for CpuEngine {
         self.built = None;
     }
 
+    fn downscaled(&mut self, frame: &Frame, k: u32) -> std::sync::Arc<Frame> {
+        std::sync::Arc::new(crate::tracker::improved::downscale_with(frame, k, !self.single_thread))
+    }
+
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
         let d = batch.sub.len();
         let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));

@@ -406,6 +406,12 @@ pub fn xy_indices(set: FeatureSet) -> (Option<usize>, Option<usize>) {
 /// then each output pixel's `k` neighbouring sums; rounding `(sum + n/2) / n` per
 /// channel.
 pub fn downscale(frame: &Frame, k: u32) -> Frame {
+    downscale_with(frame, k, false)
+}
+
+/// [`downscale`]; with `two_threads`, a large frame's output rows in two halves at once
+/// ([`crate::duo::split`]; each output row is computed the same way wherever it is).
+pub fn downscale_with(frame: &Frame, k: u32, two_threads: bool) -> Frame {
     if k <= 1 {
         return frame.clone();
     }
@@ -416,50 +422,61 @@ pub fn downscale(frame: &Frame, k: u32) -> Frame {
     let mut rgb = vec![0u8; w * h * 3];
     // a frame narrower than k: the one output column repeats the last source column
     let cols: Vec<usize> = (0..w * k).map(|x| x.min(fw - 1)).collect();
-    let mut acc = vec![0u32; fw * 3];
     // x / n by a multiply and shift (a division per channel was most of the time):
     // with m = ceil(2^32 / n), floor(x m / 2^32) = floor(x / n) for x < 2^32 / n, and
     // x <= 255 n + n / 2 here, so for n < 4096
     let m = ((1u64 << 32) + n as u64 - 1) / n as u64;
     let div = |x: u32| if n < 4096 { ((x as u64 * m) >> 32) as u8 } else { (x / n) as u8 };
-    for (y, out) in rgb.chunks_exact_mut(w * 3).enumerate() {
-        acc.iter_mut().for_each(|a| *a = 0);
-        for yy in 0..k {
-            let sy = (y * k + yy).min(fh - 1);
-            let row = &frame.rgb[sy * fw * 3..(sy + 1) * fw * 3];
-            for (a, &v) in acc.iter_mut().zip(row) {
-                *a += v as u32;
+    let rows = |first: usize, part: &mut [u8]| {
+        let mut acc = vec![0u32; fw * 3];
+        for (i, out) in part.chunks_exact_mut(w * 3).enumerate() {
+            let y = first + i;
+            acc.iter_mut().for_each(|a| *a = 0);
+            for yy in 0..k {
+                let sy = (y * k + yy).min(fh - 1);
+                let row = &frame.rgb[sy * fw * 3..(sy + 1) * fw * 3];
+                for (a, &v) in acc.iter_mut().zip(row) {
+                    *a += v as u32;
+                }
+            }
+            let put = |o: &mut [u8], px: [u32; 3]| {
+                for c in 0..3 {
+                    o[c] = div(px[c] + n / 2);
+                }
+            };
+            if w * k <= fw {
+                for (o, blk) in out.chunks_exact_mut(3).zip(acc[..w * k * 3].chunks_exact(3 * k)) {
+                    let mut px = [0u32; 3];
+                    for p in blk.chunks_exact(3) {
+                        px[0] += p[0];
+                        px[1] += p[1];
+                        px[2] += p[2];
+                    }
+                    put(o, px);
+                }
+            } else {
+                for (x, o) in out.chunks_exact_mut(3).enumerate() {
+                    let mut px = [0u32; 3];
+                    for &sx in &cols[x * k..(x + 1) * k] {
+                        px[0] += acc[sx * 3];
+                        px[1] += acc[sx * 3 + 1];
+                        px[2] += acc[sx * 3 + 2];
+                    }
+                    put(o, px);
+                }
             }
         }
-        let put = |o: &mut [u8], px: [u32; 3]| {
-            for c in 0..3 {
-                o[c] = div(px[c] + n / 2);
-            }
-        };
-        if w * k <= fw {
-            for (o, blk) in out.chunks_exact_mut(3).zip(acc[..w * k * 3].chunks_exact(3 * k)) {
-                let mut px = [0u32; 3];
-                for p in blk.chunks_exact(3) {
-                    px[0] += p[0];
-                    px[1] += p[1];
-                    px[2] += p[2];
-                }
-                put(o, px);
-            }
-        } else {
-            for (x, o) in out.chunks_exact_mut(3).enumerate() {
-                let mut px = [0u32; 3];
-                for &sx in &cols[x * k..(x + 1) * k] {
-                    px[0] += acc[sx * 3];
-                    px[1] += acc[sx * 3 + 1];
-                    px[2] += acc[sx * 3 + 2];
-                }
-                put(o, px);
-            }
-        }
+    };
+    if two_threads && fw * fh >= SPLIT_PIXELS && h >= 2 {
+        crate::duo::split(&mut rgb, w * 3, rows);
+    } else {
+        rows(0, &mut rgb);
     }
     Frame::new(w as u32, h as u32, rgb)
 }
+
+/// Source pixels from which [`downscale_with`] may use two threads.
+const SPLIT_PIXELS: usize = 40_000;
 
 /// Colour histograms (8 x 8 x 8 RGB bins) of the target box and of the ring around it
 /// (the box grown to twice its size, minus the box); a pixel's target likelihood is
@@ -1238,9 +1255,10 @@ mod tests {
     fn downscale_equals_the_per_pixel_definition() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        for (fw, fh, k) in [(37u32, 23u32, 2u32), (40, 30, 3), (5, 9, 4), (3, 2, 5), (64, 48, 1), (150, 70, 7), (600, 130, 65)] {
+        for (fw, fh, k) in [(37u32, 23u32, 2u32), (40, 30, 3), (5, 9, 4), (3, 2, 5), (64, 48, 1), (150, 70, 7), (600, 130, 65), (330, 250, 2)] {
             let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
             let g = downscale(&f, k);
+            assert_eq!(downscale_with(&f, k, true).rgb, g.rgb);
             let (w, h) = ((fw / k).max(1), (fh / k).max(1));
             assert_eq!((g.width, g.height), (w, h));
             let n = k * k;
