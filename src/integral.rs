@@ -339,6 +339,7 @@ fn build_fused_split<const D: usize, const S: usize>(feat: &[f64], w: usize, h: 
             g.1 = true;
         },
         || {
+            let mut spins = 0u32;
             for y in 0..h {
                 let mut acc = loop {
                     if let Some(a) = handed[y].get() {
@@ -348,6 +349,11 @@ fn build_fused_split<const D: usize, const S: usize>(feat: &[f64], w: usize, h: 
                         return;
                     }
                     std::hint::spin_loop();
+                    // should both threads ever share one core, let the left half run
+                    spins = spins.wrapping_add(1);
+                    if spins % 4096 == 0 {
+                        std::thread::yield_now();
+                    }
                 };
                 let (above, below) = rights.split_at_mut(y + 1);
                 let (up, here) = (&*above[y], &mut *below[0]);
