@@ -386,28 +386,6 @@ pub fn packed_cov_from_sums<const D: usize>(p: &[f64], q: &[f64], n: f64, out: &
     }
 }
 
-/// Log-determinant of a packed-upper SPD matrix by Cholesky (same operation order as
-/// [`SymMat::logdet`]); `None` if not positive definite.
-#[inline(always)]
-pub fn logdet_packed<const D: usize>(u: &[f64]) -> Option<f64> {
-    chol_logdet::<D>(&mut lower_from_packed::<D>(|k| u[k]))
-}
-
-/// The lower triangle of a symmetric matrix whose packed upper triangle's `k`-th entry
-/// is `v(k)`.
-#[inline(always)]
-fn lower_from_packed<const D: usize>(v: impl Fn(usize) -> f64) -> [[f64; D]; D] {
-    let mut l = [[0.0f64; D]; D];
-    let mut k = 0;
-    for i in 0..D {
-        for j in i..D {
-            l[j][i] = v(k);
-            k += 1;
-        }
-    }
-    l
-}
-
 /// `ln` of the product of positive `v` (one logarithm; the sum of logarithms where the
 /// product under- or overflows).
 #[inline(always)]
@@ -418,33 +396,6 @@ pub fn log_product(v: &[f64]) -> f64 {
     } else {
         v.iter().map(|x| x.ln()).sum()
     }
-}
-
-/// Cholesky in place on the lower triangle of `l`; returns the log-determinant.
-#[inline(always)]
-pub fn chol_logdet<const D: usize>(l: &mut [[f64; D]; D]) -> Option<f64> {
-    let mut piv = [0.0f64; D];
-    for j in 0..D {
-        let mut s = l[j][j];
-        for k in 0..j {
-            s -= l[j][k] * l[j][k];
-        }
-        if !(s > 0.0) || !s.is_finite() {
-            return None;
-        }
-        let ljj = s.sqrt();
-        l[j][j] = ljj;
-        piv[j] = s;
-        let inv = 1.0 / ljj;
-        for i in j + 1..D {
-            let mut t = l[i][j];
-            for k in 0..j {
-                t -= l[i][k] * l[j][k];
-            }
-            l[i][j] = t * inv;
-        }
-    }
-    Some(log_product(&piv))
 }
 
 /// Per-thread scratch space of the hot path (reused across windows, never re-zeroed:
@@ -546,13 +497,7 @@ impl<const D: usize, const L: usize> Ldl<D, L> {
     /// Log-determinant of lane `l`; `None` if it is not positive definite.
     #[inline(always)]
     fn logdet(&self, l: usize) -> Option<f64> {
-        if !self.ok[l] {
-            None
-        } else if self.p[l].is_normal() {
-            Some(self.p[l].ln())
-        } else {
-            Some(self.dd.iter().map(|v| v[l].ln()).sum())
-        }
+        self.ok[l].then(|| log_product(&std::array::from_fn::<f64, D, _>(|j| self.dd[j][l])))
     }
 
     /// `ln det(lane l + 1) - ln det(lane l) / 2` from one logarithm,

@@ -123,13 +123,6 @@ impl Model {
         self.distance_from_sums(r.area() as f64, sc)
     }
 
-    /// [`Self::distance_window`] for window `r` (frame coordinates) of a region cut in two.
-    #[inline]
-    pub fn distance_window_split(&self, it: &crate::integral::SplitTensor, r: &crate::geometry::IRect, sub: Option<&crate::integral::SubIndex>, sc: &mut Scratch) -> f64 {
-        it.window_sums(r, sub, &mut sc.sums);
-        self.distance_from_sums(r.area() as f64, sc)
-    }
-
     /// Distances from the model to two windows whose sums are in `sc.sums` and
     /// `sc.sums2` (`n` pixels each): the same values as two [`Self::distance_from_sums`]
     /// calls, faster for JBLD (the two factorisations interleave).

@@ -380,22 +380,24 @@ pub fn compute_features_with(frame: &Frame, region: IRect, y0: i32, set: Feature
     let work = w * h * (d + if need_grad { 8 } else { 0 });
     let par = work >= PAR_WORK;
     let split = !par && two_threads && work >= SPLIT_WORK && h >= 2;
-    // rows in two halves, one on the helper thread
-    fn halves<F: Fn((usize, &mut [f64])) + Sync>(data: &mut [f64], row: usize, h: usize, f: F) {
-        crate::duo::split(&mut data[..row * h], row, |first, half| half.chunks_mut(row).enumerate().for_each(|(i, r)| f((first + i, r))));
+    // `f` on each of the first `h` rows of `row` values of `data`: on every thread
+    // (rayon), in two halves (one on the duo helper), or here
+    fn rows<F: Fn((usize, &mut [f64])) + Sync + Send>(data: &mut [f64], row: usize, h: usize, par: bool, split: bool, f: F) {
+        use rayon::prelude::*;
+        let data = &mut data[..row * h];
+        if par {
+            data.par_chunks_mut(row).enumerate().for_each(f);
+        } else if split {
+            crate::duo::split(data, row, |first, half| half.chunks_mut(row).enumerate().for_each(|(i, r)| f((first + i, r))));
+        } else {
+            data.chunks_mut(row).enumerate().for_each(f);
+        }
     }
     if need_grad {
-        use rayon::prelude::*;
         if grads.len() < 4 * w * h {
             grads.resize(4 * w * h, 0.0);
         }
-        if par {
-            grads[..4 * w * h].par_chunks_mut(4 * w).enumerate().for_each(grad_row);
-        } else if split {
-            halves(&mut grads, 4 * w, h, grad_row);
-        } else {
-            grads[..4 * w * h].chunks_mut(4 * w).enumerate().for_each(grad_row);
-        }
+        rows(&mut grads, 4 * w, h, par, split, grad_row);
     }
     // One row at a time, one feature at a time (a tight loop per feature, written
     // strided into the interleaved row); the arithmetic of each value is that of the
@@ -437,14 +439,7 @@ pub fn compute_features_with(frame: &Frame, region: IRect, y0: i32, set: Feature
             }
         }
     };
-    if par {
-        use rayon::prelude::*;
-        out.data[..w * h * d].par_chunks_mut(w * d).enumerate().for_each(row_fn);
-    } else if split {
-        halves(&mut out.data, w * d, h, row_fn);
-    } else {
-        out.data[..w * h * d].chunks_mut(w * d).enumerate().for_each(row_fn);
-    }
+    rows(&mut out.data, w * d, h, par, split, row_fn);
     BUFS.with(|b| *b.borrow_mut() = (inten, grads));
 }
 

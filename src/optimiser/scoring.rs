@@ -129,14 +129,7 @@ impl FrameShared {
     /// The whole-frame images (see the type's header), when the pass's trackers would
     /// together compute at least a frame's pixels over regions like `region`.
     fn whole_stack(&self, frame: &Frame, region: IRect) -> Option<Arc<FeatureStack>> {
-        let set = FeatureSet::from_features(
-            &self
-                .union
-                .features()
-                .into_iter()
-                .filter(|f| !matches!(f, Feature::X | Feature::Y))
-                .collect::<Vec<_>>(),
-        );
+        let set = FeatureSet(self.union.0 & !FeatureSet::from_features(&[Feature::X, Feature::Y]).0);
         let frame_px = frame.width as i64 * frame.height as i64;
         if set.is_empty() || (self.trackers as i64) * region.area() < frame_px {
             return None;

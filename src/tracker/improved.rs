@@ -420,8 +420,6 @@ pub fn downscale_with(frame: &Frame, k: u32, two_threads: bool) -> Frame {
     let (w, h) = ((fw / k).max(1), (fh / k).max(1));
     let n = (k * k) as u32;
     let mut rgb = vec![0u8; w * h * 3];
-    // a frame narrower than k: the one output column repeats the last source column
-    let cols: Vec<usize> = (0..w * k).map(|x| x.min(fw - 1)).collect();
     // x / n by a multiply and shift (a division per channel was most of the time):
     // with m = ceil(2^32 / n), floor(x m / 2^32) = floor(x / n) for x < 2^32 / n, and
     // x <= 255 n + n / 2 here, so for n < 4096
@@ -455,9 +453,10 @@ pub fn downscale_with(frame: &Frame, k: u32, two_threads: bool) -> Frame {
                     put(o, px);
                 }
             } else {
+                // a frame narrower than k: its last column repeats
                 for (x, o) in out.chunks_exact_mut(3).enumerate() {
                     let mut px = [0u32; 3];
-                    for &sx in &cols[x * k..(x + 1) * k] {
+                    for sx in (x * k..(x + 1) * k).map(|c| c.min(fw - 1)) {
                         px[0] += acc[sx * 3];
                         px[1] += acc[sx * 3 + 1];
                         px[2] += acc[sx * 3 + 2];
