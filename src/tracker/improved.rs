@@ -120,6 +120,12 @@ pub struct ImprovedConfig {
     pub colour_weight: f64,
     /// rate at which the colour histograms follow accepted frames, 0..=1
     pub colour_lr: f64,
+    /// weight of the template term: costs are multiplied by `1 + this x (1 - NCC) / 2`,
+    /// NCC the normalised cross-correlation of the window's grid of cell intensities with
+    /// the target's (0: off)
+    pub template_weight: f64,
+    /// rate at which the template follows accepted frames, 0..=1
+    pub template_lr: f64,
 }
 
 impl Default for ImprovedConfig {
@@ -153,6 +159,8 @@ impl Default for ImprovedConfig {
             grow_penalty: 0.02,
             colour_weight: 0.5,
             colour_lr: 0.04,
+            template_weight: 1.0,
+            template_lr: 0.01,
         }
     }
 }
@@ -205,6 +213,8 @@ pub const GENES: &[Gene] = &[
     Gene { name: "grow_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
     Gene { name: "colour_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
     Gene { name: "colour_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
+    Gene { name: "template_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
+    Gene { name: "template_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
 ];
 
 impl ImprovedConfig {
@@ -246,6 +256,8 @@ impl ImprovedConfig {
             "grow_penalty" => s.grow_penalty = v,
             "colour_weight" => s.colour_weight = v,
             "colour_lr" => s.colour_lr = v,
+            "template_weight" => s.template_weight = v,
+            "template_lr" => s.template_lr = v,
             _ => {
                 let names: Vec<&str> = GENES.iter().map(|g| g.name).collect();
                 return Err(Error::input(format!("unknown tracker gene '{name}' (known: {})", names.join(", "))));
@@ -275,7 +287,7 @@ impl ImprovedConfig {
     /// Checks ranges; errors name the setting and its value.
     pub fn validate(&self) -> Result<()> {
         let bad = |n: &str, v: f64, why: &str| Err(Error::input(format!("tracker setting {n} = {v}: {why}")));
-        let unit = [("anchor_weight", self.anchor_weight), ("scale_lr", self.scale_lr), ("velocity_gain", self.velocity_gain), ("colour_lr", self.colour_lr)];
+        let unit = [("anchor_weight", self.anchor_weight), ("scale_lr", self.scale_lr), ("velocity_gain", self.velocity_gain), ("colour_lr", self.colour_lr), ("template_lr", self.template_lr)];
         for (n, v) in unit {
             if !(0.0..=1.0).contains(&v) {
                 return bad(n, v, "must be in 0..=1");
@@ -297,6 +309,7 @@ impl ImprovedConfig {
             ("scale_penalty", self.scale_penalty),
             ("grow_penalty", self.grow_penalty),
             ("colour_weight", self.colour_weight),
+            ("template_weight", self.template_weight),
         ];
         for (n, v) in non_negative {
             if !(v >= 0.0) || !v.is_finite() {
@@ -579,6 +592,102 @@ impl ColourModel {
     }
 }
 
+/// Cells per side of the template's grid.
+pub const TEMPLATE_GRID: usize = 8;
+const TEMPLATE_CELLS: usize = TEMPLATE_GRID * TEMPLATE_GRID;
+
+/// Prefix sums of grey intensity (the mean of R, G, B) over a region: cell means in O(1).
+pub struct GreyMap {
+    region: IRect,
+    sums: Vec<f64>,
+}
+
+impl GreyMap {
+    pub fn new(frame: &Frame, region: &IRect) -> GreyMap {
+        let (w, h) = (region.w as usize, region.h as usize);
+        let w1 = w + 1;
+        let mut sums = vec![0.0; w1 * (h + 1)];
+        let fw = frame.width as usize;
+        for y in 0..h {
+            let mut acc = 0.0;
+            let row = (region.y as usize + y) * fw + region.x as usize;
+            for (x, p) in frame.rgb[row * 3..(row + w) * 3].chunks_exact(3).enumerate() {
+                acc += (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64 / 3.0;
+                sums[(y + 1) * w1 + x + 1] = sums[y * w1 + x + 1] + acc;
+            }
+        }
+        GreyMap { region: *region, sums }
+    }
+
+    /// The window's grid of [`TEMPLATE_GRID`]^2 cell means, row by row, centred and of
+    /// unit norm; `None` when it is flat or a cell lies outside the map.
+    pub fn cells(&self, r: &IRect) -> Option<[f64; TEMPLATE_CELLS]> {
+        let g = TEMPLATE_GRID as i32;
+        let reg = &self.region;
+        if r.x < reg.x || r.y < reg.y || r.x + r.w > reg.x + reg.w || r.y + r.h > reg.y + reg.h || r.w < g || r.h < g {
+            return None;
+        }
+        let w1 = reg.w as usize + 1;
+        let xs: [usize; TEMPLATE_GRID + 1] = std::array::from_fn(|i| (r.x - reg.x + i as i32 * r.w / g) as usize);
+        let ys: [usize; TEMPLATE_GRID + 1] = std::array::from_fn(|j| (r.y - reg.y + j as i32 * r.h / g) as usize);
+        let mut v = [0.0; TEMPLATE_CELLS];
+        for j in 0..TEMPLATE_GRID {
+            let (top, bottom) = (&self.sums[ys[j] * w1..], &self.sums[ys[j + 1] * w1..]);
+            let h = (ys[j + 1] - ys[j]) as f64;
+            for i in 0..TEMPLATE_GRID {
+                let (x0, x1) = (xs[i], xs[i + 1]);
+                let s = bottom[x1] - bottom[x0] - top[x1] + top[x0];
+                v[j * TEMPLATE_GRID + i] = s / (h * (x1 - x0) as f64);
+            }
+        }
+        normalise(&mut v).then_some(v)
+    }
+}
+
+/// Centres `v` and scales it to unit norm; false when it is flat.
+fn normalise(v: &mut [f64]) -> bool {
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    v.iter_mut().for_each(|x| *x -= m);
+    let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if !(n > 1e-9) {
+        return false;
+    }
+    v.iter_mut().for_each(|x| *x /= n);
+    true
+}
+
+/// The target's grid of cell intensities (see [`GreyMap::cells`]), blended over accepted
+/// frames; windows are compared with it by normalised cross-correlation. Coarse (a few
+/// px a cell at the working resolution), so it tolerates small deformation, but it
+/// knows where in the box the dark and bright parts are, which the covariance of the
+/// whole box (and the colour histograms) do not.
+#[derive(Clone, Debug)]
+pub struct TemplateModel {
+    t: [f64; TEMPLATE_CELLS],
+}
+
+impl TemplateModel {
+    pub fn new(frame: &Frame, r: &IRect) -> Option<TemplateModel> {
+        GreyMap::new(frame, r).cells(r).map(|t| TemplateModel { t })
+    }
+
+    /// NCC of window `r` with the template, -1..=1 (0 where it cannot be computed).
+    pub fn ncc(&self, map: &GreyMap, r: &IRect) -> f64 {
+        map.cells(r).map_or(0.0, |c| c.iter().zip(&self.t).map(|(a, b)| a * b).sum())
+    }
+
+    /// Blends in box `r` with rate `lr`.
+    pub fn update(&mut self, frame: &Frame, r: &IRect, lr: f64) {
+        if let Some(c) = GreyMap::new(frame, r).cells(r) {
+            let mut t = self.t;
+            t.iter_mut().zip(c).for_each(|(a, b)| *a = (1.0 - lr) * *a + lr * b);
+            if normalise(&mut t) {
+                self.t = t;
+            }
+        }
+    }
+}
+
 fn rect_centre(r: &IRect) -> (f64, f64) {
     (r.x as f64 + r.w as f64 / 2.0, r.y as f64 + r.h as f64 / 2.0)
 }
@@ -660,6 +769,8 @@ pub(crate) struct ImprovedState {
     k: u32,
     /// colour histograms of the target and its surround (with `colour_weight` > 0)
     colour: Option<ColourModel>,
+    /// grid of cell intensities of the target (with `template_weight` > 0)
+    template: Option<TemplateModel>,
     pub(crate) bbox: BBox,
 }
 
@@ -719,6 +830,7 @@ impl ImprovedState {
             velocity: (0.0, 0.0),
             k,
             colour: (ic.colour_weight > 0.0).then(|| ColourModel::new(frame, &r)),
+            template: if ic.template_weight > 0.0 { TemplateModel::new(frame, &r) } else { None },
             bbox: BBox::from_irect(&r0),
         };
         // smallest size: parts (if used) stay valid windows, and at most 4x shrinkage
@@ -956,13 +1068,18 @@ impl ImprovedState {
         let (pw, ph) = (self.size.0.max(1.0), self.size.1.max(1.0));
         let colour_map = self.colour.as_ref().map(|cm| cm.likelihood_integral(frame, &region));
         let cw = ic.colour_weight;
-        let prior = move |r: &IRect| {
+        let grey_map = self.template.as_ref().map(|_| GreyMap::new(frame, &region));
+        let (tw, template) = (ic.template_weight, self.template.as_ref());
+        let prior = |r: &IRect| {
             let c = rect_centre(r);
-            let p = 1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2));
-            match &colour_map {
-                Some(m) => p * (1.0 + cw * (1.0 - m.mean(r))),
-                None => p,
+            let mut p = 1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2));
+            if let Some(m) = &colour_map {
+                p *= 1.0 + cw * (1.0 - m.mean(r));
             }
+            if let (Some(t), Some(g)) = (template, &grey_map) {
+                p *= 1.0 + tw * (1.0 - t.ncc(g, r)) / 2.0;
+            }
+            p
         };
         let raw = if self.beta == 0.0 {
             // the fused path: the model brought to this window size instead of every
@@ -1119,6 +1236,9 @@ impl ImprovedState {
         if a.accept {
             if let Some(cm) = self.colour.as_mut() {
                 cm.update(frame, &best.win, ic.colour_lr);
+            }
+            if let Some(t) = self.template.as_mut() {
+                t.update(frame, &best.win, ic.template_lr);
             }
         }
         let kf = self.k as f64;
@@ -1338,5 +1458,75 @@ mod tests {
         assert_eq!(c2.fg, cm.fg);
         c2.update(&f, &off, 1.0);
         assert_eq!(c2.fg, ColourModel::new(&f, &off).fg);
+    }
+
+    #[test]
+    fn template_cells_are_exact_and_ncc_finds_the_pattern() {
+        // a bright/dark layout (a light top over a dark bottom with a bright spot) in a
+        // textured frame, and the same colours in another layout further right
+        let (w, h) = (80u32, 40u32);
+        let tgt = IRect::new(10, 8, 16, 24);
+        let val = |x: i32, y: i32| -> [u8; 3] {
+            let n = ((x * 13 + y * 7) % 11) as u8;
+            if tgt.contains_rect(&IRect::new(x, y, 1, 1)) {
+                let (lx, ly) = (x - tgt.x, y - tgt.y);
+                if ly < 8 { [220, 200 - n, 190] } else if lx > 10 && ly > 16 { [250, 250, 250 - n] } else { [40 + n, 30, 20] }
+            } else if x >= 50 && x < 66 && y >= 8 && y < 32 {
+                if y - 8 >= 16 { [220, 200 - n, 190] } else { [40 + n, 30, 20] } // flipped layout
+            } else {
+                [100 + n, 110, 120 - n]
+            }
+        };
+        let mut rgb = Vec::new();
+        for y in 0..h as i32 {
+            for x in 0..w as i32 {
+                rgb.extend(val(x, y));
+            }
+        }
+        let f = Frame::new(w, h, rgb);
+        let map = GreyMap::new(&f, &f.bounds());
+        // cells: the brute-force means of the grey values over the same cells, centred and
+        // of unit norm
+        let r = IRect::new(7, 5, 21, 29);
+        let c = map.cells(&r).unwrap();
+        let g = TEMPLATE_GRID as i32;
+        let mut want = Vec::new();
+        for j in 0..g {
+            for i in 0..g {
+                let (x0, x1, y0, y1) = (r.x + i * r.w / g, r.x + (i + 1) * r.w / g, r.y + j * r.h / g, r.y + (j + 1) * r.h / g);
+                let mut s = 0.0;
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        let p = val(x, y);
+                        s += (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0;
+                    }
+                }
+                want.push(s / ((x1 - x0) * (y1 - y0)) as f64);
+            }
+        }
+        let m = want.iter().sum::<f64>() / want.len() as f64;
+        let n = want.iter().map(|v| (v - m) * (v - m)).sum::<f64>().sqrt();
+        for (a, b) in c.iter().zip(&want) {
+            assert!((a - (b - m) / n).abs() < 1e-12);
+        }
+        // the template matches its own box (NCC 1), less a shifted box, and the flipped
+        // layout (same colours, so the histograms cannot tell) is anti-correlated
+        let t = TemplateModel::new(&f, &tgt).unwrap();
+        assert!((t.ncc(&map, &tgt) - 1.0).abs() < 1e-12);
+        let shifted = t.ncc(&map, &IRect::new(tgt.x + 4, tgt.y + 6, tgt.w, tgt.h));
+        let flipped = t.ncc(&map, &IRect::new(50, 8, 16, 24));
+        assert!(shifted < 0.5 && flipped < 0.0, "shifted {shifted}, flipped {flipped}");
+        // flat windows, windows outside the map and windows narrower than the grid: 0
+        assert_eq!(t.ncc(&map, &IRect::new(30, 34, 12, 6)), 0.0);
+        assert_eq!(t.ncc(&GreyMap::new(&f, &IRect::new(0, 0, 40, 40)), &IRect::new(35, 5, 10, 10)), 0.0);
+        assert_eq!(t.ncc(&map, &IRect::new(10, 8, g - 1, 20)), 0.0);
+        // updates: rate 0 keeps the template, rate 1 takes the new box; unit norm stays
+        let mut t2 = t.clone();
+        t2.update(&f, &IRect::new(50, 8, 16, 24), 0.0);
+        assert!(t2.t.iter().zip(&t.t).all(|(a, b)| (a - b).abs() < 1e-12));
+        t2.update(&f, &IRect::new(50, 8, 16, 24), 0.5);
+        assert!((t2.t.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
+        t2.update(&f, &IRect::new(50, 8, 16, 24), 1.0);
+        assert!((t2.ncc(&map, &IRect::new(50, 8, 16, 24)) - 1.0).abs() < 1e-12);
     }
 }
