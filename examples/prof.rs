@@ -1,7 +1,8 @@
 // Profiling loop: tracks a sequence N times with one feature set (decode excluded),
 // prints the best and median pass in frames/s.
 // cargo run --release --example prof -- SEQ FEATURES REPEAT   (IMPROVED=1: improved mode;
-// SINGLE=1: the engine single-threaded, a steadier figure on a noisy VM)
+// SINGLE=1: the engine single-threaded, a steadier figure on a noisy VM; SET=NAME=VALUE,..:
+// tracker genes as `--set`)
 use covtrack::engine::CpuEngine;
 use covtrack::features::{FeatureSet, Frame};
 use covtrack::sequence::Sequence;
@@ -13,7 +14,11 @@ fn main() {
     let frames: Vec<Frame> = (0..seq.len().unwrap()).map(|i| seq.frame(i).unwrap()).collect();
     let init = seq.initial_box().unwrap();
     let mode = if std::env::var("IMPROVED").is_ok() { Mode::Improved } else { Mode::Original };
-    let cfg = TrackerConfig { features: FeatureSet::parse(&a[2]).unwrap(), mode, ..Default::default() };
+    let mut cfg = TrackerConfig { features: FeatureSet::parse(&a[2]).unwrap(), mode, ..Default::default() };
+    // SET=NAME=VALUE,NAME=VALUE: tracker genes, as `--set`
+    for kv in std::env::var("SET").unwrap_or_default().split(',').filter(|s| !s.is_empty()) {
+        cfg.improved.set_assignment(kv).unwrap();
+    }
     let n: usize = a[3].parse().unwrap();
     let mut e = CpuEngine::new();
     e.single_thread = std::env::var("SINGLE").is_ok();

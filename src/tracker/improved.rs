@@ -32,7 +32,13 @@
 //!    the ring around it (Staple-like; the histograms follow accepted frames at rate
 //!    `colour_lr`). Covariances of the parts say little about which colours a window
 //!    holds when the target turns or blurs; the histograms do, and know the background.
-//! 8. **Size-normalised coordinates** (`normalise_xy`): the X, Y features' rows and
+//! 8. **Template** (`template_weight`): every cost is also multiplied by
+//!    `1 + w (1 - NCC) / 2`, NCC the normalised cross-correlation of the window's 8 x 8
+//!    grid of cell grey means with the target's (a grey integral over the search region;
+//!    the template follows accepted frames at rate `template_lr`). The histograms and a
+//!    box's covariance keep little of where its dark and bright parts lie; the grid does
+//!    (measured: TRE-10 mean AUC 0.590 -> 0.616 over the eight shared sequences).
+//! 9. **Size-normalised coordinates** (`normalise_xy`): the X, Y features' rows and
 //!    columns are divided by the window's width/height, so descriptors of windows of
 //!    different sizes are comparable (X's variance otherwise grows with w^2 and pins
 //!    the scale).
@@ -658,9 +664,8 @@ fn normalise(v: &mut [f64]) -> bool {
 
 /// The target's grid of cell intensities (see [`GreyMap::cells`]), blended over accepted
 /// frames; windows are compared with it by normalised cross-correlation. Coarse (a few
-/// px a cell at the working resolution), so it tolerates small deformation, but it
-/// knows where in the box the dark and bright parts are, which the covariance of the
-/// whole box (and the colour histograms) do not.
+/// px a cell at the working resolution), so it tolerates small deformation, and
+/// scale-free (the grid divides whatever window it is given).
 #[derive(Clone, Debug)]
 pub struct TemplateModel {
     t: [f64; TEMPLATE_CELLS],
