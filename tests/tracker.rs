@@ -1,5 +1,6 @@
 //! Tracker tests: the original mode's boxes are unchanged (regression baseline in
-//! testdata/regression), the improved mode beats it on testdata/Crossing, and the
+//! testdata/regression), the improved mode beats it on testdata/Crossing (and Couple),
+//! its template term earns its place on Tiger1, and the
 //! confidence / lost / recovered fields are present and sensible.
 mod common;
 
@@ -76,14 +77,14 @@ fn improved_mode_beats_original_on_crossing() {
     assert_eq!(a, b);
 }
 
-// measured (release, this box): original AUC 0.376 / P@20 0.367, improved 0.551 / 1.000
+// measured (release, this box): original AUC 0.376 / P@20 0.367, improved 0.650 / 0.992
 const MARGIN_AUC: f64 = 0.005;
 const MARGIN_P20: f64 = 0.01;
 
 #[test]
 fn improved_mode_beats_original_on_couple() {
-    // measured: original AUC 0.275 / P@20 0.393, improved 0.472 / 0.643 (one pass; the
-    // mean over 4 start frames, `eval-all --tre 4`, is 0.589 / 0.859)
+    // measured: original AUC 0.275 / P@20 0.393, improved 0.476 / 0.671 (one pass; the
+    // mean over 4 start frames, `eval-all --tre 4`, is 0.500 / 0.701)
     let Some(p) = common::dataset("Couple") else { return };
     let seq = Sequence::open(&p).unwrap();
     let mut e = CpuEngine::new();
@@ -92,6 +93,25 @@ fn improved_mode_beats_original_on_couple() {
     eprintln!("Couple AUC original {:.3} improved {:.3}; P@20 {:.3} -> {:.3}", mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20);
     assert!(mi.success_auc >= mo.success_auc + 0.15, "improved {} vs original {}", mi.success_auc, mo.success_auc);
     assert!(mi.precision_at_20 >= 0.6, "improved P@20 {}", mi.precision_at_20);
+}
+
+#[test]
+fn template_term_earns_its_place_on_tiger1() {
+    // measured over the first 120 frames: template off AUC 0.501 / P@20 0.517, on (the
+    // default) 0.734 / 0.900 (the whole sequence: 0.257 / 0.203 -> 0.584 / 0.686)
+    let Some(p) = common::dataset("Tiger1") else { return };
+    let mut seq = Sequence::open(&p).unwrap();
+    seq.truncate(0, Some(120));
+    let mut e = CpuEngine::new();
+    let on = TrackerConfig::default();
+    assert!(on.improved.template_weight > 0.0);
+    let mut off = on.clone();
+    off.improved.set_gene("template_weight", 0.0).unwrap();
+    let mi = run_sequence(&seq, &on, &mut e, RunOptions::default()).unwrap().metrics.unwrap();
+    let mo = run_sequence(&seq, &off, &mut e, RunOptions::default()).unwrap().metrics.unwrap();
+    eprintln!("Tiger1/120 AUC template off {:.3} on {:.3}; P@20 {:.3} -> {:.3}", mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20);
+    assert!(mi.success_auc >= mo.success_auc + 0.1, "template on {} vs off {}", mi.success_auc, mo.success_auc);
+    assert!(mi.precision_at_20 >= mo.precision_at_20 + 0.2, "template on P@20 {} vs off {}", mi.precision_at_20, mo.precision_at_20);
 }
 
 /// A 160x120 frame: smooth gradient background, a textured target (checker of two
