@@ -581,21 +581,26 @@ impl ColourModel {
             .zip(&self.bg)
             .map(|(f, b)| if f + b > 0.0 { f / (f + b) } else { 0.5 })
             .collect();
-        let (w, h) = (region.w as usize, region.h as usize);
-        let w1 = w + 1;
-        let mut sums = vec![0.0; w1 * (h + 1)];
-        let fw = frame.width as usize;
-        for y in 0..h {
-            let mut acc = 0.0;
-            let row = (region.y as usize + y) * fw + region.x as usize;
-            for x in 0..w {
-                let i = (row + x) * 3;
-                acc += lik[colour_bin(&frame.rgb[i..i + 3])];
-                sums[(y + 1) * w1 + x + 1] = sums[y * w1 + x + 1] + acc;
-            }
-        }
-        LikelihoodMap { region: *region, sums }
+        LikelihoodMap { region: *region, sums: pixel_integral(frame, region, |p| lik[colour_bin(p)]) }
     }
+}
+
+/// Prefix sums over `region` (row-major, `(w + 1) x (h + 1)`, zero first row and column)
+/// of `value` of each pixel's RGB.
+fn pixel_integral(frame: &Frame, region: &IRect, value: impl Fn(&[u8]) -> f64) -> Vec<f64> {
+    let (w, h) = (region.w as usize, region.h as usize);
+    let w1 = w + 1;
+    let mut sums = vec![0.0; w1 * (h + 1)];
+    let fw = frame.width as usize;
+    for y in 0..h {
+        let mut acc = 0.0;
+        let row = (region.y as usize + y) * fw + region.x as usize;
+        for (x, p) in frame.rgb[row * 3..(row + w) * 3].chunks_exact(3).enumerate() {
+            acc += value(p);
+            sums[(y + 1) * w1 + x + 1] = sums[y * w1 + x + 1] + acc;
+        }
+    }
+    sums
 }
 
 /// Cells per side of the template's grid.
@@ -610,18 +615,7 @@ pub struct GreyMap {
 
 impl GreyMap {
     pub fn new(frame: &Frame, region: &IRect) -> GreyMap {
-        let (w, h) = (region.w as usize, region.h as usize);
-        let w1 = w + 1;
-        let mut sums = vec![0.0; w1 * (h + 1)];
-        let fw = frame.width as usize;
-        for y in 0..h {
-            let mut acc = 0.0;
-            let row = (region.y as usize + y) * fw + region.x as usize;
-            for (x, p) in frame.rgb[row * 3..(row + w) * 3].chunks_exact(3).enumerate() {
-                acc += (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64 / 3.0;
-                sums[(y + 1) * w1 + x + 1] = sums[y * w1 + x + 1] + acc;
-            }
-        }
+        let sums = pixel_integral(frame, region, |p| (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64 / 3.0);
         GreyMap { region: *region, sums }
     }
 
