@@ -128,7 +128,9 @@ pub struct ImprovedConfig {
     pub colour_lr: f64,
     /// weight of the template term: costs are multiplied by `1 + this x (1 - NCC) / 2`,
     /// NCC the normalised cross-correlation of the window's grid of cell intensities with
-    /// the target's (0: off)
+    /// the target's (0: off). Absent from a stored config (one written before the term
+    /// existed), it reads as 0, so an old report's or checkpoint's tracker replays as it ran.
+    #[serde(default)]
     pub template_weight: f64,
     /// rate at which the template follows accepted frames, 0..=1
     pub template_lr: f64,
@@ -1457,6 +1459,17 @@ mod tests {
         assert_eq!(c2.fg, cm.fg);
         c2.update(&f, &off, 1.0);
         assert_eq!(c2.fg, ColourModel::new(&f, &off).fg);
+    }
+
+    #[test]
+    fn stored_configs_without_the_template_read_as_template_off() {
+        let old: ImprovedConfig = serde_json::from_str(r#"{"colour_weight": 0.5}"#).unwrap();
+        assert_eq!(old.template_weight, 0.0);
+        assert_eq!(ImprovedConfig { template_weight: ImprovedConfig::default().template_weight, ..old }, ImprovedConfig::default());
+        let now = ImprovedConfig::default();
+        assert!(now.template_weight > 0.0);
+        let back: ImprovedConfig = serde_json::from_str(&serde_json::to_string(&now).unwrap()).unwrap();
+        assert_eq!(back, now);
     }
 
     #[test]
