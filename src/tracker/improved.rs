@@ -513,23 +513,16 @@ fn colour_bin(p: &[u8]) -> usize {
 }
 
 /// Prefix sums of the target likelihood over a region: window means in O(1).
-pub struct LikelihoodMap {
-    region: IRect,
-    sums: Vec<f64>,
-}
+pub struct LikelihoodMap(PixelSums);
 
 impl LikelihoodMap {
     /// Mean likelihood over `r` (clipped to the map's region; 0.5 outside it).
     pub fn mean(&self, r: &IRect) -> f64 {
-        let c = r.intersect(&self.region);
+        let c = r.intersect(&self.0.region);
         if c.area() == 0 {
             return 0.5;
         }
-        let w1 = self.region.w as usize + 1;
-        let (x0, y0) = ((c.x - self.region.x) as usize, (c.y - self.region.y) as usize);
-        let (x1, y1) = (x0 + c.w as usize, y0 + c.h as usize);
-        let s = self.sums[y1 * w1 + x1] - self.sums[y0 * w1 + x1] - self.sums[y1 * w1 + x0] + self.sums[y0 * w1 + x0];
-        s / c.area() as f64
+        self.0.sum(&c) / c.area() as f64
     }
 }
 
@@ -583,26 +576,43 @@ impl ColourModel {
             .zip(&self.bg)
             .map(|(f, b)| if f + b > 0.0 { f / (f + b) } else { 0.5 })
             .collect();
-        LikelihoodMap { region: *region, sums: pixel_integral(frame, region, |p| lik[colour_bin(p)]) }
+        LikelihoodMap(PixelSums::new(frame, region, |p| lik[colour_bin(p)]))
     }
 }
 
-/// Prefix sums over `region` (row-major, `(w + 1) x (h + 1)`, zero first row and column)
-/// of `value` of each pixel's RGB.
-fn pixel_integral(frame: &Frame, region: &IRect, value: impl Fn(&[u8]) -> f64) -> Vec<f64> {
-    let (w, h) = (region.w as usize, region.h as usize);
-    let w1 = w + 1;
-    let mut sums = vec![0.0; w1 * (h + 1)];
-    let fw = frame.width as usize;
-    for y in 0..h {
-        let mut acc = 0.0;
-        let row = (region.y as usize + y) * fw + region.x as usize;
-        for (x, p) in frame.rgb[row * 3..(row + w) * 3].chunks_exact(3).enumerate() {
-            acc += value(p);
-            sums[(y + 1) * w1 + x + 1] = sums[y * w1 + x + 1] + acc;
+/// Prefix sums over a region of a value of each pixel's RGB: sums over rectangles in O(1)
+/// (the colour likelihood's and the template's grey maps).
+pub struct PixelSums {
+    region: IRect,
+    /// row-major, `(w + 1) x (h + 1)`, zero first row and column
+    sums: Vec<f64>,
+}
+
+impl PixelSums {
+    fn new(frame: &Frame, region: &IRect, value: impl Fn(&[u8]) -> f64) -> PixelSums {
+        let (w, h) = (region.w as usize, region.h as usize);
+        let w1 = w + 1;
+        let mut sums = vec![0.0; w1 * (h + 1)];
+        let fw = frame.width as usize;
+        for y in 0..h {
+            let mut acc = 0.0;
+            let row = (region.y as usize + y) * fw + region.x as usize;
+            for (x, p) in frame.rgb[row * 3..(row + w) * 3].chunks_exact(3).enumerate() {
+                acc += value(p);
+                sums[(y + 1) * w1 + x + 1] = sums[y * w1 + x + 1] + acc;
+            }
         }
+        PixelSums { region: *region, sums }
     }
-    sums
+
+    /// Sum over `r` (frame coordinates, inside the region).
+    #[inline]
+    fn sum(&self, r: &IRect) -> f64 {
+        let w1 = self.region.w as usize + 1;
+        let (x0, y0) = ((r.x - self.region.x) as usize, (r.y - self.region.y) as usize);
+        let (x1, y1) = (x0 + r.w as usize, y0 + r.h as usize);
+        self.sums[y1 * w1 + x1] - self.sums[y0 * w1 + x1] - self.sums[y1 * w1 + x0] + self.sums[y0 * w1 + x0]
+    }
 }
 
 /// Cells per side of the template's grid.
@@ -610,36 +620,27 @@ pub const TEMPLATE_GRID: usize = 8;
 const TEMPLATE_CELLS: usize = TEMPLATE_GRID * TEMPLATE_GRID;
 
 /// Prefix sums of grey intensity (the mean of R, G, B) over a region: cell means in O(1).
-pub struct GreyMap {
-    region: IRect,
-    sums: Vec<f64>,
-}
+pub struct GreyMap(PixelSums);
 
 impl GreyMap {
     pub fn new(frame: &Frame, region: &IRect) -> GreyMap {
-        let sums = pixel_integral(frame, region, |p| (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64 / 3.0);
-        GreyMap { region: *region, sums }
+        GreyMap(PixelSums::new(frame, region, |p| (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64 / 3.0))
     }
 
     /// The window's grid of [`TEMPLATE_GRID`]^2 cell means, row by row, centred and of
     /// unit norm; `None` when it is flat or a cell lies outside the map.
     pub fn cells(&self, r: &IRect) -> Option<[f64; TEMPLATE_CELLS]> {
         let g = TEMPLATE_GRID as i32;
-        let reg = &self.region;
-        if r.x < reg.x || r.y < reg.y || r.x + r.w > reg.x + reg.w || r.y + r.h > reg.y + reg.h || r.w < g || r.h < g {
+        if !self.0.region.contains_rect(r) || r.w < g || r.h < g {
             return None;
         }
-        let w1 = reg.w as usize + 1;
-        let xs: [usize; TEMPLATE_GRID + 1] = std::array::from_fn(|i| (r.x - reg.x + i as i32 * r.w / g) as usize);
-        let ys: [usize; TEMPLATE_GRID + 1] = std::array::from_fn(|j| (r.y - reg.y + j as i32 * r.h / g) as usize);
+        let xs: [i32; TEMPLATE_GRID + 1] = std::array::from_fn(|i| r.x + i as i32 * r.w / g);
+        let ys: [i32; TEMPLATE_GRID + 1] = std::array::from_fn(|j| r.y + j as i32 * r.h / g);
         let mut v = [0.0; TEMPLATE_CELLS];
         for j in 0..TEMPLATE_GRID {
-            let (top, bottom) = (&self.sums[ys[j] * w1..], &self.sums[ys[j + 1] * w1..]);
-            let h = (ys[j + 1] - ys[j]) as f64;
             for i in 0..TEMPLATE_GRID {
-                let (x0, x1) = (xs[i], xs[i + 1]);
-                let s = bottom[x1] - bottom[x0] - top[x1] + top[x0];
-                v[j * TEMPLATE_GRID + i] = s / (h * (x1 - x0) as f64);
+                let cell = IRect::new(xs[i], ys[j], xs[i + 1] - xs[i], ys[j + 1] - ys[j]);
+                v[j * TEMPLATE_GRID + i] = self.0.sum(&cell) / cell.area() as f64;
             }
         }
         normalise(&mut v).then_some(v)
