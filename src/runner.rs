@@ -1,5 +1,5 @@
-//! Runs a tracker over a whole sequence: frames decoded ahead on another thread,
-//! per-frame tracking time (decode excluded and reported separately), metrics against
+//! Runs a tracker over a whole sequence: frames decoded ahead on another thread (or
+//! in blocks between stretches of tracking, for benchmarks), per-frame tracking time (decode excluded and reported separately), metrics against
 //! ground truth, and the JSON report. A bad frame stops the run with an error naming it,
 //! and the report keeps every frame tracked before it (`complete: false`).
 
@@ -82,13 +82,17 @@ pub struct RunOptions<'a> {
     /// called after each frame with (index, frame, result box)
     pub on_frame: Option<&'a mut dyn FnMut(usize, &crate::features::Frame, &BBox) -> Result<()>>,
     pub progress: bool,
-    /// decode every frame before tracking (benchmarks: no decoder thread competes
-    /// for the cores while tracking is timed); costs memory for the whole sequence
+    /// decode [`PRELOAD_BLOCK`] frames at a time, between stretches of tracking,
+    /// instead of on a thread alongside it (benchmarks: no decoder competes for the
+    /// cores while tracking is timed); memory holds one block
     pub preload: bool,
     /// frames decoded beforehand (benchmarks repeating a run: decoded once); used
     /// instead of reading `seq`
     pub decoded: Option<&'a [crate::sequence::DecodedFrame]>,
 }
+
+/// Frames decoded at a time with [`RunOptions::preload`].
+pub const PRELOAD_BLOCK: usize = 32;
 
 /// Tracks `seq` from its first frame. Errors in the set-up (no initial box, bad box)
 /// are returned as `Err`; a frame that fails mid-run ends the run with a partial report.
@@ -103,7 +107,7 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
     let mut reader: Box<dyn Iterator<Item = Result<Cow<'_, crate::sequence::DecodedFrame>>>> = if let Some(d) = opts.decoded.take() {
         Box::new(d.iter().map(|f| Ok(Cow::Borrowed(f))))
     } else if opts.preload {
-        Box::new(seq.reader()?.collect::<Vec<_>>().into_iter().map(|r| r.map(Cow::Owned)))
+        Box::new(seq.block_reader(PRELOAD_BLOCK)?.map(|r| r.map(Cow::Owned)))
     } else {
         Box::new(seq.reader()?.map(|r| r.map(Cow::Owned)))
     };

@@ -118,6 +118,19 @@ impl Sequence {
         FrameReader::start(self.source.clone(), 8)
     }
 
+    /// A reader that decodes `block` frames at a time (image folders: on every core),
+    /// then hands them out; nothing decodes while they are consumed, so a timed
+    /// consumer has the cores to itself (benchmarks), and memory holds one block.
+    /// Videos are read from the decoding thread, `block` frames at a time.
+    pub fn block_reader(&self, block: usize) -> Result<BlockReader> {
+        let block = block.max(1);
+        let inner = match &self.source {
+            FrameSource::Images(v) => BlockSource::Images { paths: v.clone(), next: 0 },
+            FrameSource::Video { .. } => BlockSource::Reader(self.reader()?),
+        };
+        Ok(BlockReader { inner, block, buf: std::collections::VecDeque::new(), stopped: false })
+    }
+
     /// Decodes frame `i` directly (images only; for videos use the reader).
     pub fn frame(&self, i: usize) -> Result<Frame> {
         match &self.source {
@@ -366,6 +379,71 @@ impl FrameReader {
             }
         };
         Ok(FrameReader { rx, _handle: handle })
+    }
+}
+
+enum BlockSource {
+    Images { paths: Vec<PathBuf>, next: usize },
+    Reader(FrameReader),
+}
+
+/// See [`Sequence::block_reader`]. Stops after the first frame that fails (its error
+/// is the last item), as [`FrameReader`] does.
+pub struct BlockReader {
+    inner: BlockSource,
+    block: usize,
+    buf: std::collections::VecDeque<Result<DecodedFrame>>,
+    stopped: bool,
+}
+
+impl BlockReader {
+    fn fill(&mut self) {
+        match &mut self.inner {
+            BlockSource::Images { paths, next } => {
+                use rayon::prelude::*;
+                let start = *next;
+                let end = (start + self.block).min(paths.len());
+                *next = end;
+                let decoded: Vec<Result<DecodedFrame>> = (start..end)
+                    .into_par_iter()
+                    .map(|i| {
+                        let t = Instant::now();
+                        load_image(&paths[i]).map(|frame| DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() })
+                    })
+                    .collect();
+                for r in decoded {
+                    let stop = r.is_err();
+                    self.buf.push_back(r);
+                    if stop {
+                        self.stopped = true;
+                        break;
+                    }
+                }
+            }
+            BlockSource::Reader(r) => {
+                for item in r.by_ref().take(self.block) {
+                    let stop = item.is_err();
+                    self.buf.push_back(item);
+                    if stop {
+                        self.stopped = true;
+                        break;
+                    }
+                }
+            }
+        }
+        if self.buf.is_empty() {
+            self.stopped = true;
+        }
+    }
+}
+
+impl Iterator for BlockReader {
+    type Item = Result<DecodedFrame>;
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.buf.is_empty() && !self.stopped {
+            self.fill();
+        }
+        self.buf.pop_front()
     }
 }
 

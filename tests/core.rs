@@ -134,6 +134,10 @@ fn corrupt_frame_stops_with_partial_report() {
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(r["complete"], false);
     assert!(r["error"].as_str().unwrap().contains("0007.jpg"));
+    // the same with frames decoded in blocks (a block of 32 holds the bad frame)
+    let r = run_sequence(&Sequence::open(&seq).unwrap(), &TrackerConfig::default(), &mut CpuEngine::new(), RunOptions { preload: true, ..Default::default() }).unwrap();
+    assert_eq!((r.frames, r.complete), (6, false));
+    assert!(r.error.as_deref().unwrap_or("").contains("0007.jpg"), "{:?}", r.error);
 }
 
 #[test]
