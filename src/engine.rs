@@ -65,10 +65,11 @@ pub trait CovEngine: Send {
     /// `set` (each batch's `sub` must be a subset).
     fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>>;
 
-    /// `frame` box-filtered down by `k` (the improved tracker's working frame). Engines
-    /// that see many trackers on one frame (the optimiser's population pass) share it.
-    fn downscaled(&mut self, frame: &Frame, k: u32) -> std::sync::Arc<Frame> {
-        std::sync::Arc::new(crate::tracker::improved::downscale(frame, k))
+    /// `frame` area-resampled down by `k` >= 1 (the improved tracker's working frame,
+    /// [`crate::tracker::improved::resample_with`]). Engines that see many trackers on
+    /// one frame (the optimiser's population pass) share it.
+    fn downscaled(&mut self, frame: &Frame, k: f64) -> std::sync::Arc<Frame> {
+        std::sync::Arc::new(crate::tracker::improved::resample_with(frame, k, false))
     }
 
     /// Starts (`true`) or ends (`false`) a run of calls that all pass the same frame
@@ -300,8 +301,8 @@ impl CovEngine for CpuEngine {
         self.built = None;
     }
 
-    fn downscaled(&mut self, frame: &Frame, k: u32) -> std::sync::Arc<Frame> {
-        std::sync::Arc::new(crate::tracker::improved::downscale_with(frame, k, !self.single_thread))
+    fn downscaled(&mut self, frame: &Frame, k: f64) -> std::sync::Arc<Frame> {
+        std::sync::Arc::new(crate::tracker::improved::resample_with(frame, k, !self.single_thread))
     }
 
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {

@@ -83,8 +83,8 @@ const MARGIN_P20: f64 = 0.01;
 
 #[test]
 fn improved_mode_beats_original_on_couple() {
-    // measured: original AUC 0.275 / P@20 0.393, improved 0.476 / 0.671 (one pass; the
-    // mean over 4 start frames, `eval-all --tre 4`, is 0.500 / 0.701)
+    // measured: original AUC 0.275 / P@20 0.393, improved 0.470 / 0.664 (one pass; the
+    // mean over 4 start frames, `eval-all --tre 4`, is 0.529 / 0.769)
     let Some(p) = common::dataset("Couple") else { return };
     let seq = Sequence::open(&p).unwrap();
     let mut e = CpuEngine::new();
@@ -97,11 +97,11 @@ fn improved_mode_beats_original_on_couple() {
 
 #[test]
 fn template_term_earns_its_place_on_tiger1() {
-    // measured over the first 120 frames: template off AUC 0.501 / P@20 0.517, on (the
-    // default) 0.734 / 0.900 (the whole sequence: 0.257 / 0.203 -> 0.584 / 0.686)
+    // measured over the whole sequence (354 frames, one pass): template off AUC 0.330 /
+    // P@20 0.331, on (the default) 0.673 / 0.799 (the first 120 frames alone no longer
+    // tell them apart at the default working resolution: 0.715 -> 0.754)
     let Some(p) = common::dataset("Tiger1") else { return };
-    let mut seq = Sequence::open(&p).unwrap();
-    seq.truncate(0, Some(120));
+    let seq = Sequence::open(&p).unwrap();
     let mut e = CpuEngine::new();
     let on = TrackerConfig::default();
     assert!(on.improved.template_weight > 0.0);
@@ -109,9 +109,9 @@ fn template_term_earns_its_place_on_tiger1() {
     off.improved.set_gene("template_weight", 0.0).unwrap();
     let mi = run_sequence(&seq, &on, &mut e, RunOptions::default()).unwrap().metrics.unwrap();
     let mo = run_sequence(&seq, &off, &mut e, RunOptions::default()).unwrap().metrics.unwrap();
-    eprintln!("Tiger1/120 AUC template off {:.3} on {:.3}; P@20 {:.3} -> {:.3}", mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20);
-    assert!(mi.success_auc >= mo.success_auc + 0.1, "template on {} vs off {}", mi.success_auc, mo.success_auc);
-    assert!(mi.precision_at_20 >= mo.precision_at_20 + 0.2, "template on P@20 {} vs off {}", mi.precision_at_20, mo.precision_at_20);
+    eprintln!("Tiger1 AUC template off {:.3} on {:.3}; P@20 {:.3} -> {:.3}", mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20);
+    assert!(mi.success_auc >= mo.success_auc + 0.2, "template on {} vs off {}", mi.success_auc, mo.success_auc);
+    assert!(mi.precision_at_20 >= mo.precision_at_20 + 0.3, "template on P@20 {} vs off {}", mi.precision_at_20, mo.precision_at_20);
 }
 
 /// A 160x120 frame: smooth gradient background, a textured target (checker of two

@@ -112,7 +112,7 @@ pub struct FrameShared {
     /// (and the row Y counts from)
     map: Mutex<HashMap<(IRect, i32, u32, u32), Vec<Arc<FeatureStack>>>>,
     /// the frame downscaled by each factor asked for
-    scaled: Mutex<HashMap<u32, Arc<Frame>>>,
+    scaled: Mutex<HashMap<u64, Arc<Frame>>>,
 }
 
 impl FrameShared {
@@ -173,13 +173,14 @@ impl FrameShared {
         st
     }
 
-    /// The frame downscaled by `k`, computed once per frame for all trackers.
-    fn downscaled(&self, frame: &Frame, k: u32) -> Arc<Frame> {
-        if let Some(f) = self.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&k) {
+    /// The frame resampled down by `k`, computed once per frame for all trackers.
+    fn downscaled(&self, frame: &Frame, k: f64) -> Arc<Frame> {
+        let key = k.to_bits();
+        if let Some(f) = self.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
             return f.clone();
         }
-        let f = Arc::new(crate::tracker::improved::downscale(frame, k));
-        self.scaled.lock().unwrap_or_else(|e| e.into_inner()).entry(k).or_insert(f).clone()
+        let f = Arc::new(crate::tracker::improved::resample_with(frame, k, false));
+        self.scaled.lock().unwrap_or_else(|e| e.into_inner()).entry(key).or_insert(f).clone()
     }
 
     /// Distinct regions whose features were built this frame.
@@ -313,7 +314,7 @@ impl CovEngine for SharedEngine {
         self.built = None;
     }
 
-    fn downscaled(&mut self, frame: &Frame, k: u32) -> Arc<Frame> {
+    fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
         self.shared.downscaled(frame, k)
     }
 
@@ -380,7 +381,7 @@ impl CovEngine for CountingEngine<'_> {
     fn backend(&self) -> &'static str {
         self.inner.backend()
     }
-    fn downscaled(&mut self, frame: &Frame, k: u32) -> Arc<Frame> {
+    fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
         self.inner.downscaled(frame, k)
     }
     fn device(&self) -> String {

@@ -42,6 +42,13 @@
 //!    columns are divided by the window's width/height, so descriptors of windows of
 //!    different sizes are comparable (X's variance otherwise grows with w^2 and pins
 //!    the scale).
+//! 10. **Working resolution** (`work_side`, `work_min`, `work_step`): the tracker works
+//!    on the frame area-resampled down by a real factor, chosen on the first frame so the
+//!    box's geometric-mean side is about `work_side` px but its short side not below
+//!    `work_min` (thin targets keep their columns), rounded down to a multiple of
+//!    `work_step` (1: whole factors only, the exact box filter, as before real factors).
+//!    A frame's cost is about proportional to the search region's pixels; a 51 x 36 box
+//!    tracked at 39 x 27 is about twice as fast (measured on Dog1: 240 -> 509 frames/s).
 //!
 //! All covariances come from the [`CovEngine`] (`score` for the coarse grid,
 //! `covariances` for the part windows), so the mode runs on every backend.
@@ -111,9 +118,19 @@ pub struct ImprovedConfig {
     /// spatial prior: costs are distances x (1 + this x ((dx/w)^2 + (dy/h)^2)), with
     /// (dx, dy) the offset from the predicted centre (0: flat prior)
     pub motion_weight: f64,
-    /// working resolution: frames are box-filtered down by an integer factor so the
-    /// initial box's geometric-mean side is at most about this many px (0: full size)
+    /// working resolution: frames are resampled down by a factor (see `work_step`) so
+    /// the initial box's geometric-mean side is at most about this many px (0: full size)
     pub work_side: f64,
+    /// and so that its shorter side stays at least this many px (0: no such bound): a
+    /// thin target keeps the columns (or rows) its parts need
+    #[serde(default)]
+    pub work_min: f64,
+    /// the working factor is rounded down to a multiple of this (1: whole factors, the
+    /// exact box filter; less: area resampling by a real factor, so a target between
+    /// one and two times `work_side` is also reduced). Absent from a stored config
+    /// (written when factors were whole), it reads as 1, so that run replays as it ran.
+    #[serde(default = "whole_factors")]
+    pub work_step: f64,
     /// a changed size must beat the current one by this fraction of its cost
     pub scale_penalty: f64,
     /// and a larger one by this much more: a window a little larger than the target
@@ -163,6 +180,8 @@ impl Default for ImprovedConfig {
             search_scale: 1.5,
             motion_weight: 0.5,
             work_side: 32.0,
+            work_min: 20.0,
+            work_step: 1.0 / 16.0,
             scale_penalty: 0.01,
             grow_penalty: 0.02,
             colour_weight: 0.5,
@@ -217,6 +236,8 @@ pub const GENES: &[Gene] = &[
     Gene { name: "search_scale", kind: GeneKind::Real, min: 1.0, max: 3.0 },
     Gene { name: "motion_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
     Gene { name: "work_side", kind: GeneKind::Real, min: 0.0, max: 128.0 },
+    Gene { name: "work_min", kind: GeneKind::Real, min: 0.0, max: 64.0 },
+    Gene { name: "work_step", kind: GeneKind::Real, min: 0.0625, max: 1.0 },
     Gene { name: "scale_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
     Gene { name: "grow_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
     Gene { name: "colour_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
@@ -260,6 +281,8 @@ impl ImprovedConfig {
             "search_scale" => s.search_scale = v,
             "motion_weight" => s.motion_weight = v,
             "work_side" => s.work_side = v,
+            "work_min" => s.work_min = v,
+            "work_step" => s.work_step = v,
             "scale_penalty" => s.scale_penalty = v,
             "grow_penalty" => s.grow_penalty = v,
             "colour_weight" => s.colour_weight = v,
@@ -314,6 +337,7 @@ impl ImprovedConfig {
             ("mean_weight", self.mean_weight),
             ("motion_weight", self.motion_weight),
             ("work_side", self.work_side),
+            ("work_min", self.work_min),
             ("scale_penalty", self.scale_penalty),
             ("grow_penalty", self.grow_penalty),
             ("colour_weight", self.colour_weight),
@@ -323,6 +347,9 @@ impl ImprovedConfig {
             if !(v >= 0.0) || !v.is_finite() {
                 return bad(n, v, "must be a finite number >= 0");
             }
+        }
+        if !(self.work_step > 0.0 && self.work_step <= 1.0) {
+            return bad("work_step", self.work_step, "must be in (0, 1]");
         }
         if !(self.search_scale >= 1.0) || !self.search_scale.is_finite() {
             return bad("search_scale", self.search_scale, "must be a finite number >= 1");
@@ -379,6 +406,26 @@ pub fn part_rects(r: &IRect, parts: bool, grid: usize) -> Vec<IRect> {
 }
 
 /// Whether every part of a `w x h` window is a valid window for `d` features.
+fn whole_factors() -> f64 {
+    1.0
+}
+
+/// The working-resolution factor (>= 1) for an initial box of `w` x `h` full-frame px:
+/// the frame is resampled so that the box's geometric-mean side becomes `work_side`
+/// (0: full size) and its shorter side stays at least `work_min`, the factor rounded
+/// down to a multiple of `work_step` (so nearby boxes share one working frame).
+pub fn working_factor(w: f64, h: f64, ic: &ImprovedConfig) -> f64 {
+    if !(ic.work_side > 0.0) {
+        return 1.0;
+    }
+    let mut f = (w * h).sqrt() / ic.work_side;
+    if ic.work_min > 0.0 {
+        f = f.min(w.min(h) / ic.work_min);
+    }
+    let q = ic.work_step;
+    ((f / q + 1e-9).floor() * q).max(1.0)
+}
+
 pub fn parts_fit(w: i32, h: i32, d: usize, grid: usize) -> bool {
     if grid >= 2 {
         let g = grid.min(MAX_GRID) as i32;
@@ -497,6 +544,71 @@ pub fn downscale_with(frame: &Frame, k: u32, two_threads: bool) -> Frame {
 
 /// Source pixels from which [`downscale_with`] may use two threads.
 const SPLIT_PIXELS: usize = 40_000;
+
+/// Area resampling down by a real factor `s` >= 1 (OpenCV's INTER_AREA): output pixel
+/// (x, y) is the mean of the source over [x s, (x+1) s) x [y s, (y+1) s), partial
+/// source pixels weighted by their overlap; the output is `floor(W / s)` x
+/// `floor(H / s)` (at least 1 x 1). An integer `s` is [`downscale_with`] (the exact box
+/// filter); 1 is the frame itself. Rows are computed the same way on either thread.
+pub fn resample_with(frame: &Frame, s: f64, two_threads: bool) -> Frame {
+    if !(s > 1.0) {
+        return frame.clone();
+    }
+    if s.fract() == 0.0 && s <= u32::MAX as f64 {
+        return downscale_with(frame, s as u32, two_threads);
+    }
+    let (fw, fh) = (frame.width as usize, frame.height as usize);
+    let (w, h) = (((fw as f64 / s).floor() as usize).max(1), ((fh as f64 / s).floor() as usize).max(1));
+    let taps = area_taps(w, fw, s);
+    let row_taps = area_taps(h, fh, s);
+    let mut rgb = vec![0u8; w * h * 3];
+    let rows = |first: usize, part: &mut [u8]| {
+        let mut acc = vec![0f32; fw * 3];
+        for (i, out) in part.chunks_exact_mut(w * 3).enumerate() {
+            acc.iter_mut().for_each(|a| *a = 0.0);
+            let (y0, ws) = &row_taps[first + i];
+            for (j, &wt) in ws.iter().enumerate() {
+                let row = &frame.rgb[(y0 + j) * fw * 3..(y0 + j + 1) * fw * 3];
+                for (a, &v) in acc.iter_mut().zip(row) {
+                    *a += wt * v as f32;
+                }
+            }
+            for (o, (x0, ws)) in out.chunks_exact_mut(3).zip(&taps) {
+                let mut px = [0f32; 3];
+                for (j, &wt) in ws.iter().enumerate() {
+                    let a = &acc[(x0 + j) * 3..(x0 + j) * 3 + 3];
+                    px[0] += wt * a[0];
+                    px[1] += wt * a[1];
+                    px[2] += wt * a[2];
+                }
+                for c in 0..3 {
+                    o[c] = (px[c] + 0.5).clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+    };
+    if two_threads && fw * fh >= SPLIT_PIXELS && h >= 2 {
+        crate::duo::split(&mut rgb, w * 3, rows);
+    } else {
+        rows(0, &mut rgb);
+    }
+    Frame::new(w as u32, h as u32, rgb)
+}
+
+/// Per output index 0..n: the first source index and the weights of the source
+/// pixels [i s, (i+1) s) overlaps (summing to 1), clamped to the `len` source pixels.
+fn area_taps(n: usize, len: usize, s: f64) -> Vec<(usize, Vec<f32>)> {
+    (0..n)
+        .map(|i| {
+            let (a, b) = (i as f64 * s, ((i + 1) as f64 * s).min(len as f64));
+            let first = (a.floor() as usize).min(len - 1);
+            let last = ((b.ceil() as usize).max(first + 1)).min(len);
+            let span = (b - a).max(1e-9);
+            let ws = (first..last).map(|c| (((c + 1) as f64).min(b) - (c as f64).max(a)).max(0.0) / span).map(|v| v as f32).collect();
+            (first, ws)
+        })
+        .collect()
+}
 
 /// Colour histograms (8 x 8 x 8 RGB bins) of the target box and of the ring around it
 /// (the box grown to twice its size, minus the box); a pixel's target likelihood is
@@ -767,8 +879,8 @@ pub(crate) struct ImprovedState {
     /// last accepted centre (search anchor while lost)
     anchor_centre: (f64, f64),
     velocity: (f64, f64),
-    /// working-resolution factor (frames are downscaled by it)
-    k: u32,
+    /// working-resolution factor >= 1 (frames are area-resampled down by it)
+    k: f64,
     /// colour histograms of the target and its surround (with `colour_weight` > 0)
     colour: Option<ColourModel>,
     /// grid of cell intensities of the target (with `template_weight` > 0)
@@ -794,18 +906,17 @@ impl ImprovedState {
         let d = set.len();
         let ic = &cfg.improved;
         let r0 = validate_box(&init, full, d)?;
-        let side = ((r0.w as f64) * (r0.h as f64)).sqrt();
         if ic.mean_weight > 0.0 && d + 1 > crate::features::MAX_FEATURES {
             return Err(Error::input(format!("mean_weight > 0 embeds {d} features in {} dimensions, more than {}; set mean_weight=0", d + 1, crate::features::MAX_FEATURES)));
         }
-        let mut k = if ic.work_side > 0.0 { (side / ic.work_side).floor().max(1.0) as u32 } else { 1 };
+        let mut k = working_factor(r0.w as f64, r0.h as f64, ic);
         // never so small that the parts (or the window) stop being valid
-        while k > 1 && ic.parts && !parts_fit(r0.w / k as i32, r0.h / k as i32, d, ic.grid) {
-            k -= 1;
+        while k > 1.0 && ic.parts && !parts_fit((r0.w as f64 / k) as i32, (r0.h as f64 / k) as i32, d, ic.grid) {
+            k = (k - ic.work_step).max(1.0);
         }
         let scaled = engine.downscaled(full, k);
         let frame: &Frame = &scaled;
-        let kf = k as f64;
+        let kf = k;
         let winit = BBox::new((r0.x as f64) / kf + 1.0, (r0.y as f64) / kf + 1.0, r0.w as f64 / kf, r0.h as f64 / kf);
         let r = validate_box(&winit, frame, d)?;
         let use_parts = ic.parts && parts_fit(r.w, r.h, d, ic.grid);
@@ -853,9 +964,9 @@ impl ImprovedState {
     /// their history and the scale limits; the motion estimate restarts.
     pub(crate) fn reseat(&mut self, full: &Frame, init: BBox) -> Result<()> {
         let r0 = validate_box(&init, full, self.d)?;
-        let kf = self.k as f64;
+        let kf = self.k;
         let c = rect_centre(&r0);
-        let (fw, fh) = ((full.width / self.k).max(1) as f64, (full.height / self.k).max(1) as f64);
+        let (fw, fh) = ((full.width as f64 / kf).floor().max(1.0), (full.height as f64 / kf).floor().max(1.0));
         self.centre = ((c.0 / kf).clamp(0.0, fw), (c.1 / kf).clamp(0.0, fh));
         self.anchor_centre = self.centre;
         self.velocity = (0.0, 0.0);
@@ -1018,7 +1129,7 @@ impl ImprovedState {
     fn step_frame(&mut self, cfg: &TrackerConfig, conf: &mut Confidence, engine: &mut dyn CovEngine, full: &Frame) -> Result<ImprovedStep> {
         let ic = &cfg.improved;
         let scaled_frame;
-        let frame = if self.k > 1 {
+        let frame = if self.k > 1.0 {
             scaled_frame = engine.downscaled(full, self.k);
             &*scaled_frame
         } else {
@@ -1026,7 +1137,7 @@ impl ImprovedState {
         };
         let bounds = frame.bounds();
         // fine step in working pixels (a downscaled frame is searched at 1 px)
-        let fs = ((cfg.step.max(1) as f64 / self.k as f64).round() as i32).max(1);
+        let fs = ((cfg.step.max(1) as f64 / self.k).round() as i32).max(1);
         let lost = conf.lost_frames;
         // 1. prediction and search region
         let pred = if lost > 0 { self.anchor_centre } else { (self.centre.0 + self.velocity.0, self.centre.1 + self.velocity.1) };
@@ -1243,7 +1354,7 @@ impl ImprovedState {
                 t.update(frame, &best.win, ic.template_lr);
             }
         }
-        let kf = self.k as f64;
+        let kf = self.k;
         let (w, h) = (self.size.0 * kf, self.size.1 * kf);
         let c = (new_centre.0 * kf, new_centre.1 * kf);
         self.bbox = BBox::new(c.0 - w / 2.0 + 1.0, c.1 - h / 2.0 + 1.0, w, h);
@@ -1304,7 +1415,7 @@ mod tests {
             cfg.improved.ridge = ridge;
             cfg.improved.normalise_xy = nxy;
             let st = ImprovedState::new(&cfg, &mut eng, &frame, BBox::from_irect(&r)).unwrap();
-            assert_eq!(st.k, 1);
+            assert_eq!(st.k, 1.0);
             let w = IRect::new(8, 6, 24, 18);
             let covs = st.part_covs(&mut eng, &frame, &[w], None).unwrap();
             let parts = part_rects(&w, st.use_parts, st.grid);
@@ -1399,6 +1510,69 @@ mod tests {
     }
 
     #[test]
+    fn resampling_by_a_real_factor_is_the_area_mean() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for (fw, fh, s) in [(37u32, 23u32, 1.5f64), (40, 30, 1.3125), (64, 48, 2.5), (9, 7, 4.75), (330, 250, 1.0625)] {
+            let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
+            let g = resample_with(&f, s, false);
+            assert_eq!(resample_with(&f, s, true).rgb, g.rgb, "{fw}x{fh}/{s}: two threads differ");
+            let (w, h) = ((fw as f64 / s).floor() as u32, (fh as f64 / s).floor() as u32);
+            assert_eq!((g.width, g.height), (w, h));
+            // the definition: the mean over [x s, (x+1) s) x [y s, (y+1) s), each source
+            // pixel weighted by the area it shares with that square
+            let overlap = |i: u32, c: u32| (((c + 1) as f64).min((i + 1) as f64 * s) - (c as f64).max(i as f64 * s)).max(0.0);
+            for y in 0..h {
+                for x in 0..w {
+                    let mut acc = [0f64; 3];
+                    for sy in 0..fh {
+                        for sx in 0..fw {
+                            let a = overlap(x, sx) * overlap(y, sy);
+                            if a > 0.0 {
+                                let p = f.pixel(sx, sy);
+                                (0..3).for_each(|c| acc[c] += a * p[c] as f64);
+                            }
+                        }
+                    }
+                    let want = acc.map(|v| v / (s * s));
+                    let got = g.pixel(x, y);
+                    for c in 0..3 {
+                        // f32 accumulation, rounded to u8: within one grey level
+                        assert!((got[c] as f64 - want[c]).abs() <= 0.5 + 1e-3, "{fw}x{fh}/{s} at {x},{y}: {} vs {}", got[c], want[c]);
+                    }
+                }
+            }
+        }
+        // whole factors are the exact box filter, 1 (or less) the frame itself
+        let f = Frame::new(40, 30, (0..40 * 30 * 3).map(|i| (i * 7 % 251) as u8).collect());
+        assert_eq!(resample_with(&f, 3.0, false).rgb, downscale(&f, 3).rgb);
+        assert_eq!(resample_with(&f, 1.0, false).rgb, f.rgb);
+    }
+
+    #[test]
+    fn working_factor_follows_the_side_the_short_side_and_the_step() {
+        let ic = ImprovedConfig { work_side: 32.0, work_min: 20.0, work_step: 0.0625, ..Default::default() };
+        // 51 x 36: geometric-mean side 42.85 -> 1.339, rounded down to 1.3125
+        assert_eq!(working_factor(51.0, 36.0, &ic), 1.3125);
+        // a thin box: the side rule says 1.40, its 21 px short side at most 1.05
+        assert_eq!(working_factor(21.0, 95.0, &ic), 1.0);
+        assert_eq!(working_factor(30.0, 95.0, &ic), 1.5);
+        // never up, and 0 is full size
+        assert_eq!(working_factor(10.0, 12.0, &ic), 1.0);
+        assert_eq!(working_factor(500.0, 500.0, &ImprovedConfig { work_side: 0.0, ..ic.clone() }), 1.0);
+        // whole factors (work_step 1) as before real factors existed: floor(side / 32)
+        let whole = ImprovedConfig { work_step: 1.0, work_min: 0.0, ..ic.clone() };
+        assert_eq!(working_factor(76.0, 84.0, &whole), 2.0);
+        assert_eq!(working_factor(51.0, 36.0, &whole), 1.0);
+        // 76 x 84: side 79.9 -> 2.497 -> 2.4375
+        assert_eq!(working_factor(76.0, 84.0, &ImprovedConfig { work_min: 0.0, ..ic.clone() }), 2.4375);
+        // a stored config from before real factors reads as whole factors
+        let old: ImprovedConfig = serde_json::from_str(r#"{"work_side": 32.0}"#).unwrap();
+        assert_eq!((old.work_step, old.work_min), (1.0, 0.0));
+        assert!(ImprovedConfig { work_step: 0.0, ..ic.clone() }.validate().unwrap_err().to_string().contains("work_step"));
+    }
+
+    #[test]
     fn genes_round_trip_and_reject_bad_values() {
         let mut c = ImprovedConfig::default();
         for g in GENES {
@@ -1466,8 +1640,8 @@ mod tests {
     fn stored_configs_without_the_template_read_as_template_off() {
         let old: ImprovedConfig = serde_json::from_str(r#"{"colour_weight": 0.5}"#).unwrap();
         assert_eq!(old.template_weight, 0.0);
-        assert_eq!(ImprovedConfig { template_weight: ImprovedConfig::default().template_weight, ..old }, ImprovedConfig::default());
         let now = ImprovedConfig::default();
+        assert_eq!(ImprovedConfig { template_weight: now.template_weight, work_min: now.work_min, work_step: now.work_step, ..old }, now);
         assert!(now.template_weight > 0.0);
         let back: ImprovedConfig = serde_json::from_str(&serde_json::to_string(&now).unwrap()).unwrap();
         assert_eq!(back, now);
