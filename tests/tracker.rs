@@ -83,8 +83,8 @@ const MARGIN_P20: f64 = 0.01;
 
 #[test]
 fn improved_mode_beats_original_on_couple() {
-    // measured: original AUC 0.275 / P@20 0.393, improved 0.470 / 0.664 (one pass; the
-    // mean over 4 start frames, `eval-all --tre 4`, is 0.529 / 0.769)
+    // measured: original AUC 0.275 / P@20 0.393, improved 0.476 / 0.671 (one pass; the
+    // mean over 4 start frames, `eval-all --tre 4`, is 0.526 / 0.762)
     let Some(p) = common::dataset("Couple") else { return };
     let seq = Sequence::open(&p).unwrap();
     let mut e = CpuEngine::new();
