@@ -8,7 +8,7 @@ unlabelled frames (zeros / NaN) skipped. Frames are decoded before the clock sta
 frames/s times `tracker.update` only, as eval-all times only the tracker.
 
     python3 -m venv /tmp/cv && /tmp/cv/bin/pip install opencv-contrib-python-headless
-    /tmp/cv/bin/python scripts/csrt_baseline.py ../shared/datasets/{Crossing,Tiger1} [--threads 1] [--json out.json]
+    /tmp/cv/bin/python scripts/csrt_baseline.py ../shared/datasets/{Crossing,Tiger1} [--threads 1] [--repeat N] [--json out.json]
 
 Prints one row per sequence and the mean AUC / P@20 / median frames/s, in the layout of
 eval-all, so the two tables can be read side by side.
@@ -74,7 +74,7 @@ def evaluate(results, gt):
     return auc, p20
 
 
-def track(seq):
+def track(seq, repeat=1):
     paths = frames_of(seq)
     gt = read_gt(os.path.join(seq, "groundtruth_rect.txt"))
     if len(gt) != len(paths):
@@ -88,15 +88,20 @@ def track(seq):
     init = gt[0]
     if init is None:
         sys.exit(f"{seq}: frame 1 is not labelled")
-    tr = cv2.TrackerCSRT.create()
-    tr.init(imgs[0], tuple(int(round(v)) for v in init))
-    results = [init]
-    secs = 0.0
-    for im in imgs[1:]:
-        t = time.perf_counter()
-        ok, b = tr.update(im)
-        secs += time.perf_counter() - t
-        results.append([float(v) for v in b] if ok else None)
+    best = None
+    for _ in range(max(1, repeat)):
+        tr = cv2.TrackerCSRT.create()
+        tr.init(imgs[0], tuple(int(round(v)) for v in init))
+        results = [init]
+        secs = 0.0
+        for im in imgs[1:]:
+            t = time.perf_counter()
+            ok, b = tr.update(im)
+            secs += time.perf_counter() - t
+            results.append([float(v) for v in b] if ok else None)
+        if best is None or secs < best[1]:
+            best = (results, secs)
+    results, secs = best
     auc, p20 = evaluate(results, gt)
     return {"sequence": os.path.basename(os.path.normpath(seq)), "frames": len(imgs), "success_auc": auc,
             "precision_at_20": p20, "fps": (len(imgs) - 1) / secs}
@@ -106,6 +111,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("seqs", nargs="+")
     ap.add_argument("--threads", type=int, default=1, help="OpenCV threads (default 1, as the issue's figures)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per sequence, the fastest reported (as eval-all --repeat)")
     ap.add_argument("--json")
     a = ap.parse_args()
     cv2.setNumThreads(a.threads)
@@ -113,7 +119,7 @@ def main():
     print(f"{'sequence':<12} {'frames':>6} {'AUC':>7} {'P@20':>7} {'frames/s':>9}")
     rows = []
     for s in a.seqs:
-        r = track(s)
+        r = track(s, a.repeat)
         rows.append(r)
         print(f"{r['sequence']:<12} {r['frames']:>6} {r['success_auc']:>7.3f} {r['precision_at_20']:>7.3f} {r['fps']:>9.1f}", flush=True)
     n = len(rows)
