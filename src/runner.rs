@@ -1,6 +1,7 @@
-//! Runs a tracker over a whole sequence: frames decoded ahead on another thread (or
-//! in blocks between stretches of tracking, for benchmarks), per-frame tracking time (decode excluded and reported separately), metrics against
-//! ground truth, and the JSON report. A bad frame stops the run with an error naming it,
+//! Runs a tracker over a whole sequence: frames decoded ahead on another thread (or in
+//! blocks between stretches of tracking, for benchmarks), per-frame tracking time
+//! (decode excluded and reported separately), metrics against ground truth, and the
+//! JSON report. A bad frame stops the run with an error naming it,
 //! and the report keeps every frame tracked before it (`complete: false`).
 
 use crate::engine::CovEngine;

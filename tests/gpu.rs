@@ -316,6 +316,8 @@ fn tracking_parity_crossing_cli() {
 
 #[test]
 fn tracking_parity_shared_prefixes() {
+    // Woman is tracked at full size, Dog1 on the frame area-resampled by a real factor
+    // (1.3125): the GPU engine gets the same working frames as the CPU one
     for name in ["Woman", "Dog1"] {
         if let Some(p) = common::dataset(name) {
             parity_on(&p, Some(40));

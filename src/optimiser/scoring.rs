@@ -111,7 +111,7 @@ pub struct FrameShared {
     /// frame downscaled by different factors)
     /// (and the row Y counts from)
     map: Mutex<HashMap<(IRect, i32, u32, u32), Vec<Arc<FeatureStack>>>>,
-    /// the frame downscaled by each factor asked for
+    /// the frame resampled down by each factor asked for (keyed by the factor's bits)
     scaled: Mutex<HashMap<u64, Arc<Frame>>>,
 }
 
