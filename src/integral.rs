@@ -256,17 +256,44 @@ fn moments_fixed<const D: usize, const S: usize>(it: &IntegralTensor, r: &IRect,
 fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
     debug_assert_eq!(S, D + D * (D + 1) / 2);
     let row = (w + 1) * S;
+    let kernel = row_kernel::<D, S>();
     for y in 0..h {
         let mut acc = [0.0f64; S];
         let (above, below) = data.split_at_mut((y + 1) * row);
-        let up = &above[y * row..];
+        let up = &above[y * row..(y + 1) * row];
         let here = &mut below[..row];
-        for x in 0..w {
-            let f: &[f64; D] = feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap();
-            let o = (x + 1) * S;
-            fused_pixel::<D, S>(&mut acc, f, (&mut here[o..o + S]).try_into().unwrap(), (&up[o..o + S]).try_into().unwrap());
-        }
+        kernel(&mut acc, &feat[y * w * D..(y + 1) * w * D], &mut here[S..], &up[S..]);
     }
+}
+
+/// A run of pixels of one row ([`fused_pixel`] for each): `feat` their features, `here`
+/// and `up` their corner blocks in this row and the row above.
+#[inline(always)]
+fn fused_row<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[f64], here: &mut [f64], up: &[f64]) {
+    for ((f, hb), ub) in feat.chunks_exact(D).zip(here.chunks_exact_mut(S)).zip(up.chunks_exact(S)) {
+        fused_pixel::<D, S>(acc, f.try_into().unwrap(), hb.try_into().unwrap(), ub.try_into().unwrap());
+    }
+}
+
+/// [`fused_row`] compiled for AVX2: the same operations on each value (a product
+/// rounded, then added; Rust never fuses them), so the same bits, on wider vectors.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fused_row_avx2<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[f64], here: &mut [f64], up: &[f64]) {
+    fused_row::<D, S>(acc, feat, here, up)
+}
+
+type RowKernel<const S: usize> = fn(&mut [f64; S], &[f64], &mut [f64], &[f64]);
+
+/// The row kernel for this CPU: AVX2 where it has it (detected at run time, so one
+/// binary serves every x86-64), else the baseline build.
+fn row_kernel<const D: usize, const S: usize>() -> RowKernel<S> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above)
+        return |a, f, h, u| unsafe { fused_row_avx2::<D, S>(a, f, h, u) };
+    }
+    fused_row::<D, S>
 }
 
 /// One pixel of [`build_fused`]: its features `f` and their products added to the
@@ -322,7 +349,7 @@ fn build_fused_split<const D: usize, const S: usize>(feat: &[f64], w: usize, h: 
             }
         }
     }
-    let pixel = |y: usize, x: usize| -> &[f64; D] { feat[(y * w + x) * D..(y * w + x + 1) * D].try_into().unwrap() };
+    let kernel = row_kernel::<D, S>();
     crate::duo::join(
         || {
             let mut g = Guard(&abandoned, false);
@@ -330,10 +357,7 @@ fn build_fused_split<const D: usize, const S: usize>(feat: &[f64], w: usize, h: 
                 let mut acc = [0.0f64; S];
                 let (above, below) = lefts.split_at_mut(y + 1);
                 let (up, here) = (&*above[y], &mut *below[0]);
-                for x in 0..c {
-                    let o = (x + 1) * S;
-                    fused_pixel::<D, S>(&mut acc, pixel(y, x), (&mut here[o..o + S]).try_into().unwrap(), (&up[o..o + S]).try_into().unwrap());
-                }
+                kernel(&mut acc, &feat[y * w * D..(y * w + c) * D], &mut here[S..], &up[S..]);
                 let _ = handed[y].set(acc);
             }
             g.1 = true;
@@ -357,10 +381,7 @@ fn build_fused_split<const D: usize, const S: usize>(feat: &[f64], w: usize, h: 
                 };
                 let (above, below) = rights.split_at_mut(y + 1);
                 let (up, here) = (&*above[y], &mut *below[0]);
-                for x in c..w {
-                    let o = (x - c) * S;
-                    fused_pixel::<D, S>(&mut acc, pixel(y, x), (&mut here[o..o + S]).try_into().unwrap(), (&up[o..o + S]).try_into().unwrap());
-                }
+                kernel(&mut acc, &feat[(y * w + c) * D..(y + 1) * w * D], here, up);
             }
         },
     );
@@ -528,6 +549,25 @@ mod tests {
         build_fixed::<4>(&feat, w, h, &mut b);
         assert_eq!(a, b);
         assert!(a.iter().any(|v| *v != 0.0));
+    }
+
+    #[test]
+    fn the_avx2_row_kernel_gives_the_baseline_bits() {
+        fn check<const D: usize, const S: usize>() {
+            let w = 29;
+            let feat: Vec<f64> = (0..w * D).map(|i| ((i * 7919) % 251) as f64 * 0.37 - 20.0 + 1.0 / (i + 3) as f64).collect();
+            let up: Vec<f64> = (0..w * S).map(|i| (i as f64).sqrt() * 1e3 + 0.1).collect();
+            let (mut acc_a, mut acc_b) = ([0.5f64; S], [0.5f64; S]);
+            let (mut a, mut b) = (vec![0.0; w * S], vec![0.0; w * S]);
+            fused_row::<D, S>(&mut acc_a, &feat, &mut a, &up);
+            row_kernel::<D, S>()(&mut acc_b, &feat, &mut b, &up);
+            assert_eq!(a, b, "D = {D}");
+            assert_eq!(acc_a, acc_b, "D = {D}");
+        }
+        // the small-block path (products first) and the large one (straight in)
+        check::<4, 14>();
+        check::<11, 77>();
+        check::<16, 152>();
     }
     use crate::covariance::covariance_direct;
     use crate::features::{compute_features, Frame};
