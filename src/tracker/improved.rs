@@ -409,7 +409,6 @@ pub fn part_rects(r: &IRect, parts: bool, grid: usize) -> Vec<IRect> {
     ]
 }
 
-/// Whether every part of a `w x h` window is a valid window for `d` features.
 fn whole_factors() -> f64 {
     1.0
 }
@@ -430,6 +429,7 @@ pub fn working_factor(w: f64, h: f64, ic: &ImprovedConfig) -> f64 {
     ((f / q + 1e-9).floor() * q).max(1.0)
 }
 
+/// Whether every part of a `w x h` window is a valid window for `d` features.
 pub fn parts_fit(w: i32, h: i32, d: usize, grid: usize) -> bool {
     if grid >= 2 {
         let g = grid.min(MAX_GRID) as i32;
@@ -1541,7 +1541,7 @@ mod tests {
                     let want = acc.map(|v| v / (s * s));
                     let got = g.pixel(x, y);
                     for c in 0..3 {
-                        // f32 accumulation, rounded to u8: within one grey level
+                        // f32 accumulation, rounded to u8: within half a grey level
                         assert!((got[c] as f64 - want[c]).abs() <= 0.5 + 1e-3, "{fw}x{fh}/{s} at {x},{y}: {} vs {}", got[c], want[c]);
                     }
                 }
