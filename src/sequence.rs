@@ -398,37 +398,28 @@ pub struct BlockReader {
 
 impl BlockReader {
     fn fill(&mut self) {
-        match &mut self.inner {
+        let items: Vec<Result<DecodedFrame>> = match &mut self.inner {
             BlockSource::Images { paths, next } => {
                 use rayon::prelude::*;
                 let start = *next;
                 let end = (start + self.block).min(paths.len());
                 *next = end;
-                let decoded: Vec<Result<DecodedFrame>> = (start..end)
+                (start..end)
                     .into_par_iter()
                     .map(|i| {
                         let t = Instant::now();
                         load_image(&paths[i]).map(|frame| DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() })
                     })
-                    .collect();
-                for r in decoded {
-                    let stop = r.is_err();
-                    self.buf.push_back(r);
-                    if stop {
-                        self.stopped = true;
-                        break;
-                    }
-                }
+                    .collect()
             }
-            BlockSource::Reader(r) => {
-                for item in r.by_ref().take(self.block) {
-                    let stop = item.is_err();
-                    self.buf.push_back(item);
-                    if stop {
-                        self.stopped = true;
-                        break;
-                    }
-                }
+            BlockSource::Reader(r) => r.by_ref().take(self.block).collect(),
+        };
+        for r in items {
+            let stop = r.is_err();
+            self.buf.push_back(r);
+            if stop {
+                self.stopped = true;
+                break;
             }
         }
         if self.buf.is_empty() {

@@ -476,12 +476,7 @@ pub fn xy_indices(set: FeatureSet) -> (Option<usize>, Option<usize>) {
 /// Box-filter downscale by an integer factor `k` (the last partial row/column dropped).
 /// Row by row: the `k` source rows are summed into a row of u32 (a vectorisable loop),
 /// then each output pixel's `k` neighbouring sums; rounding `(sum + n/2) / n` per
-/// channel.
-pub fn downscale(frame: &Frame, k: u32) -> Frame {
-    downscale_with(frame, k, false)
-}
-
-/// [`downscale`]; with `two_threads`, a large frame's output rows in two halves at once
+/// channel. With `two_threads`, a large frame's output rows in two halves at once
 /// ([`crate::duo::split`]; each output row is computed the same way wherever it is).
 pub fn downscale_with(frame: &Frame, k: u32, two_threads: bool) -> Frame {
     if k <= 1 {
@@ -1480,11 +1475,11 @@ mod tests {
             *v = if (i / 3) % 4 < 2 { 100 } else { 200 };
         }
         let f = Frame::new(4, 2, rgb);
-        let g = downscale(&f, 2);
+        let g = downscale_with(&f, 2, false);
         assert_eq!((g.width, g.height), (2, 1));
         assert_eq!(g.pixel(0, 0), [100, 100, 100]);
         assert_eq!(g.pixel(1, 0), [200, 200, 200]);
-        assert_eq!(downscale(&f, 1).rgb, f.rgb);
+        assert_eq!(downscale_with(&f, 1, false).rgb, f.rgb);
     }
 
     #[test]
@@ -1493,7 +1488,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for (fw, fh, k) in [(37u32, 23u32, 2u32), (40, 30, 3), (5, 9, 4), (3, 2, 5), (64, 48, 1), (150, 70, 7), (600, 130, 65), (330, 250, 2)] {
             let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
-            let g = downscale(&f, k);
+            let g = downscale_with(&f, k, false);
             assert_eq!(downscale_with(&f, k, true).rgb, g.rgb);
             let (w, h) = ((fw / k).max(1), (fh / k).max(1));
             assert_eq!((g.width, g.height), (w, h));
@@ -1549,7 +1544,7 @@ mod tests {
         }
         // whole factors are the exact box filter, 1 (or less) the frame itself
         let f = Frame::new(40, 30, (0..40 * 30 * 3).map(|i| (i * 7 % 251) as u8).collect());
-        assert_eq!(resample_with(&f, 3.0, false).rgb, downscale(&f, 3).rgb);
+        assert_eq!(resample_with(&f, 3.0, false).rgb, downscale_with(&f, 3, false).rgb);
         assert_eq!(resample_with(&f, 1.0, false).rgb, f.rgb);
     }
 
