@@ -88,6 +88,15 @@ fn population_pass_equals_independent_runs() {
     // a chromosome's track does not depend on which others share its pass
     let single = track_population(&seq, &cfg, &ss[2..3]).unwrap();
     assert_eq!(single[0].boxes, pop[2].boxes);
+    // the sequence keeps its working frames and whole-frame images between passes
+    // (as between a GA's generations), and a pass that reads them gives the same tracks
+    let kept = seq.prep.bytes();
+    assert!(kept > 0, "nothing kept between passes");
+    let again = track_population(&seq, &cfg, &ss).unwrap();
+    for (a, b) in again.iter().zip(&pop) {
+        assert_eq!(a.boxes, b.boxes, "features {}", a.set);
+    }
+    assert_eq!(seq.prep.bytes(), kept, "a second pass computed its frames again");
 }
 
 #[test]

@@ -229,6 +229,11 @@ pub struct OptimizeArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Memory for what population passes keep of each frame between generations
+    /// (working frames, whole-frame feature images), MiB; 0 recomputes them every pass.
+    /// Changes speed only, never a result.
+    #[arg(long, default_value_t = scoring::DEFAULT_PREP_BUDGET >> 20)]
+    pub prep_mb: usize,
     /// Grid step of candidate windows, px (tracker setting).
     #[arg(long, default_value_t = 2)]
     pub step: u32,
@@ -802,6 +807,7 @@ fn hv_report(s: &Settings, recs: &[Record]) -> Result<Option<serde_json::Value>>
 }
 
 pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
+    scoring::set_prep_budget(a.prep_mb.saturating_mul(1 << 20));
     let (s, resume) = match &a.resume {
         Some(dir) => {
             let (cp, cache) = checkpoint::load(dir)?;

@@ -17,8 +17,9 @@
 //!
 //! MCT (cost mode `measured`) is the standalone per-frame tracking time on the chosen
 //! backend: at `mct_samples` frames spread over each sequence a fresh tracker is set
-//! on the chromosome's own box of the previous frame and one step is timed; the MCT is
-//! the median over `mct_repeats` repeats of the mean over samples, measured one
+//! on the chromosome's own box of the previous frame and one step of a copy of it is
+//! timed per repeat; the MCT is the median over `mct_repeats` repeats of the mean over
+//! samples, measured one
 //! chromosome at a time (never concurrently with other work of the optimiser), and
 //! cached per genotype. Cost mode `counted` uses counted work instead (deterministic).
 
@@ -36,6 +37,7 @@ use crate::tracker::{Tracker, TrackerConfig};
 use rayon::prelude::*;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// A sequence decoded into memory with its ground truth and initial box.
@@ -45,6 +47,8 @@ pub struct LoadedSeq {
     pub frames: Vec<Frame>,
     pub gt: Vec<Option<BBox>>,
     pub init: BBox,
+    /// what population passes keep of each frame between passes (see [`FramePrep`])
+    pub prep: PrepStore,
 }
 
 /// Opens and decodes a sequence (first `frames` frames when given); it must have
@@ -80,6 +84,7 @@ pub fn load_sequence(path: &Path, frames: Option<usize>) -> Result<LoadedSeq> {
     Ok(LoadedSeq {
         name: seq.name.clone(),
         path: path.to_path_buf(),
+        prep: PrepStore::new(out.len()),
         frames: out,
         gt: gt[..n].to_vec(),
         init,
@@ -93,55 +98,172 @@ pub fn work_units(windows: usize, region_px: i64, d: usize) -> f64 {
     (windows * d * d) as f64 + (region_px as f64) * (d * (d + 1) / 2) as f64
 }
 
+/// Bytes of frame preparations ([`FramePrep`]) all loaded sequences may keep between
+/// population passes (see [`set_prep_budget`]).
+static PREP_BUDGET: AtomicUsize = AtomicUsize::new(DEFAULT_PREP_BUDGET);
+/// Bytes they keep now.
+static PREP_BYTES: AtomicUsize = AtomicUsize::new(0);
+
+/// 2 GiB: Tiger1's first 300 frames at its working resolution (262 x 196) keep 1.1 GB of
+/// whole-frame feature images for the 9 features other than X, Y.
+pub const DEFAULT_PREP_BUDGET: usize = 2 << 30;
+
+/// Sets how many bytes of whole-frame feature images and working frames the study's
+/// sequences may keep between population passes (0: none; each pass then computes them
+/// per frame, as it must once anyway). Changes speed only: values are the same either way.
+pub fn set_prep_budget(bytes: usize) {
+    PREP_BUDGET.store(bytes, Ordering::Relaxed);
+}
+
+/// What a study keeps of one frame between population passes: the frame resampled to
+/// each working factor asked for, and the whole (working) frame's images of the features
+/// other than X, Y (per frame size). Every generation of a GA tracks the same frames, so
+/// computing these once per study instead of once per pass removes work that, per frame,
+/// one core does while the others wait (measured: a quarter of the lab run). Kept only
+/// within the budget ([`set_prep_budget`]); beyond it a pass computes them for itself.
+#[derive(Default)]
+pub struct FramePrep {
+    /// keyed by frame size (`None`: being computed)
+    whole: Mutex<HashMap<(u32, u32), Option<Arc<FeatureStack>>>>,
+    /// keyed by the factor's bits
+    scaled: Mutex<HashMap<u64, Arc<Frame>>>,
+    /// bytes held, taken from the budget
+    bytes: AtomicUsize,
+}
+
+impl FramePrep {
+    /// Takes `bytes` from the budget, if they fit.
+    fn reserve(&self, bytes: usize) -> bool {
+        let budget = PREP_BUDGET.load(Ordering::Relaxed);
+        let ok = PREP_BYTES
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |b| (b + bytes <= budget).then_some(b + bytes))
+            .is_ok();
+        if ok {
+            self.bytes.fetch_add(bytes, Ordering::Relaxed);
+        }
+        ok
+    }
+
+    /// Gives `bytes` back.
+    fn release(&self, bytes: usize) {
+        self.bytes.fetch_sub(bytes, Ordering::Relaxed);
+        PREP_BYTES.fetch_sub(bytes, Ordering::Relaxed);
+    }
+}
+
+impl Drop for FramePrep {
+    fn drop(&mut self) {
+        PREP_BYTES.fetch_sub(*self.bytes.get_mut(), Ordering::Relaxed);
+    }
+}
+
+/// A sequence's [`FramePrep`]s, one per frame.
+#[derive(Default)]
+pub struct PrepStore(Vec<Arc<FramePrep>>);
+
+impl PrepStore {
+    pub fn new(frames: usize) -> PrepStore {
+        PrepStore((0..frames).map(|_| Arc::new(FramePrep::default())).collect())
+    }
+
+    /// Bytes kept.
+    pub fn bytes(&self) -> usize {
+        self.0.iter().map(|p| p.bytes.load(Ordering::Relaxed)).sum()
+    }
+
+    /// Frame `k`'s.
+    pub fn frame(&self, k: usize) -> Option<Arc<FramePrep>> {
+        self.0.get(k).cloned()
+    }
+}
+
 /// Per-frame shared state of a population pass: feature images per distinct region.
 /// A tracker asking for features `S` over a region reuses any stack already built
 /// there for a superset of `S`; otherwise it builds one for `S` (never more work than
-/// a standalone run) and leaves it for the others. Where the pass's trackers together
-/// would compute at least a whole frame's pixels, the union's features (less X, Y) are
-/// computed once over the whole frame instead and each tracker copies its region's
-/// columns out of it, writing X, Y itself. Values are per-pixel functions of the frame
+/// a standalone run) and leaves it for the others. Whole-frame images of the union's
+/// features (less X, Y) are used instead where the sequence keeps them from an earlier
+/// pass or keeps them now (its [`FramePrep`]), or where the pass's trackers together
+/// would compute at least a whole frame's pixels: each tracker copies its region's
+/// columns out of them, writing X, Y itself. Values are per-pixel functions of the frame
 /// (X, Y of the region), so which stack is used never changes a result.
 pub struct FrameShared {
     pub union: FeatureSet,
     /// trackers in the pass
     trackers: usize,
-    /// the union less X, Y over the whole frame, per frame size (`None`: being computed)
+    /// this frame's entry in the sequence's store (`None`: nothing is kept)
+    prep: Option<Arc<FramePrep>>,
+    /// the union less X, Y over the whole frame, per frame size, for this pass only
+    /// (`None`: being computed)
     whole: Mutex<HashMap<(u32, u32), Option<Arc<FeatureStack>>>>,
     /// keyed by region and the size of the frame it is in (trackers may work on the
     /// frame downscaled by different factors)
     /// (and the row Y counts from)
     map: Mutex<HashMap<(IRect, i32, u32, u32), Vec<Arc<FeatureStack>>>>,
-    /// the frame resampled down by each factor asked for (keyed by the factor's bits)
+    /// the frame resampled down by each factor asked for (keyed by the factor's bits),
+    /// when the sequence keeps none
     scaled: Mutex<HashMap<u64, Arc<Frame>>>,
 }
 
 impl FrameShared {
     pub fn new(union: FeatureSet, trackers: usize) -> FrameShared {
+        FrameShared::with_prep(union, trackers, None)
+    }
+
+    /// A pass's state for a frame whose sequence keeps `prep` between passes.
+    pub fn with_prep(union: FeatureSet, trackers: usize, prep: Option<Arc<FramePrep>>) -> FrameShared {
         FrameShared {
             union,
             trackers,
+            prep,
             whole: Mutex::new(HashMap::new()),
             map: Mutex::new(HashMap::new()),
             scaled: Mutex::new(HashMap::new()),
         }
     }
 
-    /// The whole-frame images (see the type's header), when the pass's trackers would
-    /// together compute at least a frame's pixels over regions like `region`.
+    /// The whole-frame images (see the type's header), if kept or worth computing for
+    /// trackers with regions like `region`.
     fn whole_stack(&self, frame: &Frame, region: IRect) -> Option<Arc<FeatureStack>> {
         let set = FeatureSet(self.union.0 & !FeatureSet::from_features(&[Feature::X, Feature::Y]).0);
-        let frame_px = frame.width as i64 * frame.height as i64;
-        if set.is_empty() || (self.trackers as i64) * region.area() < frame_px {
+        if set.is_empty() {
             return None;
         }
         let key = (frame.width, frame.height);
+        let frame_px = frame.width as usize * frame.height as usize;
+        if let Some(p) = &self.prep {
+            let mut m = p.whole.lock().unwrap_or_else(|e| e.into_inner());
+            let old = match m.get(&key) {
+                Some(Some(st)) if set.is_subset_of(st.set) => return Some(st.clone()),
+                // another tracker is computing them: use region images meanwhile (never
+                // wait: the computation runs on rayon, whose waiting threads may run
+                // this very call)
+                Some(None) => return None,
+                Some(Some(st)) => Some(st.clone()),
+                None => None,
+            };
+            // absent, or kept for fewer features: keep them for the union of both
+            let set = old.as_ref().map_or(set, |o| o.set.union(set));
+            let bytes = frame_px * set.len() * std::mem::size_of::<f64>();
+            if p.reserve(bytes) {
+                m.insert(key, None);
+                drop(m);
+                let mut st = FeatureStack { set, region: frame.bounds(), d: 0, data: Vec::new() };
+                compute_features_from(frame, frame.bounds(), 0, set, &mut st);
+                let st = Arc::new(st);
+                p.whole.lock().unwrap_or_else(|e| e.into_inner()).insert(key, Some(st.clone()));
+                if let Some(o) = old {
+                    p.release(o.data.len() * std::mem::size_of::<f64>());
+                }
+                return Some(st);
+            }
+        }
+        if (self.trackers as i64) * region.area() < frame_px as i64 {
+            return None;
+        }
         {
             let mut m = self.whole.lock().unwrap_or_else(|e| e.into_inner());
             match m.get(&key) {
                 Some(Some(st)) => return Some(st.clone()),
-                // another tracker is computing them: use region images meanwhile (never
-                // wait: the computation runs on rayon, whose waiting threads may run
-                // this very call)
                 Some(None) => return None,
                 None => {
                     m.insert(key, None);
@@ -173,13 +295,31 @@ impl FrameShared {
         st
     }
 
-    /// The frame resampled down by `k`, computed once per frame for all trackers.
+    /// The frame resampled down by `k`, computed once per frame for all trackers (and
+    /// once per study where the sequence keeps it).
     fn downscaled(&self, frame: &Frame, k: f64) -> Arc<Frame> {
         let key = k.to_bits();
+        if let Some(p) = &self.prep {
+            if let Some(f) = p.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+                return f.clone();
+            }
+        }
         if let Some(f) = self.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
             return f.clone();
         }
         let f = Arc::new(crate::tracker::improved::resample_with(frame, k, false));
+        if let Some(p) = &self.prep {
+            if p.reserve(f.rgb.len()) {
+                let mut m = p.scaled.lock().unwrap_or_else(|e| e.into_inner());
+                if let Some(g) = m.get(&key) {
+                    // another tracker's came first
+                    p.release(f.rgb.len());
+                    return g.clone();
+                }
+                m.insert(key, f.clone());
+                return f;
+            }
+        }
         self.scaled.lock().unwrap_or_else(|e| e.into_inner()).entry(key).or_insert(f).clone()
     }
 
@@ -439,7 +579,7 @@ pub fn track_population(
 ) -> Result<Vec<Track>> {
     let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
     let n = seq.frames.len();
-    let first = Arc::new(FrameShared::new(union, sets.len()));
+    let first = Arc::new(FrameShared::with_prep(union, sets.len(), seq.prep.frame(0)));
     struct State {
         tracker: Option<Tracker>,
         engine: SharedEngine,
@@ -471,7 +611,7 @@ pub fn track_population(
         })
         .collect::<Result<_>>()?;
     for k in 1..n {
-        let shared = Arc::new(FrameShared::new(union, sets.len()));
+        let shared = Arc::new(FrameShared::with_prep(union, sets.len(), seq.prep.frame(k)));
         let frame = &seq.frames[k];
         states.par_iter_mut().with_max_len(1).for_each(|st| {
             st.engine.shared = shared.clone();
@@ -556,18 +696,24 @@ pub fn measure_mct(
     let samples = samples.clamp(1, n - 1);
     let ks: Vec<usize> = (0..samples).map(|i| 1 + i * (n - 1) / samples).collect();
     let cfg = tracker_cfg(base, track.set);
+    // the fresh trackers, set once: every repeat steps a copy of each
+    let fresh = ks
+        .iter()
+        .map(|&k| {
+            // the chromosome's own box of the previous frame (the initial box after a failure)
+            let b = track.boxes[k - 1].unwrap_or(seq.init);
+            match Tracker::new(cfg.clone(), engine, &seq.frames[k - 1], b) {
+                Ok(t) => Ok(t),
+                Err(_) => Tracker::new(cfg.clone(), engine, &seq.frames[0], seq.init),
+            }
+        })
+        .collect::<Result<Vec<Tracker>>>()?;
     let mut per_repeat = Vec::new();
     for _ in 0..repeats.max(1) {
         let mut total = 0.0;
         let mut count = 0usize;
-        for &k in &ks {
-            // the chromosome's own box of the previous frame (the initial box after a failure)
-            let b = track.boxes[k - 1].unwrap_or(seq.init);
-            let mut t = match Tracker::new(cfg.clone(), engine, &seq.frames[k - 1], b) {
-                Ok(t) => t,
-                Err(_) => Tracker::new(cfg.clone(), engine, &seq.frames[0], seq.init)?,
-            };
-            if let Ok(r) = t.step(engine, &seq.frames[k]) {
+        for (&k, t) in ks.iter().zip(&fresh) {
+            if let Ok(r) = t.clone().step(engine, &seq.frames[k]) {
                 total += r.seconds;
                 count += 1;
             }

@@ -849,6 +849,7 @@ pub(crate) struct ImprovedStep {
     pub(crate) model_updated: bool,
 }
 
+#[derive(Clone)]
 pub(crate) struct ImprovedState {
     set: FeatureSet,
     d: usize,

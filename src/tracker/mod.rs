@@ -285,12 +285,14 @@ impl Confidence {
     }
 }
 
+#[derive(Clone)]
 enum Inner {
     Original(original::OriginalState),
     Improved(Box<improved::ImprovedState>),
 }
 
 /// The covariance tracker (either mode).
+#[derive(Clone)]
 pub struct Tracker {
     pub cfg: TrackerConfig,
     /// the current whole-box model (improved mode: normalised to a unit-size box when

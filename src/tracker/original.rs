@@ -169,6 +169,7 @@ pub fn argmin(ds: &[f64]) -> Option<(usize, f64)> {
 }
 
 /// State of the reference tracker (the original algorithm, kept bit for bit).
+#[derive(Clone)]
 pub(crate) struct OriginalState {
     pub(crate) model: Model,
     centres: Vec<(f64, f64)>,
