@@ -277,6 +277,32 @@ pub fn score_windows(src: Sums, windows: &[IRect], idx: Option<&[usize]>, si: Op
     }
 }
 
+/// The local corner columns and rows of `b`'s windows, when they are few enough for a
+/// lattice build ([`IntegralTensor::rebuild_lattice`]) to pay: at most an eighth of the
+/// region's corners (a coarse grid of windows). The lattice gives a full build's values
+/// at its corners, so which build an engine picks never changes a result.
+pub fn lattice_of(b: &WindowBatch) -> Option<(Vec<usize>, Vec<usize>)> {
+    let r = b.region;
+    let (w, h) = (r.w as usize, r.h as usize);
+    if b.windows.len() < 2 || w * h == 0 {
+        return None;
+    }
+    let (mut cols, mut rows) = (vec![false; w + 1], vec![false; h + 1]);
+    for win in &b.windows {
+        let l = win.relative_to(&r);
+        if l.x < 0 || l.y < 0 || l.x + l.w > r.w || l.y + l.h > r.h {
+            return None;
+        }
+        cols[l.x as usize] = true;
+        cols[(l.x + l.w) as usize] = true;
+        rows[l.y as usize] = true;
+        rows[(l.y + l.h) as usize] = true;
+    }
+    let pick = |v: Vec<bool>| v.iter().enumerate().filter(|p| *p.1).map(|p| p.0).collect::<Vec<usize>>();
+    let (cols, rows) = (pick(cols), pick(rows));
+    (cols.len() * rows.len() * 8 <= (w + 1) * (h + 1)).then_some((cols, rows))
+}
+
 impl CovEngine for CpuEngine {
     fn backend(&self) -> &'static str {
         "cpu"
@@ -289,7 +315,16 @@ impl CovEngine for CpuEngine {
     fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
         let mut out = Vec::with_capacity(batches.len());
         for b in batches {
-            self.prepare(frame, b.region, set);
+            match lattice_of(b) {
+                Some((cols, rows)) if self.built != Some((b.region, set)) => {
+                    compute_features_with(frame, b.region, b.region.y, set, &mut self.stack, !self.single_thread);
+                    self.integral.rebuild_lattice_with(&self.stack, &cols, &rows, !self.single_thread);
+                    self.built = None;
+                }
+                _ => {
+                    self.prepare(frame, b.region, set);
+                }
+            }
             let par = !self.single_thread && b.windows.len() >= PAR_MIN;
             out.push(batch_moments(&self.integral, set, b, par));
         }

@@ -7,6 +7,12 @@
 //! Q's upper triangle row by row), so the four corner reads of a window are four short
 //! contiguous runs. Sums are f64 of region-local values: exact enough that the window
 //! covariance equals the two-pass direct covariance to ~1e-10 relative (tested).
+//!
+//! A *lattice* build ([`IntegralTensor::rebuild_lattice`]) stores only the corners at
+//! given columns and rows, with a full build's values there bit for bit: a coarse grid
+//! of windows reads few distinct columns and rows, and skipping the rest turns a
+//! memory-bound pass (every corner's block written) into the per-pixel products alone
+//! (measured: a 200 x 140 region, 11 features, 44 of 201 columns: 2.5 -> 0.6 ms).
 
 use crate::covariance::SymMat;
 use crate::covariance::packed_cov_from_sums;
@@ -39,6 +45,14 @@ pub struct IntegralTensor {
     /// corner blocks, row-major; only the first `(w+1)(h+1)stride` values are this
     /// region's (the buffer is reused across regions and never shrinks)
     pub data: Vec<f64>,
+    /// a lattice build ([`Self::rebuild_lattice`]): the slot of each local corner
+    /// column and row (`u32::MAX`: not built); empty after a full build
+    cslot: Vec<u32>,
+    rslot: Vec<u32>,
+    /// corner columns a lattice row holds
+    ncols: usize,
+    /// the lattice build's running column sums
+    vacc: Vec<f64>,
 }
 
 /// Which entries of a (super-)descriptor's sums form a sub-descriptor's covariance:
@@ -102,6 +116,8 @@ impl IntegralTensor {
         self.stride = s;
         self.set = st.set;
         self.region = st.region;
+        self.cslot.clear();
+        self.rslot.clear();
         let len = (w + 1) * (h + 1) * s;
         // every entry is written below except the zero border (row 0, column 0); the
         // buffer never shrinks (trackers alternate between region sizes within a frame,
@@ -158,8 +174,60 @@ impl IntegralTensor {
 
     #[inline]
     fn corner(&self, x: usize, y: usize) -> &[f64] {
-        let o = (y * (self.w + 1) + x) * self.stride;
+        let o = if self.cslot.is_empty() {
+            (y * (self.w + 1) + x) * self.stride
+        } else {
+            // a corner off the lattice indexes past the buffer (u32::MAX): a panic
+            (self.rslot[y] as usize * self.ncols + self.cslot[x] as usize) * self.stride
+        };
         &self.data[o..o + self.stride]
+    }
+
+    /// [`Self::rebuild_with`] at the local corner columns `cols` and rows `rows` only
+    /// (each sorted, without repeats, within `0..=w` and `0..=h`): every corner there
+    /// gets the value a full build gives it, bit for bit (the same chain of additions:
+    /// the row's running sums over every pixel to its left, added to the corner above),
+    /// but only those corners are stored and only their columns summed down. Many
+    /// windows on a grid (the coarse stage) touch few distinct columns and rows, so the
+    /// build is the per-pixel products alone, without the full tensor's memory traffic.
+    /// Windows with a corner off the lattice must not be read (they panic).
+    pub fn rebuild_lattice(&mut self, st: &FeatureStack, cols: &[usize], rows: &[usize]) {
+        self.rebuild_lattice_with(st, cols, rows, false)
+    }
+
+    /// [`Self::rebuild_lattice`]; with `two_threads`, a region of at least
+    /// [`SPLIT_VALUES`] values is built on two threads (the same values).
+    pub fn rebuild_lattice_with(&mut self, st: &FeatureStack, cols: &[usize], rows: &[usize], two_threads: bool) {
+        let d = st.d;
+        let (w, h) = (st.region.w as usize, st.region.h as usize);
+        let s = d + d * (d + 1) / 2;
+        debug_assert!(cols.windows(2).all(|p| p[0] < p[1]) && cols.last().map_or(true, |&c| c <= w));
+        debug_assert!(rows.windows(2).all(|p| p[0] < p[1]) && rows.last().map_or(true, |&r| r <= h));
+        self.w = w;
+        self.h = h;
+        self.d = d;
+        self.stride = s;
+        self.set = st.set;
+        self.region = st.region;
+        self.ncols = cols.len();
+        self.cslot.clear();
+        self.cslot.resize(w + 1, u32::MAX);
+        for (i, &c) in cols.iter().enumerate() {
+            self.cslot[c] = i as u32;
+        }
+        self.rslot.clear();
+        self.rslot.resize(h + 1, u32::MAX);
+        for (i, &r) in rows.iter().enumerate() {
+            self.rslot[r] = i as u32;
+        }
+        let len = cols.len() * rows.len() * s;
+        if self.data.len() < len {
+            self.data.resize(len, 0.0);
+        }
+        self.vacc.clear();
+        self.vacc.resize(cols.len() * s, 0.0);
+        let two = two_threads && w * h * s >= SPLIT_VALUES && w >= 2;
+        dispatch_ds!(d, build_lattice(&st.data, w, cols, rows, &mut self.vacc, &mut self.data[..len], two));
     }
 
     /// Sums over window `r` (region-local coordinates) for the entries in `offsets`,
@@ -324,6 +392,131 @@ fn fused_pixel<const D: usize, const S: usize>(acc: &mut [f64; S], f: &[f64; D],
             here[k] = acc[k] + up[k];
         }
     }
+}
+
+/// [`IntegralTensor::rebuild_lattice`]'s build: `vacc` holds each lattice column's
+/// corner block of the row reached, `data` receives them at the lattice rows. With
+/// `two_threads`, the helper takes the lattice columns right of the middle pixel,
+/// continuing each row's running sums from where this thread's left half ended them
+/// (handed over row by row, as in [`build_fused_split`]): the same chains, the same bits.
+fn build_lattice<const D: usize, const S: usize>(feat: &[f64], w: usize, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64], two_threads: bool) {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::OnceLock;
+    let nc = cols.len();
+    // corner row 0 (and column 0) is zero; pixels right of the last column and below
+    // the last row never reach a lattice corner
+    let last_col = cols.last().copied().unwrap_or(0);
+    let last_row = rows.last().copied().unwrap_or(0);
+    let mut r0 = 0;
+    if rows.first() == Some(&0) {
+        data[..nc * S].iter_mut().for_each(|v| *v = 0.0);
+        r0 = 1;
+    }
+    let kernel = lattice_kernel::<D, S>();
+    // the rows' blocks: corner row `rows[i]` is complete after pixel row `rows[i] - 1`
+    let run = |x0: usize, x1: usize, cols: &[usize], vacc: &mut [f64], out: &mut [&mut [f64]], acc_in: &dyn Fn(usize) -> Option<[f64; S]>, acc_out: &dyn Fn(usize, [f64; S])| -> bool {
+        let mut ri = 0;
+        for y in 0..last_row {
+            let Some(mut acc) = acc_in(y) else { return false };
+            kernel(&mut acc, &feat[(y * w + x0) * D..(y * w + x1) * D], x0, cols, vacc);
+            acc_out(y, acc);
+            if rows.get(r0 + ri) == Some(&(y + 1)) {
+                out[ri].copy_from_slice(vacc);
+                ri += 1;
+            }
+        }
+        true
+    };
+    let body = &mut data[r0 * nc * S..rows.len() * nc * S];
+    let c = w / 2;
+    let split = cols.partition_point(|&x| x <= c);
+    if !two_threads || split == 0 || split == nc || last_col <= c {
+        let mut out: Vec<&mut [f64]> = body.chunks_mut(nc * S).collect();
+        run(0, last_col, cols, vacc, &mut out, &|_| Some([0.0; S]), &|_, _| {});
+        return;
+    }
+    let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) = body.chunks_mut(nc * S).map(|r| r.split_at_mut(split * S)).unzip();
+    let (va, vb) = vacc.split_at_mut(split * S);
+    let (ca, cb) = cols.split_at(split);
+    let handed: Vec<OnceLock<[f64; S]>> = (0..last_row).map(|_| OnceLock::new()).collect();
+    let abandoned = AtomicBool::new(false);
+    /// Tells the right half to stop waiting if the left one unwinds.
+    struct Guard<'a>(&'a AtomicBool, bool);
+    impl Drop for Guard<'_> {
+        fn drop(&mut self) {
+            if !self.1 {
+                self.0.store(true, Ordering::Release);
+            }
+        }
+    }
+    crate::duo::join(
+        || {
+            let mut g = Guard(&abandoned, false);
+            run(0, c, ca, va, &mut lefts, &|_| Some([0.0; S]), &|y, acc| {
+                let _ = handed[y].set(acc);
+            });
+            g.1 = true;
+        },
+        || {
+            let spins = std::cell::Cell::new(0u32);
+            let wait = |y: usize| loop {
+                if let Some(a) = handed[y].get() {
+                    return Some(*a);
+                }
+                if abandoned.load(Ordering::Acquire) {
+                    return None;
+                }
+                std::hint::spin_loop();
+                // should both threads ever share one core, let the left half run
+                spins.set(spins.get().wrapping_add(1));
+                if spins.get() % 4096 == 0 {
+                    std::thread::yield_now();
+                }
+            };
+            let _ = run(c, last_col, cb, vb, &mut rights, &wait, &|_, _| {});
+        },
+    );
+}
+
+/// One row of [`build_lattice`]: the running sums `acc` continued over the row's
+/// pixels `feat` (the first is pixel `x0`), added at each lattice column of `cols`
+/// (all past `x0`) to its block of the row above (`vacc`) as [`fused_pixel`] adds them,
+/// `acc + up`; the pixels after the last column are summed too (a hand-over).
+#[inline(always)]
+fn lattice_row<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[f64], x0: usize, cols: &[usize], vacc: &mut [f64]) {
+    let mut x = x0;
+    for (&c, v) in cols.iter().zip(vacc.chunks_exact_mut(S)) {
+        for f in feat[(x - x0) * D..(c - x0) * D].chunks_exact(D) {
+            accumulate_pixel::<D>(acc, f.try_into().unwrap());
+        }
+        x = c;
+        let v: &mut [f64; S] = v.try_into().unwrap();
+        for k in 0..S {
+            v[k] = acc[k] + v[k];
+        }
+    }
+    for f in feat[(x - x0) * D..].chunks_exact(D) {
+        accumulate_pixel::<D>(acc, f.try_into().unwrap());
+    }
+}
+
+type LatticeKernel<const S: usize> = fn(&mut [f64; S], &[f64], usize, &[usize], &mut [f64]);
+
+/// [`lattice_row`] compiled for AVX2 (the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn lattice_row_avx2<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[f64], x0: usize, cols: &[usize], vacc: &mut [f64]) {
+    lattice_row::<D, S>(acc, feat, x0, cols, vacc)
+}
+
+/// The lattice row kernel for this CPU (see [`row_kernel`]).
+fn lattice_kernel<const D: usize, const S: usize>() -> LatticeKernel<S> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above)
+        return |a, f, x0, c, v| unsafe { lattice_row_avx2::<D, S>(a, f, x0, c, v) };
+    }
+    lattice_row::<D, S>
 }
 
 /// [`build_fused`] on two threads ([`crate::duo::join`]), the same values: this thread
@@ -509,6 +702,73 @@ mod tests {
                 assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= 1e-11 * x.abs().max(1.0)), "{set} {w:?} sub");
             }
         }
+    }
+
+    #[test]
+    fn lattice_build_gives_the_full_builds_corners_bit_for_bit() {
+        use crate::features::{compute_features_into, Frame};
+        let (fw, fh) = (90u32, 70u32);
+        let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
+        let f = Frame::new(fw, fh, rgb);
+        for (set, region) in [(FeatureSet::all(), IRect::new(3, 2, 81, 64)), (FeatureSet::parse("R,Ix,Mag").unwrap(), IRect::new(0, 0, 90, 70)), (FeatureSet::parse("G,X,Y,Dir").unwrap(), IRect::new(10, 5, 7, 40))] {
+            let mut st = FeatureStack { set, region, d: 0, data: Vec::new() };
+            compute_features_into(&f, region, set, &mut st);
+            let full = IntegralTensor::build(&st);
+            let (w, h) = (region.w as usize, region.h as usize);
+            // a grid of windows' corners, with and without the border, and a lone column
+            for (cols, rows) in [
+                ((0..=w).step_by(5).chain([w]).collect::<Vec<_>>(), (0..=h).step_by(3).collect::<Vec<_>>()),
+                ((2..w).step_by(7).collect(), (1..h).step_by(4).chain([h]).collect()),
+                (vec![w / 2], vec![h]),
+            ] {
+                let (mut cols, mut rows) = (cols, rows);
+                cols.dedup();
+                rows.dedup();
+                let mut lat = IntegralTensor::default();
+                lat.rebuild_lattice(&st, &cols, &rows);
+                // and on two threads (the helper takes the columns right of the middle)
+                let mut lat2 = IntegralTensor::default();
+                lat2.rebuild_lattice_with(&st, &cols, &rows, true);
+                for &y in &rows {
+                    for &x in &cols {
+                        for l in [&lat, &lat2] {
+                            let (a, b) = (full.corner(x, y), l.corner(x, y));
+                            assert!(a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} corner ({x}, {y})");
+                        }
+                    }
+                }
+                // windows on the lattice: the same covariances and means as from the full build
+                let win = IRect::new(cols[0] as i32, rows[0] as i32, (cols[cols.len() - 1] - cols[0]) as i32, (rows[rows.len() - 1] - rows[0]) as i32);
+                if win.area() > 0 {
+                    let t = set.len() * (set.len() + 1) / 2;
+                    let (mut a, mut b, mut ma, mut mb) = (vec![0.0; t], vec![0.0; t], vec![0.0; set.len()], vec![0.0; set.len()]);
+                    full.window_moments(&win, None, &mut a, Some(&mut ma));
+                    lat.window_moments(&win, None, &mut b, Some(&mut mb));
+                    assert_eq!((a, ma), (b, mb), "{set} {win:?}");
+                }
+            }
+            // the tensor goes back to full builds
+            let mut t = IntegralTensor::default();
+            t.rebuild_lattice(&st, &[0, 1], &[0, 1]);
+            t.rebuild(&st);
+            assert!(full.data[..(w + 1) * (h + 1) * full.stride].iter().zip(&t.data).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert_eq!(t.corner(w, h), full.corner(w, h));
+        }
+    }
+
+    #[test]
+    #[should_panic]
+    fn a_corner_off_the_lattice_is_not_read() {
+        use crate::features::{compute_features_into, Frame};
+        let f = Frame::new(20, 20, vec![7; 20 * 20 * 3]);
+        let region = IRect::new(0, 0, 20, 20);
+        let set = FeatureSet::parse("R,G").unwrap();
+        let mut st = FeatureStack { set, region, d: 0, data: Vec::new() };
+        compute_features_into(&f, region, set, &mut st);
+        let mut lat = IntegralTensor::default();
+        lat.rebuild_lattice(&st, &[0, 10], &[0, 10]);
+        let mut out = vec![0.0; 5];
+        lat.window_sums(&IRect::new(0, 0, 5, 10), None, &mut out);
     }
 
     #[test]

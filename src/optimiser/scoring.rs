@@ -417,22 +417,32 @@ impl SharedEngine {
 
     /// [`Self::prepare`] with Y counted from frame row `y0` (a region's lower band).
     fn prepare_from(&mut self, frame: &Frame, region: IRect, y0: i32, set: FeatureSet) {
-        if self.built == Some((region, set)) && y0 == region.y {
+        self.prepare_with(frame, region, y0, set, None)
+    }
+
+    /// [`Self::prepare_from`], built only at the local corner columns and rows of
+    /// `lattice` when given ([`IntegralTensor::rebuild_lattice`]; never kept).
+    fn prepare_with(&mut self, frame: &Frame, region: IRect, y0: i32, set: FeatureSet, lattice: Option<(&[usize], &[usize])>) {
+        if lattice.is_none() && self.built == Some((region, set)) && y0 == region.y {
             return;
         }
-        self.built = (self.keep && y0 == region.y).then_some((region, set));
+        self.built = (lattice.is_none() && self.keep && y0 == region.y).then_some((region, set));
+        let build = |it: &mut IntegralTensor, st: &FeatureStack| match lattice {
+            Some((c, r)) => it.rebuild_lattice(st, c, r),
+            None => it.rebuild(st),
+        };
         if let Some(wh) = self.shared.whole_stack(frame, region) {
             copy_columns(&wh, region, y0, set, &mut self.sub);
-            self.integral.rebuild(&self.sub);
+            build(&mut self.integral, &self.sub);
             return;
         }
         let full = self.shared.stack(frame, region, y0, set);
         if full.set == set {
-            self.integral.rebuild(&full);
+            build(&mut self.integral, &full);
             return;
         }
         copy_columns(&full, region, y0, set, &mut self.sub);
-        self.integral.rebuild(&self.sub);
+        build(&mut self.integral, &self.sub);
     }
 }
 
@@ -467,7 +477,12 @@ impl CovEngine for SharedEngine {
         let mut out = Vec::with_capacity(batches.len());
         for b in batches {
             self.work += work_units(b.windows.len(), b.region.area(), b.sub.len());
-            self.prepare(frame, b.region, set);
+            match crate::engine::lattice_of(b) {
+                Some((cols, rows)) if self.built != Some((b.region, set)) => {
+                    self.prepare_with(frame, b.region, b.region.y, set, Some((&cols, &rows)))
+                }
+                _ => self.prepare(frame, b.region, set),
+            }
             out.push(batch_moments(&self.integral, set, b, false));
         }
         Ok(out)

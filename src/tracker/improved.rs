@@ -53,6 +53,15 @@
 //!    Dog1 261 -> 448, Tiger1 309 -> 400 frames/s), at the same mean accuracy over the
 //!    eight shared sequences (TRE-10 AUC 0.616 -> 0.615, one pass 0.633 -> 0.633).
 //!
+//! 11. **Two regions**: the coarse grid's windows are read from integral tensors over
+//!    the search region, which CPU engines build only at the grid's corners
+//!    ([`crate::engine::lattice_of`]); the fine windows, the descent and the scales from
+//!    tensors over the fine windows' neighbourhood (their reach: `REFINE_MOVES` px and
+//!    the largest scale's growth), a small fraction of the region. Same accuracy on the
+//!    eight shared sequences (one pass, every sequence's AUC and P@20 unchanged to
+//!    3 decimals); the fine sums now count from that neighbourhood's corner, so they
+//!    differ from the region's in the last bits.
+//!
 //! All covariances come from the [`CovEngine`] (`score` for the coarse grid,
 //! `covariances` for the part windows), so the mode runs on every backend.
 
@@ -745,13 +754,25 @@ impl GreyMap {
         if !self.0.region.contains_rect(r) || r.w < g || r.h < g {
             return None;
         }
-        let xs: [i32; TEMPLATE_GRID + 1] = std::array::from_fn(|i| r.x + i as i32 * r.w / g);
-        let ys: [i32; TEMPLATE_GRID + 1] = std::array::from_fn(|j| r.y + j as i32 * r.h / g);
+        const G1: usize = TEMPLATE_GRID + 1;
+        let xs: [i32; G1] = std::array::from_fn(|i| r.x + i as i32 * r.w / g);
+        let ys: [i32; G1] = std::array::from_fn(|j| r.y + j as i32 * r.h / g);
+        // the grid's corner sums, read once each (a cell's four corners are shared with
+        // its neighbours'), then each cell's sum from its four in `PixelSums::sum`'s order
+        let (reg, w1) = (&self.0.region, self.0.region.w as usize + 1);
+        let mut c = [0.0; G1 * G1];
+        for (j, y) in ys.iter().enumerate() {
+            let row = &self.0.sums[(y - reg.y) as usize * w1..];
+            for (i, x) in xs.iter().enumerate() {
+                c[j * G1 + i] = row[(x - reg.x) as usize];
+            }
+        }
         let mut v = [0.0; TEMPLATE_CELLS];
         for j in 0..TEMPLATE_GRID {
             for i in 0..TEMPLATE_GRID {
-                let cell = IRect::new(xs[i], ys[j], xs[i + 1] - xs[i], ys[j + 1] - ys[j]);
-                v[j * TEMPLATE_GRID + i] = self.0.sum(&cell) / cell.area() as f64;
+                let area = (xs[i + 1] - xs[i]) as i64 * (ys[j + 1] - ys[j]) as i64;
+                let sum = c[(j + 1) * G1 + i + 1] - c[j * G1 + i + 1] - c[(j + 1) * G1 + i] + c[j * G1 + i];
+                v[j * TEMPLATE_GRID + i] = sum / area as f64;
             }
         }
         normalise(&mut v).then_some(v)
@@ -1243,8 +1264,15 @@ impl ImprovedState {
         }
         fine.sort_by_key(|r| (r.y, r.x));
         fine.dedup();
+        // the rest of the frame's windows lie within the fine windows, the local
+        // descent's reach and the scales' growth: one integral tensor over that (the
+        // coarse grid's, over the search region, is built only at its windows' corners)
+        let fu = union_all(&fine);
+        let fx = REFINE_MOVES as i32 + ((self.size.0 * smax - ww as f64) / 2.0).ceil().max(0.0) as i32 + 1;
+        let fy = REFINE_MOVES as i32 + ((self.size.1 * smax - wh as f64) / 2.0).ceil().max(0.0) as i32 + 1;
+        let fine_region = IRect::new(fu.x - fx, fu.y - fy, fu.w + 2 * fx, fu.h + 2 * fy).intersect(&bounds);
         let mut candidates = batch.windows.len() + fine.len();
-        let mut best1 = Self::best(self.score_parts(engine, frame, &fine, region, &prior)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
+        let mut best1 = Self::best(self.score_parts(engine, frame, &fine, fine_region, &prior)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
         // 3a'. local descent at 1 px from the best fine window (the cells' descriptors
         // change quickly with position, and a fine step above 1 px can straddle the
         // minimum): the 8 neighbours, moving while one is better, a few moves at most
@@ -1263,7 +1291,7 @@ impl ImprovedState {
                 break;
             }
             candidates += near.len();
-            match Self::best(self.score_parts(engine, frame, &near, region, &prior)?) {
+            match Self::best(self.score_parts(engine, frame, &near, fine_region, &prior)?) {
                 Some(n) if n.cost < best1.cost => best1 = n,
                 _ => break,
             }
@@ -1300,7 +1328,7 @@ impl ImprovedState {
             let mut best_cost = best.cost;
             let wins: Vec<IRect> = scaled.iter().map(|s| s.1).collect();
             candidates += wins.len();
-            for (sc, (s, _)) in self.score_parts(engine, frame, &wins, region, &prior)?.into_iter().zip(&scaled) {
+            for (sc, (s, _)) in self.score_parts(engine, frame, &wins, fine_region, &prior)?.into_iter().zip(&scaled) {
                 let c = sc.cost * size_cost(*s);
                 if c < best_cost {
                     best_cost = c;
