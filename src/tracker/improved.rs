@@ -740,16 +740,18 @@ pub const TEMPLATE_GRID: usize = 8;
 const TEMPLATE_CELLS: usize = TEMPLATE_GRID * TEMPLATE_GRID;
 
 /// Prefix sums of grey intensity (the mean of R, G, B) over a region: cell means in O(1).
+/// The sums are of `R + G + B`, integers, so exact (below 2^53: any frame), and a
+/// cell's mean is its sum divided by `3 x area` once.
 pub struct GreyMap(PixelSums);
 
 impl GreyMap {
     pub fn new(frame: &Frame, region: &IRect) -> GreyMap {
-        GreyMap(PixelSums::new(frame, region, |p| (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64 / 3.0))
+        GreyMap(PixelSums::new(frame, region, |p| (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64))
     }
 
-    /// The window's grid of [`TEMPLATE_GRID`]^2 cell means, row by row, centred and of
-    /// unit norm; `None` when it is flat or a cell lies outside the map.
-    pub fn cells(&self, r: &IRect) -> Option<[f64; TEMPLATE_CELLS]> {
+    /// The window's grid of [`TEMPLATE_GRID`]^2 cell means (not normalised); `None`
+    /// when a cell lies outside the map.
+    fn cell_means(&self, r: &IRect) -> Option<[f64; TEMPLATE_CELLS]> {
         let g = TEMPLATE_GRID as i32;
         if !self.0.region.contains_rect(r) || r.w < g || r.h < g {
             return None;
@@ -758,7 +760,7 @@ impl GreyMap {
         let xs: [i32; G1] = std::array::from_fn(|i| r.x + i as i32 * r.w / g);
         let ys: [i32; G1] = std::array::from_fn(|j| r.y + j as i32 * r.h / g);
         // the grid's corner sums, read once each (a cell's four corners are shared with
-        // its neighbours'), then each cell's sum from its four in `PixelSums::sum`'s order
+        // its neighbours'), then each cell's sum from its four
         let (reg, w1) = (&self.0.region, self.0.region.w as usize + 1);
         let mut c = [0.0; G1 * G1];
         for (j, y) in ys.iter().enumerate() {
@@ -772,9 +774,16 @@ impl GreyMap {
             for i in 0..TEMPLATE_GRID {
                 let area = (xs[i + 1] - xs[i]) as i64 * (ys[j + 1] - ys[j]) as i64;
                 let sum = c[(j + 1) * G1 + i + 1] - c[j * G1 + i + 1] - c[(j + 1) * G1 + i] + c[j * G1 + i];
-                v[j * TEMPLATE_GRID + i] = sum / area as f64;
+                v[j * TEMPLATE_GRID + i] = sum / (3 * area) as f64;
             }
         }
+        Some(v)
+    }
+
+    /// The window's grid of [`TEMPLATE_GRID`]^2 cell means, row by row, centred and of
+    /// unit norm; `None` when it is flat or a cell lies outside the map.
+    pub fn cells(&self, r: &IRect) -> Option<[f64; TEMPLATE_CELLS]> {
+        let mut v = self.cell_means(r)?;
         normalise(&mut v).then_some(v)
     }
 }
@@ -805,9 +814,23 @@ impl TemplateModel {
         GreyMap::new(frame, r).cells(r).map(|t| TemplateModel { t })
     }
 
-    /// NCC of window `r` with the template, -1..=1 (0 where it cannot be computed).
+    /// NCC of window `r` with the template, -1..=1 (0 where it cannot be computed or
+    /// the window is flat). One pass over the cell means `c`: the template has zero
+    /// mean and unit norm, so `sum (c - mean) t / |c - mean| = sum c t / sqrt(sum c^2 -
+    /// (sum c)^2 / n)` (the scoring loop calls this for every candidate window).
     pub fn ncc(&self, map: &GreyMap, r: &IRect) -> f64 {
-        map.cells(r).map_or(0.0, |c| c.iter().zip(&self.t).map(|(a, b)| a * b).sum())
+        let Some(c) = map.cell_means(r) else { return 0.0 };
+        let (mut ct, mut s1, mut s2) = (0.0, 0.0, 0.0);
+        for (a, b) in c.iter().zip(&self.t) {
+            ct += a * b;
+            s1 += a;
+            s2 += a * a;
+        }
+        let n = (s2 - s1 * s1 / TEMPLATE_CELLS as f64).max(0.0).sqrt();
+        if !(n > 1e-9) {
+            return 0.0;
+        }
+        (ct / n).clamp(-1.0, 1.0)
     }
 
     /// Blends in box `r` with rate `lr`.
