@@ -53,6 +53,8 @@ pub struct IntegralTensor {
     ncols: usize,
     /// the lattice build's running column sums
     vacc: Vec<f64>,
+    /// one row of features ([`Self::rebuild_rows`])
+    rowbuf: Vec<f64>,
 }
 
 /// Which entries of a (super-)descriptor's sums form a sub-descriptor's covariance:
@@ -107,15 +109,29 @@ impl IntegralTensor {
     /// [`Self::rebuild`]; with `two_threads`, a region of at least [`SPLIT_VALUES`]
     /// values is built on two threads ([`build_fused_split`]: the same values).
     pub fn rebuild_with(&mut self, st: &FeatureStack, two_threads: bool) {
-        let d = st.d;
-        let (w, h) = (st.region.w as usize, st.region.h as usize);
+        let (w, h, d) = (st.region.w as usize, st.region.h as usize, st.d);
+        let len = self.begin_full(st.region, st.set, d);
+        let s = self.stride;
+        if w * h * s >= PAR_VALUES {
+            crate::dispatch_d!(d, build_fixed(&st.data, w, h, &mut self.data[..len]));
+        } else if two_threads && w * h * s >= SPLIT_VALUES && w >= 2 {
+            dispatch_ds!(d, build_fused_split(&st.data, w, h, &mut self.data[..len]));
+        } else {
+            dispatch_ds!(d, build_fused(&st.data, w, h, &mut self.data[..len]));
+        }
+    }
+
+    /// Sets the shape for a full build of `d` features `set` over `region` and zeroes
+    /// the border; returns the values it uses.
+    fn begin_full(&mut self, region: IRect, set: FeatureSet, d: usize) -> usize {
+        let (w, h) = (region.w as usize, region.h as usize);
         let s = d + d * (d + 1) / 2;
         self.w = w;
         self.h = h;
         self.d = d;
         self.stride = s;
-        self.set = st.set;
-        self.region = st.region;
+        self.set = set;
+        self.region = region;
         self.cslot.clear();
         self.rslot.clear();
         let len = (w + 1) * (h + 1) * s;
@@ -130,13 +146,38 @@ impl IntegralTensor {
             let o = y * (w + 1) * s;
             self.data[o..o + s].iter_mut().for_each(|v| *v = 0.0);
         }
-        if w * h * s >= PAR_VALUES {
-            crate::dispatch_d!(d, build_fixed(&st.data, w, h, &mut self.data[..len]));
-        } else if two_threads && w * h * s >= SPLIT_VALUES && w >= 2 {
-            dispatch_ds!(d, build_fused_split(&st.data, w, h, &mut self.data[..len]));
-        } else {
-            dispatch_ds!(d, build_fused(&st.data, w, h, &mut self.data[..len]));
+        len
+    }
+
+    /// [`Self::rebuild`] (with `lattice`, [`Self::rebuild_lattice`]) of `set` over
+    /// `region` from rows of features that `fill(y, row)` writes (`w x d` values each,
+    /// as a stack's row `y`) instead of from a stack: the same values, without a copy
+    /// of the whole region's features (the optimiser's trackers select their columns
+    /// from shared images). One thread.
+    pub fn rebuild_rows(&mut self, region: IRect, set: FeatureSet, fill: &mut dyn FnMut(usize, &mut [f64]), lattice: Option<(&[usize], &[usize])>) {
+        let (w, h, d) = (region.w as usize, region.h as usize, set.len());
+        let s = d + d * (d + 1) / 2;
+        let mut row = std::mem::take(&mut self.rowbuf);
+        row.resize(w * d, 0.0);
+        match lattice {
+            Some((cols, rows)) => {
+                let len = self.begin_lattice(region, set, d, cols, rows);
+                dispatch_ds!(d, build_lattice_rows(cols, rows, &mut self.vacc, &mut self.data[..len], fill, &mut row));
+            }
+            None if w * h * s < PAR_VALUES => {
+                let len = self.begin_full(region, set, d);
+                dispatch_ds!(d, build_fused_rows(w, h, &mut self.data[..len], fill, &mut row));
+            }
+            None => {
+                // a region this large is built in parallel from a whole stack
+                let mut st = FeatureStack { set, region, d, data: vec![0.0; w * h * d] };
+                for (y, r) in st.data.chunks_mut(w * d).enumerate() {
+                    fill(y, r);
+                }
+                self.rebuild(&st);
+            }
         }
+        self.rowbuf = row;
     }
 
     /// Window sums of `r` (region-local): all `P` then `Q` entries (`sub = None`), or
@@ -198,8 +239,16 @@ impl IntegralTensor {
     /// [`Self::rebuild_lattice`]; with `two_threads`, a region of at least
     /// [`SPLIT_VALUES`] values is built on two threads (the same values).
     pub fn rebuild_lattice_with(&mut self, st: &FeatureStack, cols: &[usize], rows: &[usize], two_threads: bool) {
-        let d = st.d;
-        let (w, h) = (st.region.w as usize, st.region.h as usize);
+        let (w, h, d) = (st.region.w as usize, st.region.h as usize, st.d);
+        let len = self.begin_lattice(st.region, st.set, d, cols, rows);
+        let two = two_threads && w * h * self.stride >= SPLIT_VALUES && w >= 2;
+        dispatch_ds!(d, build_lattice(&st.data, w, cols, rows, &mut self.vacc, &mut self.data[..len], two));
+    }
+
+    /// Sets the shape for a lattice build (see [`Self::rebuild_lattice`]); returns the
+    /// values it uses.
+    fn begin_lattice(&mut self, region: IRect, set: FeatureSet, d: usize, cols: &[usize], rows: &[usize]) -> usize {
+        let (w, h) = (region.w as usize, region.h as usize);
         let s = d + d * (d + 1) / 2;
         debug_assert!(cols.windows(2).all(|p| p[0] < p[1]) && cols.last().map_or(true, |&c| c <= w));
         debug_assert!(rows.windows(2).all(|p| p[0] < p[1]) && rows.last().map_or(true, |&r| r <= h));
@@ -207,8 +256,8 @@ impl IntegralTensor {
         self.h = h;
         self.d = d;
         self.stride = s;
-        self.set = st.set;
-        self.region = st.region;
+        self.set = set;
+        self.region = region;
         self.ncols = cols.len();
         self.cslot.clear();
         self.cslot.resize(w + 1, u32::MAX);
@@ -226,8 +275,7 @@ impl IntegralTensor {
         }
         self.vacc.clear();
         self.vacc.resize(cols.len() * s, 0.0);
-        let two = two_threads && w * h * s >= SPLIT_VALUES && w >= 2;
-        dispatch_ds!(d, build_lattice(&st.data, w, cols, rows, &mut self.vacc, &mut self.data[..len], two));
+        len
     }
 
     /// Sums over window `r` (region-local coordinates) for the entries in `offsets`,
@@ -476,6 +524,41 @@ fn build_lattice<const D: usize, const S: usize>(feat: &[f64], w: usize, cols: &
             let _ = run(c, last_col, cb, vb, &mut rights, &wait, &|_, _| {});
         },
     );
+}
+
+/// [`build_fused`] from rows `fill` writes into `row`.
+fn build_fused_rows<const D: usize, const S: usize>(w: usize, h: usize, data: &mut [f64], fill: &mut dyn FnMut(usize, &mut [f64]), row: &mut [f64]) {
+    let stride = (w + 1) * S;
+    let kernel = row_kernel::<D, S>();
+    for y in 0..h {
+        fill(y, row);
+        let mut acc = [0.0f64; S];
+        let (above, below) = data.split_at_mut((y + 1) * stride);
+        let up = &above[y * stride..(y + 1) * stride];
+        kernel(&mut acc, &row[..w * D], &mut below[S..stride], &up[S..]);
+    }
+}
+
+/// [`build_lattice`] (one thread) from rows `fill` writes into `row`.
+fn build_lattice_rows<const D: usize, const S: usize>(cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64], fill: &mut dyn FnMut(usize, &mut [f64]), row: &mut [f64]) {
+    let nc = cols.len();
+    let last_col = cols.last().copied().unwrap_or(0);
+    let last_row = rows.last().copied().unwrap_or(0);
+    let mut ri = 0;
+    if rows.first() == Some(&0) {
+        data[..nc * S].iter_mut().for_each(|v| *v = 0.0);
+        ri = 1;
+    }
+    let kernel = lattice_kernel::<D, S>();
+    for y in 0..last_row {
+        fill(y, row);
+        let mut acc = [0.0f64; S];
+        kernel(&mut acc, &row[..last_col * D], 0, cols, vacc);
+        if rows.get(ri) == Some(&(y + 1)) {
+            data[ri * nc * S..(ri + 1) * nc * S].copy_from_slice(vacc);
+            ri += 1;
+        }
+    }
 }
 
 /// One row of [`build_lattice`]: the running sums `acc` continued over the row's
@@ -745,6 +828,18 @@ mod tests {
                     full.window_moments(&win, None, &mut a, Some(&mut ma));
                     lat.window_moments(&win, None, &mut b, Some(&mut mb));
                     assert_eq!((a, ma), (b, mb), "{set} {win:?}");
+                }
+            }
+            // built from rows handed over one at a time: the same values
+            let row = |y: usize, r: &mut [f64]| r.copy_from_slice(&st.data[y * w * set.len()..(y + 1) * w * set.len()]);
+            let mut byrows = IntegralTensor::default();
+            byrows.rebuild_rows(region, set, &mut { row }, None);
+            assert!(full.data[..(w + 1) * (h + 1) * full.stride].iter().zip(&byrows.data).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} rows");
+            let (cols, rows) = ((0..=w).step_by(4).collect::<Vec<_>>(), (0..=h).step_by(5).collect::<Vec<_>>());
+            byrows.rebuild_rows(region, set, &mut { row }, Some((&cols, &rows)));
+            for &y in &rows {
+                for &x in &cols {
+                    assert!(full.corner(x, y).iter().zip(byrows.corner(x, y)).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} rows lattice ({x}, {y})");
                 }
             }
             // the tensor goes back to full builds

@@ -329,45 +329,51 @@ impl FrameShared {
     }
 }
 
-/// The features `set` over `region` into `out`, copied out of `src` (a stack over
-/// `region` or over a larger one, for a superset of `set`, or of it less X and Y): a
+/// Copies the features `set` over `region` out of `src` (a stack over `region` or over
+/// a larger one, for a superset of `set`, or of it less X and Y) one row at a time: a
 /// feature `src` has is copied, X and Y it lacks are written as
 /// `compute_features_from(.., region, y0, ..)` writes them.
-fn copy_columns(src: &FeatureStack, region: IRect, y0: i32, set: FeatureSet, out: &mut FeatureStack) {
-    enum Src {
-        Col(usize),
-        X,
-        Y,
+struct ColumnCopy<'a> {
+    src: &'a FeatureStack,
+    region: IRect,
+    y0: i32,
+    srcs: Vec<Src>,
+}
+
+enum Src {
+    Col(usize),
+    X,
+    Y,
+}
+
+impl<'a> ColumnCopy<'a> {
+    fn new(src: &'a FeatureStack, region: IRect, y0: i32, set: FeatureSet) -> ColumnCopy<'a> {
+        let cols = src.set.features();
+        let srcs = set
+            .features()
+            .into_iter()
+            .map(|f| match cols.iter().position(|c| *c == f) {
+                Some(i) => Src::Col(i),
+                None if f == Feature::X => Src::X,
+                None if f == Feature::Y => Src::Y,
+                None => panic!("feature {f:?} is not in the shared images"),
+            })
+            .collect();
+        debug_assert!(src.region.contains_rect(&region));
+        ColumnCopy { src, region, y0, srcs }
     }
-    let cols = src.set.features();
-    let srcs: Vec<Src> = set
-        .features()
-        .into_iter()
-        .map(|f| match cols.iter().position(|c| *c == f) {
-            Some(i) => Src::Col(i),
-            None if f == Feature::X => Src::X,
-            None if f == Feature::Y => Src::Y,
-            None => panic!("feature {f:?} is not in the shared images"),
-        })
-        .collect();
-    debug_assert!(src.region.contains_rect(&region));
-    let (w, h) = (region.w as usize, region.h as usize);
-    let (sw, dw, d) = (src.region.w as usize, src.d, srcs.len());
-    let (ox, oy) = ((region.x - src.region.x) as usize, (region.y - src.region.y) as usize);
-    out.set = set;
-    out.region = region;
-    out.d = d;
-    // every value is written below (the buffer only grows)
-    if out.data.len() < w * h * d {
-        out.data.resize(w * h * d, 0.0);
-    }
-    for y in 0..h {
-        let yv = (y as i32 + region.y - y0) as f64;
-        let row = &src.data[((oy + y) * sw + ox) * dw..][..w * dw];
-        let o = &mut out.data[y * w * d..(y + 1) * w * d];
+
+    /// Row `y` of the region (`w x d` values) into `o`.
+    #[inline]
+    fn row(&self, y: usize, o: &mut [f64]) {
+        let (w, d) = (self.region.w as usize, self.srcs.len());
+        let (sw, dw) = (self.src.region.w as usize, self.src.d);
+        let (ox, oy) = ((self.region.x - self.src.region.x) as usize, (self.region.y - self.src.region.y) as usize);
+        let yv = (y as i32 + self.region.y - self.y0) as f64;
+        let row = &self.src.data[((oy + y) * sw + ox) * dw..][..w * dw];
         // one feature at a time: a branch-free strided copy each
-        for (k, s) in srcs.iter().enumerate() {
-            let col = o[k..].iter_mut().step_by(d);
+        for (k, s) in self.srcs.iter().enumerate() {
+            let col = o[k..w * d].iter_mut().step_by(d);
             match *s {
                 Src::Col(i) => col.zip(row[i..].iter().step_by(dw)).for_each(|(o, v)| *o = *v),
                 Src::X => col.enumerate().for_each(|(x, o)| *o = x as f64),
@@ -380,7 +386,6 @@ fn copy_columns(src: &FeatureStack, region: IRect, y0: i32, set: FeatureSet, out
 /// One chromosome's view of a population pass (see the module header).
 pub struct SharedEngine {
     pub shared: Arc<FrameShared>,
-    sub: FeatureStack,
     integral: IntegralTensor,
     /// the bottom band's tensor (see [`crate::engine::bands`])
     band2: IntegralTensor,
@@ -395,12 +400,6 @@ impl SharedEngine {
     pub fn new(shared: Arc<FrameShared>) -> SharedEngine {
         SharedEngine {
             shared,
-            sub: FeatureStack {
-                set: FeatureSet::EMPTY,
-                region: IRect::new(0, 0, 0, 0),
-                d: 0,
-                data: Vec::new(),
-            },
             integral: IntegralTensor::default(),
             band2: IntegralTensor::default(),
             keep: false,
@@ -431,9 +430,14 @@ impl SharedEngine {
             Some((c, r)) => it.rebuild_lattice(st, c, r),
             None => it.rebuild(st),
         };
+        // the tensors are built from the shared images' rows, each tracker's columns
+        // selected into one row at a time (no copy of its region's features)
+        let from = |it: &mut IntegralTensor, src: &FeatureStack| {
+            let cc = ColumnCopy::new(src, region, y0, set);
+            it.rebuild_rows(region, set, &mut |y, row| cc.row(y, row), lattice);
+        };
         if let Some(wh) = self.shared.whole_stack(frame, region) {
-            copy_columns(&wh, region, y0, set, &mut self.sub);
-            build(&mut self.integral, &self.sub);
+            from(&mut self.integral, &wh);
             return;
         }
         let full = self.shared.stack(frame, region, y0, set);
@@ -441,8 +445,7 @@ impl SharedEngine {
             build(&mut self.integral, &full);
             return;
         }
-        copy_columns(&full, region, y0, set, &mut self.sub);
-        build(&mut self.integral, &self.sub);
+        from(&mut self.integral, &full);
     }
 }
 
@@ -527,6 +530,38 @@ impl CovEngine for SharedEngine {
 
 /// Wraps any engine and counts the work of its `score` and `covariances` calls (same formula as the
 /// population pass, so counted costs do not depend on the scoring path).
+/// `inner`, but the working frame comes from the sequence's kept one where there is
+/// one (the same pixels): the untimed set-up of the MCT's fresh trackers.
+struct KeptFrames<'a> {
+    inner: &'a mut dyn CovEngine,
+    prep: Option<Arc<FramePrep>>,
+}
+
+impl CovEngine for KeptFrames<'_> {
+    fn backend(&self) -> &'static str {
+        self.inner.backend()
+    }
+    fn device(&self) -> String {
+        self.inner.device()
+    }
+    fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
+        let kept = self.prep.as_ref().and_then(|p| p.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&k.to_bits()).cloned());
+        kept.unwrap_or_else(|| self.inner.downscaled(frame, k))
+    }
+    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
+        self.inner.covariances(frame, set, batches)
+    }
+    fn same_frame(&mut self, on: bool) {
+        self.inner.same_frame(on)
+    }
+    fn split_windows(&self) -> bool {
+        self.inner.split_windows()
+    }
+    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
+        self.inner.score(frame, set, batch, model)
+    }
+}
+
 pub struct CountingEngine<'a> {
     pub inner: &'a mut dyn CovEngine,
     pub work: f64,
@@ -717,9 +752,10 @@ pub fn measure_mct(
         .map(|&k| {
             // the chromosome's own box of the previous frame (the initial box after a failure)
             let b = track.boxes[k - 1].unwrap_or(seq.init);
-            match Tracker::new(cfg.clone(), engine, &seq.frames[k - 1], b) {
+            let mut e = KeptFrames { inner: &mut *engine, prep: seq.prep.frame(k - 1) };
+            match Tracker::new(cfg.clone(), &mut e, &seq.frames[k - 1], b) {
                 Ok(t) => Ok(t),
-                Err(_) => Tracker::new(cfg.clone(), engine, &seq.frames[0], seq.init),
+                Err(_) => Tracker::new(cfg.clone(), &mut KeptFrames { inner: &mut *engine, prep: seq.prep.frame(0) }, &seq.frames[0], seq.init),
             }
         })
         .collect::<Result<Vec<Tracker>>>()?;
