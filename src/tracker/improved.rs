@@ -57,10 +57,10 @@
 //!    the search region, which CPU engines build only at the grid's corners
 //!    ([`crate::engine::lattice_of`]); the fine windows, the descent and the scales from
 //!    tensors over the fine windows' neighbourhood (their reach: `REFINE_MOVES` px and
-//!    the largest scale's growth), a small fraction of the region. Same accuracy on the
-//!    eight shared sequences (one pass, every sequence's AUC and P@20 unchanged to
-//!    3 decimals); the fine sums now count from that neighbourhood's corner, so they
-//!    differ from the region's in the last bits.
+//!    the largest scale's growth), a small fraction of the region. The fine sums now
+//!    count from that neighbourhood's corner, so they differ from the region's in the
+//!    last bits; every box of the eight shared sequences' one-pass tracks came out the
+//!    same as before.
 //!
 //! All covariances come from the [`CovEngine`] (`score` for the coarse grid,
 //! `covariances` for the part windows), so the mode runs on every backend.
@@ -835,7 +835,18 @@ impl TemplateModel {
 
     /// Blends in box `r` with rate `lr`.
     pub fn update(&mut self, frame: &Frame, r: &IRect, lr: f64) {
-        if let Some(c) = GreyMap::new(frame, r).cells(r) {
+        self.update_from(None, frame, r, lr)
+    }
+
+    /// [`Self::update`], the cells read from `map` where it covers `r` (the frame's
+    /// map over the search region: its sums are exact, so the same cells as a map of
+    /// `r` alone).
+    pub fn update_from(&mut self, map: Option<&GreyMap>, frame: &Frame, r: &IRect, lr: f64) {
+        let cells = match map {
+            Some(m) if m.0.region.contains_rect(r) => m.cells(r),
+            _ => GreyMap::new(frame, r).cells(r),
+        };
+        if let Some(c) = cells {
             let mut t = self.t;
             t.iter_mut().zip(c).for_each(|(a, b)| *a = (1.0 - lr) * *a + lr * b);
             if normalise(&mut t) {
@@ -1402,7 +1413,7 @@ impl ImprovedState {
                 cm.update(frame, &best.win, ic.colour_lr);
             }
             if let Some(t) = self.template.as_mut() {
-                t.update(frame, &best.win, ic.template_lr);
+                t.update_from(grey_map.as_ref(), frame, &best.win, ic.template_lr);
             }
         }
         let kf = self.k;
