@@ -10,7 +10,9 @@
 //! (rayon). Feature values are per-pixel functions of the frame (X/Y relative to the
 //! region, and a region is shared only when identical), and integral sums are built
 //! from the chromosome's own columns in the same order as [`CpuEngine`] does, so every
-//! distance, hence every track, is bit-identical to a standalone run (tested).
+//! distance, hence every track, is bit-identical to a standalone run (tested). Each
+//! sequence keeps its working frames and whole-frame images between passes (a
+//! [`PrepStore`], within `--prep-mb`): a GA tracks the same frames every generation.
 //!
 //! *Independent* scoring runs each chromosome alone on the engine of `--backend`
 //! (`crate::backend::make_engine`), e.g. the GPU engine.
@@ -19,9 +21,9 @@
 //! backend: at `mct_samples` frames spread over each sequence a fresh tracker is set
 //! on the chromosome's own box of the previous frame and one step of a copy of it is
 //! timed per repeat; the MCT is the median over `mct_repeats` repeats of the mean over
-//! samples, measured one
-//! chromosome at a time (never concurrently with other work of the optimiser), and
-//! cached per genotype. Cost mode `counted` uses counted work instead (deterministic).
+//! samples, measured one chromosome at a time (never concurrently with other work of
+//! the optimiser), and cached per genotype. Cost mode `counted` uses counted work
+//! instead (deterministic).
 
 use super::chromosome::Record;
 use crate::backend::{make_engine, Backend};
@@ -183,7 +185,7 @@ impl PrepStore {
 /// a standalone run) and leaves it for the others. Whole-frame images of the union's
 /// features (less X, Y) are used instead where the sequence keeps them from an earlier
 /// pass or keeps them now (its [`FramePrep`]), or where the pass's trackers together
-/// would compute at least a whole frame's pixels: each tracker copies its region's
+/// would compute at least a whole frame's pixels: each tracker reads its region's
 /// columns out of them, writing X, Y itself. Values are per-pixel functions of the frame
 /// (X, Y of the region), so which stack is used never changes a result.
 pub struct FrameShared {
