@@ -451,6 +451,9 @@ fn build_lattice<const D: usize, const S: usize>(feat: &[f64], w: usize, cols: &
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::OnceLock;
     let nc = cols.len();
+    if nc == 0 || rows.is_empty() {
+        return;
+    }
     // corner row 0 (and column 0) is zero; pixels right of the last column and below
     // the last row never reach a lattice corner
     let last_col = cols.last().copied().unwrap_or(0);
@@ -844,6 +847,8 @@ mod tests {
             }
             // the tensor goes back to full builds
             let mut t = IntegralTensor::default();
+            // an empty lattice holds nothing (and builds nothing)
+            t.rebuild_lattice(&st, &[], &[]);
             t.rebuild_lattice(&st, &[0, 1], &[0, 1]);
             t.rebuild(&st);
             assert!(full.data[..(w + 1) * (h + 1) * full.stride].iter().zip(&t.data).all(|(a, b)| a.to_bits() == b.to_bits()));
