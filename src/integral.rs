@@ -117,7 +117,7 @@ impl IntegralTensor {
         } else if two_threads && w * h * s >= SPLIT_VALUES && w >= 2 {
             dispatch_ds!(d, build_fused_split(&st.data, w, h, &mut self.data[..len]));
         } else {
-            dispatch_ds!(d, build_fused(&st.data, w, h, &mut self.data[..len]));
+            dispatch_ds!(d, build_fused(&mut Flat { feat: &st.data, n: w * d }, w, h, &mut self.data[..len]));
         }
     }
 
@@ -162,11 +162,11 @@ impl IntegralTensor {
         match lattice {
             Some((cols, rows)) => {
                 let len = self.begin_lattice(region, set, d, cols, rows);
-                dispatch_ds!(d, build_lattice_rows(cols, rows, &mut self.vacc, &mut self.data[..len], fill, &mut row));
+                dispatch_ds!(d, build_lattice_one(&mut Filled { fill, buf: &mut row }, cols, rows, &mut self.vacc, &mut self.data[..len]));
             }
             None if w * h * s < PAR_VALUES => {
                 let len = self.begin_full(region, set, d);
-                dispatch_ds!(d, build_fused_rows(w, h, &mut self.data[..len], fill, &mut row));
+                dispatch_ds!(d, build_fused(&mut Filled { fill, buf: &mut row }, w, h, &mut self.data[..len]));
             }
             None => {
                 // a region this large is built in parallel from a whole stack
@@ -369,7 +369,7 @@ fn moments_fixed<const D: usize, const S: usize>(it: &IntegralTensor, r: &IRect,
 /// row's running sums plus the block above, `acc + above`, the same additions as the
 /// two-pass [`build_fixed`], so the same values. With the block size `S` known at compile
 /// time the loops unroll and the running sums can live in registers.
-fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
+fn build_fused<const D: usize, const S: usize>(src: &mut impl Rows, w: usize, h: usize, data: &mut [f64]) {
     debug_assert_eq!(S, D + D * (D + 1) / 2);
     let row = (w + 1) * S;
     let kernel = row_kernel::<D, S>();
@@ -378,7 +378,99 @@ fn build_fused<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize,
         let (above, below) = data.split_at_mut((y + 1) * row);
         let up = &above[y * row..(y + 1) * row];
         let here = &mut below[..row];
-        kernel(&mut acc, &feat[y * w * D..(y + 1) * w * D], &mut here[S..], &up[S..]);
+        kernel(&mut acc, &src.row(y)[..w * D], &mut here[S..], &up[S..]);
+    }
+}
+
+/// Where a one-thread build reads each row's features (`w x D` values): a stack's rows
+/// in place ([`Flat`]), or rows written on demand into one buffer ([`Filled`]).
+trait Rows {
+    fn row(&mut self, y: usize) -> &[f64];
+}
+
+/// A stack's rows of `n` values each.
+struct Flat<'a> {
+    feat: &'a [f64],
+    n: usize,
+}
+
+impl Rows for Flat<'_> {
+    #[inline]
+    fn row(&mut self, y: usize) -> &[f64] {
+        &self.feat[y * self.n..(y + 1) * self.n]
+    }
+}
+
+/// Rows `fill(y, buf)` writes.
+struct Filled<'a> {
+    fill: &'a mut dyn FnMut(usize, &mut [f64]),
+    buf: &'a mut [f64],
+}
+
+impl Rows for Filled<'_> {
+    fn row(&mut self, y: usize) -> &[f64] {
+        (self.fill)(y, self.buf);
+        self.buf
+    }
+}
+
+/// The running sums of a row handed from the thread building its left half to the one
+/// building its right half, row by row ([`build_fused_split`], [`build_lattice`]).
+struct HandOver<const S: usize> {
+    handed: Vec<std::sync::OnceLock<[f64; S]>>,
+    /// the left half unwound: the right one stops waiting
+    abandoned: std::sync::atomic::AtomicBool,
+}
+
+impl<const S: usize> HandOver<S> {
+    fn new(rows: usize) -> HandOver<S> {
+        HandOver { handed: (0..rows).map(|_| std::sync::OnceLock::new()).collect(), abandoned: Default::default() }
+    }
+
+    /// The left half's running sums at the end of row `y`.
+    fn give(&self, y: usize, acc: [f64; S]) {
+        let _ = self.handed[y].set(acc);
+    }
+
+    /// Waits for row `y`'s (`None`: the left half unwound).
+    fn take(&self, y: usize) -> Option<[f64; S]> {
+        use std::sync::atomic::Ordering;
+        let mut spins = 0u32;
+        loop {
+            if let Some(a) = self.handed[y].get() {
+                return Some(*a);
+            }
+            if self.abandoned.load(Ordering::Acquire) {
+                return None;
+            }
+            std::hint::spin_loop();
+            // should both threads ever share one core, let the left half run
+            spins = spins.wrapping_add(1);
+            if spins % 4096 == 0 {
+                std::thread::yield_now();
+            }
+        }
+    }
+
+    /// Runs `left` here and `right` on the duo helper ([`crate::duo::join`]); should
+    /// `left` unwind, `right` is told to stop waiting.
+    fn join(&self, left: impl FnOnce(), right: impl FnOnce() + Send) {
+        struct Guard<'a>(&'a std::sync::atomic::AtomicBool, bool);
+        impl Drop for Guard<'_> {
+            fn drop(&mut self) {
+                if !self.1 {
+                    self.0.store(true, std::sync::atomic::Ordering::Release);
+                }
+            }
+        }
+        crate::duo::join(
+            || {
+                let mut g = Guard(&self.abandoned, false);
+                left();
+                g.1 = true;
+            },
+            right,
+        );
     }
 }
 
@@ -448,115 +540,73 @@ fn fused_pixel<const D: usize, const S: usize>(acc: &mut [f64; S], f: &[f64; D],
 /// continuing each row's running sums from where this thread's left half ended them
 /// (handed over row by row, as in [`build_fused_split`]): the same chains, the same bits.
 fn build_lattice<const D: usize, const S: usize>(feat: &[f64], w: usize, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64], two_threads: bool) {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    use std::sync::OnceLock;
     let nc = cols.len();
-    if nc == 0 || rows.is_empty() {
-        return;
-    }
-    // corner row 0 (and column 0) is zero; pixels right of the last column and below
-    // the last row never reach a lattice corner
-    let last_col = cols.last().copied().unwrap_or(0);
-    let last_row = rows.last().copied().unwrap_or(0);
-    let mut r0 = 0;
-    if rows.first() == Some(&0) {
-        data[..nc * S].iter_mut().for_each(|v| *v = 0.0);
-        r0 = 1;
-    }
-    let kernel = lattice_kernel::<D, S>();
-    // the rows' blocks: corner row `rows[i]` is complete after pixel row `rows[i] - 1`
-    let run = |x0: usize, x1: usize, cols: &[usize], vacc: &mut [f64], out: &mut [&mut [f64]], acc_in: &dyn Fn(usize) -> Option<[f64; S]>, acc_out: &dyn Fn(usize, [f64; S])| -> bool {
-        let mut ri = 0;
-        for y in 0..last_row {
-            let Some(mut acc) = acc_in(y) else { return false };
-            kernel(&mut acc, &feat[(y * w + x0) * D..(y * w + x1) * D], x0, cols, vacc);
-            acc_out(y, acc);
-            if rows.get(r0 + ri) == Some(&(y + 1)) {
-                out[ri].copy_from_slice(vacc);
-                ri += 1;
-            }
-        }
-        true
-    };
-    let body = &mut data[r0 * nc * S..rows.len() * nc * S];
     let c = w / 2;
     let split = cols.partition_point(|&x| x <= c);
-    if !two_threads || split == 0 || split == nc || last_col <= c {
-        let mut out: Vec<&mut [f64]> = body.chunks_mut(nc * S).collect();
-        run(0, last_col, cols, vacc, &mut out, &|_| Some([0.0; S]), &|_, _| {});
-        return;
+    if !two_threads || rows.is_empty() || split == 0 || split == nc {
+        return build_lattice_one::<D, S>(&mut Flat { feat, n: w * D }, cols, rows, vacc, data);
     }
-    let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) = body.chunks_mut(nc * S).map(|r| r.split_at_mut(split * S)).unzip();
+    let (last_col, last_row) = (cols[nc - 1], rows[rows.len() - 1]);
+    let r0 = lattice_zero_row::<S>(nc, rows, data);
+    // the lattice rows' blocks, cut at the split column
+    let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) = data[r0 * nc * S..rows.len() * nc * S].chunks_mut(nc * S).map(|r| r.split_at_mut(split * S)).unzip();
     let (va, vb) = vacc.split_at_mut(split * S);
     let (ca, cb) = cols.split_at(split);
-    let handed: Vec<OnceLock<[f64; S]>> = (0..last_row).map(|_| OnceLock::new()).collect();
-    let abandoned = AtomicBool::new(false);
-    /// Tells the right half to stop waiting if the left one unwinds.
-    struct Guard<'a>(&'a AtomicBool, bool);
-    impl Drop for Guard<'_> {
-        fn drop(&mut self) {
-            if !self.1 {
-                self.0.store(true, Ordering::Release);
-            }
-        }
-    }
-    crate::duo::join(
+    let kernel = lattice_kernel::<D, S>();
+    let ho = HandOver::<S>::new(last_row);
+    // corner row `rows[r0 + ri]` is complete after pixel row `y` = that row - 1
+    let is_lattice_row = |ri: usize, y: usize| rows.get(r0 + ri) == Some(&(y + 1));
+    ho.join(
         || {
-            let mut g = Guard(&abandoned, false);
-            run(0, c, ca, va, &mut lefts, &|_| Some([0.0; S]), &|y, acc| {
-                let _ = handed[y].set(acc);
-            });
-            g.1 = true;
+            let mut ri = 0;
+            for y in 0..last_row {
+                let mut acc = [0.0f64; S];
+                kernel(&mut acc, &feat[y * w * D..(y * w + c) * D], 0, ca, va);
+                ho.give(y, acc);
+                if is_lattice_row(ri, y) {
+                    lefts[ri].copy_from_slice(va);
+                    ri += 1;
+                }
+            }
         },
         || {
-            let spins = std::cell::Cell::new(0u32);
-            let wait = |y: usize| loop {
-                if let Some(a) = handed[y].get() {
-                    return Some(*a);
+            let mut ri = 0;
+            for y in 0..last_row {
+                let Some(mut acc) = ho.take(y) else { return };
+                kernel(&mut acc, &feat[(y * w + c) * D..(y * w + last_col) * D], c, cb, vb);
+                if is_lattice_row(ri, y) {
+                    rights[ri].copy_from_slice(vb);
+                    ri += 1;
                 }
-                if abandoned.load(Ordering::Acquire) {
-                    return None;
-                }
-                std::hint::spin_loop();
-                // should both threads ever share one core, let the left half run
-                spins.set(spins.get().wrapping_add(1));
-                if spins.get() % 4096 == 0 {
-                    std::thread::yield_now();
-                }
-            };
-            let _ = run(c, last_col, cb, vb, &mut rights, &wait, &|_, _| {});
+            }
         },
     );
 }
 
-/// [`build_fused`] from rows `fill` writes into `row`.
-fn build_fused_rows<const D: usize, const S: usize>(w: usize, h: usize, data: &mut [f64], fill: &mut dyn FnMut(usize, &mut [f64]), row: &mut [f64]) {
-    let stride = (w + 1) * S;
-    let kernel = row_kernel::<D, S>();
-    for y in 0..h {
-        fill(y, row);
-        let mut acc = [0.0f64; S];
-        let (above, below) = data.split_at_mut((y + 1) * stride);
-        let up = &above[y * stride..(y + 1) * stride];
-        kernel(&mut acc, &row[..w * D], &mut below[S..stride], &up[S..]);
+/// Zeroes corner row 0's blocks where it is a lattice row (it is zero in a full build);
+/// returns how many lattice rows that settled (0 or 1).
+fn lattice_zero_row<const S: usize>(nc: usize, rows: &[usize], data: &mut [f64]) -> usize {
+    if rows.first() == Some(&0) {
+        data[..nc * S].iter_mut().for_each(|v| *v = 0.0);
+        1
+    } else {
+        0
     }
 }
 
-/// [`build_lattice`] (one thread) from rows `fill` writes into `row`.
-fn build_lattice_rows<const D: usize, const S: usize>(cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64], fill: &mut dyn FnMut(usize, &mut [f64]), row: &mut [f64]) {
+/// [`build_lattice`] on one thread, from any row source. Pixels right of the last
+/// lattice column and below the last lattice row never reach a lattice corner.
+fn build_lattice_one<const D: usize, const S: usize>(src: &mut impl Rows, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64]) {
     let nc = cols.len();
-    let last_col = cols.last().copied().unwrap_or(0);
-    let last_row = rows.last().copied().unwrap_or(0);
-    let mut ri = 0;
-    if rows.first() == Some(&0) {
-        data[..nc * S].iter_mut().for_each(|v| *v = 0.0);
-        ri = 1;
+    if nc == 0 || rows.is_empty() {
+        return;
     }
+    let (last_col, last_row) = (cols[nc - 1], rows[rows.len() - 1]);
+    let mut ri = lattice_zero_row::<S>(nc, rows, data);
     let kernel = lattice_kernel::<D, S>();
     for y in 0..last_row {
-        fill(y, row);
         let mut acc = [0.0f64; S];
-        kernel(&mut acc, &row[..last_col * D], 0, cols, vacc);
+        kernel(&mut acc, &src.row(y)[..last_col * D], 0, cols, vacc);
         if rows.get(ri) == Some(&(y + 1)) {
             data[ri * nc * S..(ri + 1) * nc * S].copy_from_slice(vacc);
             ri += 1;
@@ -611,53 +661,25 @@ fn lattice_kernel<const D: usize, const S: usize>() -> LatticeKernel<S> {
 /// over row by row, so the helper trails by at most a row). Each value is the same
 /// chain of additions as in the one-thread build.
 fn build_fused_split<const D: usize, const S: usize>(feat: &[f64], w: usize, h: usize, data: &mut [f64]) {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    use std::sync::OnceLock;
     let row = (w + 1) * S;
     let c = w / 2;
     // corner columns 0..=c (pixels 0..c) on the left, c+1..=w (pixels c..w) on the right
     let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) = data[..(h + 1) * row].chunks_mut(row).map(|r| r.split_at_mut((c + 1) * S)).unzip();
-    let handed: Vec<OnceLock<[f64; S]>> = (0..h).map(|_| OnceLock::new()).collect();
-    let abandoned = AtomicBool::new(false);
-    /// Tells the right half to stop waiting if the left one unwinds.
-    struct Guard<'a>(&'a AtomicBool, bool);
-    impl Drop for Guard<'_> {
-        fn drop(&mut self) {
-            if !self.1 {
-                self.0.store(true, Ordering::Release);
-            }
-        }
-    }
+    let ho = HandOver::<S>::new(h);
     let kernel = row_kernel::<D, S>();
-    crate::duo::join(
+    ho.join(
         || {
-            let mut g = Guard(&abandoned, false);
             for y in 0..h {
                 let mut acc = [0.0f64; S];
                 let (above, below) = lefts.split_at_mut(y + 1);
                 let (up, here) = (&*above[y], &mut *below[0]);
                 kernel(&mut acc, &feat[y * w * D..(y * w + c) * D], &mut here[S..], &up[S..]);
-                let _ = handed[y].set(acc);
+                ho.give(y, acc);
             }
-            g.1 = true;
         },
         || {
-            let mut spins = 0u32;
             for y in 0..h {
-                let mut acc = loop {
-                    if let Some(a) = handed[y].get() {
-                        break *a;
-                    }
-                    if abandoned.load(Ordering::Acquire) {
-                        return;
-                    }
-                    std::hint::spin_loop();
-                    // should both threads ever share one core, let the left half run
-                    spins = spins.wrapping_add(1);
-                    if spins % 4096 == 0 {
-                        std::thread::yield_now();
-                    }
-                };
+                let Some(mut acc) = ho.take(y) else { return };
                 let (above, below) = rights.split_at_mut(y + 1);
                 let (up, here) = (&*above[y], &mut *below[0]);
                 kernel(&mut acc, &feat[(y * w + c) * D..(y + 1) * w * D], here, up);
@@ -905,7 +927,7 @@ mod tests {
         let s = 4 + 10;
         let mut a = vec![0.0; (w + 1) * (h + 1) * s];
         let mut b = a.clone();
-        build_fused::<4, 14>(&feat, w, h, &mut a);
+        build_fused::<4, 14>(&mut Flat { feat: &feat, n: w * 4 }, w, h, &mut a);
         build_fixed::<4>(&feat, w, h, &mut b);
         assert_eq!(a, b);
         assert!(a.iter().any(|v| *v != 0.0));

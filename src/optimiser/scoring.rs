@@ -232,6 +232,11 @@ impl FrameShared {
         }
         let key = (frame.width, frame.height);
         let frame_px = frame.width as usize * frame.height as usize;
+        let compute = |set: FeatureSet| {
+            let mut st = FeatureStack { set, region: frame.bounds(), d: 0, data: Vec::new() };
+            compute_features_from(frame, frame.bounds(), 0, set, &mut st);
+            Arc::new(st)
+        };
         if let Some(p) = &self.prep {
             let mut m = p.whole.lock().unwrap_or_else(|e| e.into_inner());
             let old = match m.get(&key) {
@@ -249,9 +254,7 @@ impl FrameShared {
             if p.reserve(bytes) {
                 m.insert(key, None);
                 drop(m);
-                let mut st = FeatureStack { set, region: frame.bounds(), d: 0, data: Vec::new() };
-                compute_features_from(frame, frame.bounds(), 0, set, &mut st);
-                let st = Arc::new(st);
+                let st = compute(set);
                 p.whole.lock().unwrap_or_else(|e| e.into_inner()).insert(key, Some(st.clone()));
                 if let Some(o) = old {
                     p.release(o.data.len() * std::mem::size_of::<f64>());
@@ -272,9 +275,7 @@ impl FrameShared {
                 }
             }
         }
-        let mut st = FeatureStack { set, region: frame.bounds(), d: 0, data: Vec::new() };
-        compute_features_from(frame, frame.bounds(), 0, set, &mut st);
-        let st = Arc::new(st);
+        let st = compute(set);
         self.whole.lock().unwrap_or_else(|e| e.into_inner()).insert(key, Some(st.clone()));
         Some(st)
     }

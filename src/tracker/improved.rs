@@ -1228,8 +1228,11 @@ impl ImprovedState {
         // the region all of this frame's windows lie in: fine positions reach half a
         // coarse step beyond the coarse grid, scales half their growth beyond that
         let smax = ic.scale_ratio.powf((ic.scale_steps.max(1) / 2) as f64 + 0.5);
-        let mx = (sx + 1) / 2 + ((self.size.0 * smax - ww as f64) / 2.0).ceil().max(0.0) as i32 + 1;
-        let my = (sy + 1) / 2 + ((self.size.1 * smax - wh as f64) / 2.0).ceil().max(0.0) as i32 + 1;
+        // how far the largest scale's window reaches past the current one, per side
+        let gx = ((self.size.0 * smax - ww as f64) / 2.0).ceil().max(0.0) as i32;
+        let gy = ((self.size.1 * smax - wh as f64) / 2.0).ceil().max(0.0) as i32;
+        let mx = (sx + 1) / 2 + gx + 1;
+        let my = (sy + 1) / 2 + gy + 1;
         let region = IRect::new(region.x - mx, region.y - my, region.w + 2 * mx, region.h + 2 * my).intersect(&bounds);
         let batch = WindowBatch { region, windows: coarse, sub: self.set };
         let mw = ic.motion_weight;
@@ -1302,8 +1305,7 @@ impl ImprovedState {
         // descent's reach and the scales' growth: one integral tensor over that (the
         // coarse grid's, over the search region, is built only at its windows' corners)
         let fu = union_all(&fine);
-        let fx = REFINE_MOVES as i32 + ((self.size.0 * smax - ww as f64) / 2.0).ceil().max(0.0) as i32 + 1;
-        let fy = REFINE_MOVES as i32 + ((self.size.1 * smax - wh as f64) / 2.0).ceil().max(0.0) as i32 + 1;
+        let (fx, fy) = (REFINE_MOVES as i32 + gx + 1, REFINE_MOVES as i32 + gy + 1);
         let fine_region = IRect::new(fu.x - fx, fu.y - fy, fu.w + 2 * fx, fu.h + 2 * fy).intersect(&bounds);
         let mut candidates = batch.windows.len() + fine.len();
         let mut best1 = Self::best(self.score_parts(engine, frame, &fine, fine_region, &prior)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
