@@ -568,8 +568,31 @@ pub fn jbld_packed2<const D: usize>(c: [&[f64]; 2], m: [&[f64]; 2], ld_m: [f64; 
     [jbld_finish::<D, 4>(&f, 0, c[0], m[0], ld_m[0]), jbld_finish::<D, 4>(&f, 2, c[1], m[1], ld_m[1])]
 }
 
+/// Eight factorisation lanes of matrices up to [`MAX_FEATURES`] square ([`jbld_packed4`]'s
+/// scratch, reused without re-zeroing: every entry read is written first).
+pub struct Lanes8(pub [[[f64; 8]; MAX_FEATURES]; MAX_FEATURES]);
+
+impl Default for Lanes8 {
+    fn default() -> Self {
+        Lanes8([[[0.0; 8]; MAX_FEATURES]; MAX_FEATURES])
+    }
+}
+
+/// [`jbld_packed2`] for four candidates and models: eight factorisations side by side
+/// (two independent vector chains where a register holds four lanes; a factorisation
+/// is a chain of dependent divisions), each lane's arithmetic that of a lone one.
+#[inline(always)]
+pub fn jbld_packed4<const D: usize>(c: [&[f64]; 4], m: [&[f64]; 4], ld_m: [f64; 4], l8: &mut Lanes8) -> [f64; 4] {
+    for q in 0..4 {
+        fill_lanes::<D, 8, MAX_FEATURES>(c[q], m[q], 2 * q, &mut l8.0);
+    }
+    let f = ldl_factor::<D, 8, MAX_FEATURES>(&mut l8.0);
+    std::array::from_fn(|q| jbld_finish::<D, 8>(&f, 2 * q, c[q], m[q], ld_m[q]))
+}
+
 /// JBLD divergence between packed-upper `c` and model `m` (cached log-det `ld_m`):
 /// the arithmetic of one lane pair of [`jbld_packed2`], so the same bits.
+#[inline(always)]
 pub fn jbld_packed<const D: usize>(c: &[f64], m: &[f64], ld_m: f64) -> f64 {
     let mut l2 = [[[0.0f64; 2]; D]; D];
     fill_lanes::<D, 2, D>(c, m, 0, &mut l2);

@@ -7,7 +7,7 @@
 //!   `sqrt(sum ln^2 lambda_i(B^-1/2 A B^-1/2))`; the model's Cholesky inverse is cached.
 //! All are symmetric, zero on equal inputs and never NaN on regularised inputs.
 
-use crate::covariance::{jbld_from_sums, jbld_from_sums2, jbld_packed, jbld_packed2, packed_cov_from_sums, Scratch, SymMat};
+use crate::covariance::{jbld_from_sums, jbld_from_sums2, jbld_packed, jbld_packed2, jbld_packed4, packed_cov_from_sums, Scratch, SymMat};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
@@ -96,7 +96,7 @@ impl Model {
 
     /// Distance from the model to a candidate given as a packed upper triangle (the
     /// hot path of the tracker; for JBLD no allocation and a fixed-size LDL^T).
-    #[inline]
+    #[inline(always)]
     pub fn distance_packed(&self, c: &[f64]) -> f64 {
         match self.metric {
             Metric::Jbld => crate::dispatch_d!(self.cov.d, jbld_packed(c, &self.upper, self.logdet)),
@@ -107,11 +107,26 @@ impl Model {
     /// Distances from models `a` and `b` to candidates `ca` and `cb` (packed upper):
     /// for two JBLD models of one dimension their factorisations interleave
     /// ([`crate::covariance::jbld_packed2`]), else two [`Self::distance_packed`].
+    #[inline(always)]
     pub fn distance_packed2(a: &Model, b: &Model, ca: &[f64], cb: &[f64]) -> [f64; 2] {
         if a.metric == Metric::Jbld && b.metric == Metric::Jbld && a.cov.d == b.cov.d {
             crate::dispatch_d!(a.cov.d, jbld_packed2([ca, cb], [&a.upper, &b.upper], [a.logdet, b.logdet]))
         } else {
             [a.distance_packed(ca), b.distance_packed(cb)]
+        }
+    }
+
+    /// [`Self::distance_packed2`] for four models and candidates (eight factorisations
+    /// side by side for four JBLD models of one dimension, in `l8`).
+    #[inline(always)]
+    pub fn distance_packed4(m: [&Model; 4], c: [&[f64]; 4], l8: &mut crate::covariance::Lanes8) -> [f64; 4] {
+        let d = m[0].cov.d;
+        if m.iter().all(|m| m.metric == Metric::Jbld && m.cov.d == d) {
+            crate::dispatch_d!(d, jbld_packed4(c, [&m[0].upper, &m[1].upper, &m[2].upper, &m[3].upper], [m[0].logdet, m[1].logdet, m[2].logdet, m[3].logdet], l8))
+        } else {
+            let [a, b] = Model::distance_packed2(m[0], m[1], c[0], c[1]);
+            let [e, f] = Model::distance_packed2(m[2], m[3], c[2], c[3]);
+            [a, b, e, f]
         }
     }
 
@@ -231,6 +246,22 @@ mod tests {
             prop_assert_eq!((x.to_bits(), y.to_bits()), (m.distance_packed(&ua).to_bits(), n.distance_packed(&ub).to_bits()));
             prop_assert!((x - m.distance(&a)).abs() <= 1e-9 * (1.0 + x), "{} vs {}", x, m.distance(&a));
             prop_assert!((y - n.distance(&b)).abs() <= 1e-9 * (1.0 + y));
+        }
+
+        #[test]
+        fn four_models_at_once_give_each_its_own_distance(v in prop::collection::vec(-2.0f64..2.0, 8 * 36), d in 1usize..=6, flat in 0usize..5) {
+            // the four-part path against one at a time, bit for bit, in a scratch left
+            // dirty by an earlier call of another dimension; candidate `flat` (if < 4)
+            // near-singular
+            let mut l8 = crate::covariance::Lanes8::default();
+            let _ = Model::distance_packed4([&Model::new(Metric::Jbld, SymMat::identity(7)); 4], [&SymMat::identity(7).upper(); 4], &mut l8);
+            let c: Vec<SymMat> = (0..4).map(|q| if q == flat { let mut z = SymMat::zeros(d); z.regularise(); z } else { spd_from(&v[q * 36..], d) }).collect();
+            let m: Vec<Model> = (4..8).map(|q| Model::new(Metric::Jbld, spd_from(&v[q * 36..], d))).collect();
+            let u: Vec<Vec<f64>> = c.iter().map(|c| c.upper()).collect();
+            let got = Model::distance_packed4([&m[0], &m[1], &m[2], &m[3]], [&u[0], &u[1], &u[2], &u[3]], &mut l8);
+            for q in 0..4 {
+                prop_assert_eq!(got[q].to_bits(), m[q].distance_packed(&u[q]).to_bits(), "candidate {}", q);
+            }
         }
 
         #[test]

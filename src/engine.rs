@@ -72,6 +72,14 @@ pub trait CovEngine: Send {
         std::sync::Arc::new(crate::tracker::improved::resample_with(frame, k, false))
     }
 
+    /// The grey map ([`crate::tracker::improved::GreyMap`]) of `region` of `frame`.
+    /// Its sums are exact integers, so a view of a map over a larger area gives the same
+    /// cell means: engines that see many trackers on one frame share one map of the
+    /// whole frame. Default: a map of `region`.
+    fn grey_map(&mut self, frame: &Frame, region: &IRect) -> crate::tracker::improved::GreyMap {
+        crate::tracker::improved::GreyMap::new(frame, region)
+    }
+
     /// Starts (`true`) or ends (`false`) a run of calls that all pass the same frame
     /// (the same pixels): within one, an engine may keep a region's feature images and
     /// integral tensors from one call for the next with the same region and set. The

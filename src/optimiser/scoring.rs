@@ -35,6 +35,7 @@ use crate::geometry::{BBox, IRect};
 use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
 use crate::metrics::evaluate;
 use crate::sequence::Sequence;
+use crate::tracker::improved::GreyMap;
 use crate::tracker::{Tracker, TrackerConfig};
 use rayon::prelude::*;
 use std::collections::{BTreeMap, HashMap};
@@ -119,7 +120,7 @@ pub fn set_prep_budget(bytes: usize) {
 
 /// What a study keeps of one frame between population passes: the frame resampled to
 /// each working factor asked for, and the whole (working) frame's images of the features
-/// other than X, Y (per frame size). Every generation of a GA tracks the same frames, so
+/// other than X, Y and its grey map (per frame size). Every generation of a GA tracks the same frames, so
 /// computing these once per study instead of once per pass removes work that, per frame,
 /// one core does while the others wait (measured: a quarter of the lab run). Kept only
 /// within the budget ([`set_prep_budget`]); beyond it a pass computes them for itself.
@@ -129,6 +130,8 @@ pub struct FramePrep {
     whole: Mutex<HashMap<(u32, u32), Option<Arc<FeatureStack>>>>,
     /// keyed by the factor's bits
     scaled: Mutex<HashMap<u64, Arc<Frame>>>,
+    /// the whole (working) frame's grey map, keyed by frame size
+    grey: Mutex<HashMap<(u32, u32), GreyMap>>,
     /// bytes held, taken from the budget
     bytes: AtomicUsize,
 }
@@ -187,7 +190,8 @@ impl PrepStore {
 /// pass or keeps them now (its [`FramePrep`]), or where the pass's trackers together
 /// would compute at least a whole frame's pixels: each tracker reads its region's
 /// columns out of them, writing X, Y itself. Values are per-pixel functions of the frame
-/// (X, Y of the region), so which stack is used never changes a result.
+/// (X, Y of the region), so which stack is used never changes a result. The template
+/// term's grey maps are views of one whole-frame map in the same way ([`Self::grey_map`]).
 pub struct FrameShared {
     pub union: FeatureSet,
     /// trackers in the pass
@@ -204,6 +208,8 @@ pub struct FrameShared {
     /// the frame resampled down by each factor asked for (keyed by the factor's bits),
     /// when the sequence keeps none
     scaled: Mutex<HashMap<u64, Arc<Frame>>>,
+    /// the whole frame's grey map per frame size, when the sequence keeps none
+    grey: Mutex<HashMap<(u32, u32), GreyMap>>,
 }
 
 impl FrameShared {
@@ -220,6 +226,7 @@ impl FrameShared {
             whole: Mutex::new(HashMap::new()),
             map: Mutex::new(HashMap::new()),
             scaled: Mutex::new(HashMap::new()),
+            grey: Mutex::new(HashMap::new()),
         }
     }
 
@@ -326,6 +333,35 @@ impl FrameShared {
         self.scaled.lock().unwrap_or_else(|e| e.into_inner()).entry(key).or_insert(f).clone()
     }
 
+    /// The grey map of `region` ([`CovEngine::grey_map`]): a view of the whole frame's,
+    /// kept by the sequence or shared by this pass's trackers where they together would
+    /// sum at least a frame's pixels, else a map of `region` alone. Its sums are exact,
+    /// so every choice gives the same cell means.
+    fn grey_map(&self, frame: &Frame, region: &IRect) -> GreyMap {
+        let key = (frame.width, frame.height);
+        let lock = |m: &Mutex<HashMap<(u32, u32), GreyMap>>| m.lock().unwrap_or_else(|e| e.into_inner()).get(&key).map(|g| g.view(region));
+        if let Some(g) = self.prep.as_ref().and_then(|p| lock(&p.grey)).or_else(|| lock(&self.grey)) {
+            return g;
+        }
+        let bytes = (frame.width as usize + 1) * (frame.height as usize + 1) * std::mem::size_of::<f64>();
+        if let Some(p) = self.prep.as_ref().filter(|p| p.reserve(bytes)) {
+            let g = GreyMap::new(frame, &frame.bounds());
+            let mut m = p.grey.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(o) = m.get(&key) {
+                // another tracker's came first
+                p.release(bytes);
+                return o.view(region);
+            }
+            m.insert(key, g.clone());
+            return g.view(region);
+        }
+        if (self.trackers as i64) * region.area() < frame.width as i64 * frame.height as i64 {
+            return GreyMap::new(frame, region);
+        }
+        let g = GreyMap::new(frame, &frame.bounds());
+        self.grey.lock().unwrap_or_else(|e| e.into_inner()).entry(key).or_insert(g).view(region)
+    }
+
     /// Distinct regions whose features were built this frame.
     pub fn regions(&self) -> usize {
         self.map.lock().map(|m| m.len()).unwrap_or(0)
@@ -341,6 +377,8 @@ struct ColumnCopy<'a> {
     region: IRect,
     y0: i32,
     srcs: Vec<Src>,
+    /// the source column of each copied feature (0 for X and Y)
+    idx: Vec<usize>,
 }
 
 enum Src {
@@ -352,7 +390,7 @@ enum Src {
 impl<'a> ColumnCopy<'a> {
     fn new(src: &'a FeatureStack, region: IRect, y0: i32, set: FeatureSet) -> ColumnCopy<'a> {
         let cols = src.set.features();
-        let srcs = set
+        let srcs: Vec<Src> = set
             .features()
             .into_iter()
             .map(|f| match cols.iter().position(|c| *c == f) {
@@ -363,7 +401,8 @@ impl<'a> ColumnCopy<'a> {
             })
             .collect();
         debug_assert!(src.region.contains_rect(&region));
-        ColumnCopy { src, region, y0, srcs }
+        let idx = srcs.iter().map(|s| if let Src::Col(i) = *s { i } else { 0 }).collect();
+        ColumnCopy { src, region, y0, srcs, idx }
     }
 
     /// Row `y` of the region (`w x d` values) into `o`.
@@ -374,14 +413,31 @@ impl<'a> ColumnCopy<'a> {
         let (ox, oy) = ((self.region.x - self.src.region.x) as usize, (self.region.y - self.src.region.y) as usize);
         let yv = (y as i32 + self.region.y - self.y0) as f64;
         let row = &self.src.data[((oy + y) * sw + ox) * dw..][..w * dw];
-        // one feature at a time: a branch-free strided copy each
+        let o = &mut o[..w * d];
+        // the copied columns pixel by pixel (X and Y first take column 0, then are
+        // written over)
+        crate::dispatch_d!(d, gather_pixels(&self.idx, row, dw, o));
         for (k, s) in self.srcs.iter().enumerate() {
-            let col = o[k..w * d].iter_mut().step_by(d);
+            let col = o[k..].iter_mut().step_by(d);
             match *s {
-                Src::Col(i) => col.zip(row[i..].iter().step_by(dw)).for_each(|(o, v)| *o = *v),
+                Src::Col(_) => {}
                 Src::X => col.enumerate().for_each(|(x, o)| *o = x as f64),
                 Src::Y => col.for_each(|o| *o = yv),
             }
+        }
+    }
+}
+
+/// `o`'s pixels (`D` values each) from `row`'s (`dw` each): value `k` is the row's
+/// value `idx[k]`.
+#[inline(always)]
+fn gather_pixels<const D: usize>(idx: &[usize], row: &[f64], dw: usize, o: &mut [f64]) {
+    let idx: [usize; D] = std::array::from_fn(|k| idx[k].min(dw - 1));
+    for (o, s) in o.chunks_exact_mut(D).zip(row.chunks_exact(dw)) {
+        let o: &mut [f64; D] = o.try_into().unwrap();
+        for k in 0..D {
+            // SAFETY: idx[k] < dw = s.len() (clamped above)
+            o[k] = unsafe { *s.get_unchecked(idx[k]) };
         }
     }
 }
@@ -472,6 +528,10 @@ impl CovEngine for SharedEngine {
 
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
         self.shared.downscaled(frame, k)
+    }
+
+    fn grey_map(&mut self, frame: &Frame, region: &IRect) -> GreyMap {
+        self.shared.grey_map(frame, region)
     }
 
     fn covariances(
@@ -576,6 +636,9 @@ impl CovEngine for CountingEngine<'_> {
     }
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
         self.inner.downscaled(frame, k)
+    }
+    fn grey_map(&mut self, frame: &Frame, region: &IRect) -> GreyMap {
+        self.inner.grey_map(frame, region)
     }
     fn device(&self) -> String {
         self.inner.device()

@@ -389,16 +389,63 @@ const MAX_PARTS: usize = 1 + MAX_GRID * MAX_GRID;
 /// Packed upper triangle of the largest descriptor.
 const PACKED_MAX: usize = crate::features::MAX_FEATURES * (crate::features::MAX_FEATURES + 1) / 2;
 
+/// Per-thread scratch of the window scoring loop (reused without re-zeroing: every
+/// entry read is written first).
+struct PartScratch {
+    /// four parts' descriptors
+    q: [[f64; PACKED_MAX]; 4],
+    /// their factorisations' lanes
+    l8: crate::covariance::Lanes8,
+}
+
+impl Default for PartScratch {
+    fn default() -> Self {
+        PartScratch { q: [[0.0; PACKED_MAX]; 4], l8: Default::default() }
+    }
+}
+
+thread_local! {
+    static PART_SCRATCH: std::cell::RefCell<Box<PartScratch>> = std::cell::RefCell::new(Box::default());
+}
+
 /// Sub-windows of `r`: the whole window, then (with `parts`) the `grid` x `grid` cells
 /// row by row (they tile `r`), or for `grid` < 2 the top, bottom, left and right halves.
 pub fn part_rects(r: &IRect, parts: bool, grid: usize) -> Vec<IRect> {
+    part_rects_fixed(r, parts, grid).to_vec()
+}
+
+/// [`part_rects`] without an allocation (the scoring loop's).
+#[derive(Clone, Copy)]
+pub struct Parts {
+    n: usize,
+    r: [IRect; MAX_PARTS],
+}
+
+impl std::ops::Deref for Parts {
+    type Target = [IRect];
+    fn deref(&self) -> &[IRect] {
+        &self.r[..self.n]
+    }
+}
+
+impl Parts {
+    #[inline(always)]
+    fn push(&mut self, r: IRect) {
+        self.r[self.n] = r;
+        self.n += 1;
+    }
+}
+
+/// [`part_rects`] in a fixed-size list.
+#[inline(always)]
+pub fn part_rects_fixed(r: &IRect, parts: bool, grid: usize) -> Parts {
+    let mut v = Parts { n: 0, r: [IRect::new(0, 0, 0, 0); MAX_PARTS] };
+    v.push(*r);
     if !parts {
-        return vec![*r];
+        return v;
     }
     if grid >= 2 {
         let g = grid.min(MAX_GRID) as i32;
-        let mut v = Vec::with_capacity((1 + g * g) as usize);
-        v.push(*r);
         for j in 0..g {
             let (y0, y1) = (r.y + j * r.h / g, r.y + (j + 1) * r.h / g);
             for i in 0..g {
@@ -409,13 +456,11 @@ pub fn part_rects(r: &IRect, parts: bool, grid: usize) -> Vec<IRect> {
         return v;
     }
     let (hw, hh) = (r.w / 2, r.h / 2);
-    vec![
-        *r,
-        IRect::new(r.x, r.y, r.w, hh),
-        IRect::new(r.x, r.y + hh, r.w, r.h - hh),
-        IRect::new(r.x, r.y, hw, r.h),
-        IRect::new(r.x + hw, r.y, r.w - hw, r.h),
-    ]
+    v.push(IRect::new(r.x, r.y, r.w, hh));
+    v.push(IRect::new(r.x, r.y + hh, r.w, r.h - hh));
+    v.push(IRect::new(r.x, r.y, hw, r.h));
+    v.push(IRect::new(r.x + hw, r.y, r.w - hw, r.h));
+    v
 }
 
 fn whole_factors() -> f64 {
@@ -741,19 +786,32 @@ const TEMPLATE_CELLS: usize = TEMPLATE_GRID * TEMPLATE_GRID;
 
 /// Prefix sums of grey intensity (the mean of R, G, B) over a region: cell means in O(1).
 /// The sums are of `R + G + B`, integers, so exact (below 2^53: any frame), and a
-/// cell's mean is its sum divided by `3 x area` once.
-pub struct GreyMap(PixelSums);
+/// cell's mean is its sum divided by `3 x area` once. A map may be a view of a larger
+/// one ([`GreyMap::view`]): the same cell means (the sums are exact), the same region.
+#[derive(Clone)]
+pub struct GreyMap {
+    sums: std::sync::Arc<PixelSums>,
+    /// the area cells are read in (inside the sums')
+    region: IRect,
+}
 
 impl GreyMap {
     pub fn new(frame: &Frame, region: &IRect) -> GreyMap {
-        GreyMap(PixelSums::new(frame, region, |p| (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64))
+        GreyMap { sums: std::sync::Arc::new(PixelSums::new(frame, region, |p| (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64)), region: *region }
+    }
+
+    /// This map limited to `region` (inside its own): cells outside it are not read, as
+    /// with a map of `region` alone.
+    pub fn view(&self, region: &IRect) -> GreyMap {
+        assert!(self.region.contains_rect(region), "grey map view {region:?} outside {:?}", self.region);
+        GreyMap { sums: self.sums.clone(), region: *region }
     }
 
     /// The window's grid of [`TEMPLATE_GRID`]^2 cell means (not normalised); `None`
     /// when a cell lies outside the map.
     fn cell_means(&self, r: &IRect) -> Option<[f64; TEMPLATE_CELLS]> {
         let g = TEMPLATE_GRID as i32;
-        if !self.0.region.contains_rect(r) || r.w < g || r.h < g {
+        if !self.region.contains_rect(r) || r.w < g || r.h < g {
             return None;
         }
         const G1: usize = TEMPLATE_GRID + 1;
@@ -761,10 +819,10 @@ impl GreyMap {
         let ys: [i32; G1] = std::array::from_fn(|j| r.y + j as i32 * r.h / g);
         // the grid's corner sums, read once each (a cell's four corners are shared with
         // its neighbours'), then each cell's sum from its four
-        let (reg, w1) = (&self.0.region, self.0.region.w as usize + 1);
+        let (reg, w1) = (&self.sums.region, self.sums.region.w as usize + 1);
         let mut c = [0.0; G1 * G1];
         for (j, y) in ys.iter().enumerate() {
-            let row = &self.0.sums[(y - reg.y) as usize * w1..];
+            let row = &self.sums.sums[(y - reg.y) as usize * w1..];
             for (i, x) in xs.iter().enumerate() {
                 c[j * G1 + i] = row[(x - reg.x) as usize];
             }
@@ -843,7 +901,7 @@ impl TemplateModel {
     /// `r` alone).
     pub fn update_from(&mut self, map: Option<&GreyMap>, frame: &Frame, r: &IRect, lr: f64) {
         let cells = match map {
-            Some(m) if m.0.region.contains_rect(r) => m.cells(r),
+            Some(m) if m.region.contains_rect(r) => m.cells(r),
             _ => GreyMap::new(frame, r).cells(r),
         };
         if let Some(c) = cells {
@@ -1049,6 +1107,7 @@ impl ImprovedState {
     /// [`Self::descriptor`] as a packed upper triangle (the scoring loop: no matrix
     /// copies); returns its dimension (`d`, or `d + 1` embedded). The same values as
     /// `SymMat::gaussian_embedding` of the normalised covariance.
+    #[inline(always)]
     fn descriptor_packed(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, out: &mut [f64; PACKED_MAX]) -> usize {
         let d = self.d;
         let t = d * (d + 1) / 2;
@@ -1093,7 +1152,7 @@ impl ImprovedState {
 
     /// Distance of part `part`'s model to window `i` of `covs` (`u`: scratch, reused by
     /// the caller across parts: zeroing a fresh one per part was a memset per distance).
-    #[inline]
+    #[inline(always)]
     fn part_distance(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, u: &mut [f64; PACKED_MAX]) -> f64 {
         let e = self.descriptor_packed(covs, i, pr, part, u);
         self.models[part].distance_packed(&u[..e * (e + 1) / 2])
@@ -1117,28 +1176,95 @@ impl ImprovedState {
         self.batch_covs(engine, frame, &WindowBatch { region, windows, sub: self.set })
     }
 
+    /// The combined part distance of window `win`, the `i`-th of `covs`' batch (the
+    /// scoring loop's body; `sc`: the thread's scratch).
+    #[inline(always)]
+    fn window_distance(&self, covs: &PackedCovs, win: &IRect, i: usize, sc: &mut PartScratch) -> f64 {
+        let np = self.np;
+        let parts = part_rects_fixed(win, self.use_parts, self.grid);
+        let mut ds = [0.0f64; MAX_PARTS];
+        let t = |e: usize| e * (e + 1) / 2;
+        let PartScratch { q, l8 } = sc;
+        // four parts at a time, then two (their factorisations interleave)
+        let mut k = 0;
+        while k + 3 < parts.len() {
+            let mut e = [0usize; 4];
+            for j in 0..4 {
+                e[j] = self.descriptor_packed(covs, i * np + k + j, &parts[k + j], k + j, &mut q[j]);
+            }
+            let ms = &self.models[k..k + 4];
+            [ds[k], ds[k + 1], ds[k + 2], ds[k + 3]] = Model::distance_packed4([&ms[0], &ms[1], &ms[2], &ms[3]], [&q[0][..t(e[0])], &q[1][..t(e[1])], &q[2][..t(e[2])], &q[3][..t(e[3])]], l8);
+            k += 4;
+        }
+        let [u, v, ..] = q;
+        while k + 1 < parts.len() {
+            let e = self.descriptor_packed(covs, i * np + k, &parts[k], k, u);
+            let f = self.descriptor_packed(covs, i * np + k + 1, &parts[k + 1], k + 1, v);
+            let ms = &self.models[k..k + 2];
+            [ds[k], ds[k + 1]] = Model::distance_packed2(&ms[0], &ms[1], &u[..t(e)], &v[..t(f)]);
+            k += 2;
+        }
+        if k < parts.len() {
+            ds[k] = self.part_distance(covs, i * np + k, &parts[k], k, u);
+        }
+        combine_parts(&ds[..np])
+    }
+
+    /// [`Self::window_distance`] compiled for AVX2 (the same operations, so the same
+    /// bits: lanes of the factorisations in wider registers).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn window_distance_avx2(&self, covs: &PackedCovs, win: &IRect, i: usize, sc: &mut PartScratch) -> f64 {
+        self.window_distance(covs, win, i, sc)
+    }
+
+    /// Whole-box distances (part 0's model) of windows `wins`, the `first`-th onwards of
+    /// `covs`' batch, into `out`: four at a time (their factorisations interleave; the
+    /// same values as one at a time).
+    #[inline(always)]
+    fn whole_distances(&self, covs: &PackedCovs, wins: &[IRect], first: usize, out: &mut [f64], sc: &mut PartScratch) {
+        let m = &self.models[0];
+        let t = |e: usize| e * (e + 1) / 2;
+        let PartScratch { q, l8 } = sc;
+        let mut k = 0;
+        while k + 3 < wins.len() {
+            let mut e = [0usize; 4];
+            for j in 0..4 {
+                e[j] = self.descriptor_packed(covs, first + k + j, &wins[k + j], 0, &mut q[j]);
+            }
+            let v = Model::distance_packed4([m; 4], [&q[0][..t(e[0])], &q[1][..t(e[1])], &q[2][..t(e[2])], &q[3][..t(e[3])]], l8);
+            out[k..k + 4].copy_from_slice(&v);
+            k += 4;
+        }
+        for k in k..wins.len() {
+            out[k] = self.part_distance(covs, first + k, &wins[k], 0, &mut q[0]);
+        }
+    }
+
+    /// [`Self::whole_distances`] compiled for AVX2 (the same operations, so the same bits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn whole_distances_avx2(&self, covs: &PackedCovs, wins: &[IRect], first: usize, out: &mut [f64], sc: &mut PartScratch) {
+        self.whole_distances(covs, wins, first, out, sc)
+    }
+
     /// Scores windows with the part models; returns them in input order.
     fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: IRect, prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
         let covs = std::sync::Arc::new(self.part_covs(engine, frame, wins, Some(region))?);
         let split = engine.split_windows() && crate::duo::prefer();
         let np = self.np;
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::is_x86_feature_detected!("avx2");
         let score = |i: usize| {
-            let parts = part_rects(&wins[i], self.use_parts, self.grid);
-            let mut ds = [0.0f64; MAX_PARTS];
-            let (mut u, mut v) = ([0.0f64; PACKED_MAX], [0.0f64; PACKED_MAX]);
-            // two parts at a time (their factorisations interleave)
-            let mut k = 0;
-            while k + 1 < parts.len() {
-                let e = self.descriptor_packed(&covs, i * np + k, &parts[k], k, &mut u);
-                let f = self.descriptor_packed(&covs, i * np + k + 1, &parts[k + 1], k + 1, &mut v);
-                let (ms, t) = (&self.models[k..k + 2], |e: usize| e * (e + 1) / 2);
-                [ds[k], ds[k + 1]] = Model::distance_packed2(&ms[0], &ms[1], &u[..t(e)], &v[..t(f)]);
-                k += 2;
-            }
-            if k < parts.len() {
-                ds[k] = self.part_distance(&covs, i * np + k, &parts[k], k, &mut u);
-            }
-            combine_parts(&ds[..np])
+            PART_SCRATCH.with(|sc| {
+                let sc = &mut *sc.borrow_mut();
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: the CPU has AVX2 (checked above)
+                    return unsafe { self.window_distance_avx2(&covs, &wins[i], i, sc) };
+                }
+                self.window_distance(&covs, &wins[i], i, sc)
+            })
         };
         let dists: Vec<f64> = if split {
             let mut d = vec![0.0; wins.len()];
@@ -1239,7 +1365,7 @@ impl ImprovedState {
         let (pw, ph) = (self.size.0.max(1.0), self.size.1.max(1.0));
         let colour_map = self.colour.as_ref().map(|cm| cm.likelihood_integral(frame, &region));
         let cw = ic.colour_weight;
-        let grey_map = self.template.as_ref().map(|_| GreyMap::new(frame, &region));
+        let grey_map = self.template.as_ref().map(|_| engine.grey_map(frame, &region));
         let (tw, template) = (ic.template_weight, self.template.as_ref());
         let prior = |r: &IRect| {
             let c = rect_centre(r);
@@ -1263,7 +1389,21 @@ impl ImprovedState {
         } else {
             // whole-box descriptors with their means (the fused path knows covariances only)
             let covs = self.batch_covs(engine, frame, &batch)?;
-            batch.windows.par_iter().enumerate().map_init(|| [0.0f64; PACKED_MAX], |u, (i, w)| self.part_distance(&covs, i, w, 0, u)).collect()
+            let mut raw = vec![0.0; batch.windows.len()];
+            #[cfg(target_arch = "x86_64")]
+            let avx2 = std::is_x86_feature_detected!("avx2");
+            raw.par_chunks_mut(64).zip(batch.windows.par_chunks(64)).enumerate().for_each(|(c, (out, wins))| {
+                PART_SCRATCH.with(|sc| {
+                    let sc = &mut *sc.borrow_mut();
+                    #[cfg(target_arch = "x86_64")]
+                    if avx2 {
+                        // SAFETY: the CPU has AVX2 (checked above)
+                        return unsafe { self.whole_distances_avx2(&covs, wins, c * 64, out, sc) };
+                    }
+                    self.whole_distances(&covs, wins, c * 64, out, sc)
+                })
+            });
+            raw
         };
         // reference floor: 2% of the median coarse distance (background vs model)
         let finite: Vec<f64> = raw.iter().copied().filter(|d| d.is_finite()).collect();
@@ -1429,6 +1569,23 @@ impl ImprovedState {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_view_of_a_whole_frame_grey_map_reads_as_a_map_of_its_region() {
+        let rgb: Vec<u8> = (0..60 * 50 * 3).map(|i| (i * 37 % 251) as u8).collect();
+        let f = Frame::new(60, 50, rgb);
+        let region = IRect::new(7, 5, 40, 33);
+        let (whole, own) = (GreyMap::new(&f, &f.bounds()), GreyMap::new(&f, &region));
+        let view = whole.view(&region);
+        for r in [IRect::new(7, 5, 16, 16), IRect::new(20, 9, 27, 29), IRect::new(30, 20, 8, 8)] {
+            assert_eq!(view.cell_means(&r).map(|c| c.map(f64::to_bits)), own.cell_means(&r).map(|c| c.map(f64::to_bits)), "{r:?}");
+            assert!(view.cell_means(&r).is_some());
+        }
+        // outside the region: nothing, as with the region's own map (the whole map has it)
+        let out = IRect::new(40, 30, 16, 16);
+        assert!(view.cell_means(&out).is_none() && own.cell_means(&out).is_none());
+        assert!(whole.cell_means(&out).is_some());
+    }
 
     #[test]
     fn parts_cover_the_window() {
