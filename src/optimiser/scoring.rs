@@ -120,10 +120,11 @@ pub fn set_prep_budget(bytes: usize) {
 
 /// What a study keeps of one frame between population passes: the frame resampled to
 /// each working factor asked for, and the whole (working) frame's images of the features
-/// other than X, Y and its grey map (per frame size). Every generation of a GA tracks the same frames, so
-/// computing these once per study instead of once per pass removes work that, per frame,
-/// one core does while the others wait (measured: a quarter of the lab run). Kept only
-/// within the budget ([`set_prep_budget`]); beyond it a pass computes them for itself.
+/// other than X, Y and its grey map (per frame size). Every generation of a GA tracks
+/// the same frames, so computing these once per study instead of once per pass removes
+/// work that, per frame, one core does while the others wait (measured: a quarter of
+/// the lab run). Kept only within the budget ([`set_prep_budget`]); beyond it a pass
+/// computes them for itself.
 #[derive(Default)]
 pub struct FramePrep {
     /// keyed by frame size (`None`: being computed)
