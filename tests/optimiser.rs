@@ -5,7 +5,7 @@ mod common;
 use covtrack::engine::CpuEngine;
 use covtrack::features::FeatureSet;
 use covtrack::optimiser::chromosome::{
-    all_descriptors, AccuracyKind, CostMode, Objectives, Record, MIN_GENES,
+    all_descriptors, AccuracyKind, CostMode, MctSource, Objectives, Record, MIN_GENES,
 };
 use covtrack::optimiser::npga::NpgaParams;
 use covtrack::optimiser::scoring::{
@@ -157,6 +157,7 @@ impl Scorer for Synthetic {
                 Record {
                     set: *s,
                     mct_ms: f64::NAN,
+                    mct_src: MctSource::None,
                     work: (s.len() * s.len()) as f64 + (s.0 % 5) as f64,
                     cle: 1.0 + (h % 1000) as f64 / 7.0,
                     p20: 0.5,
@@ -240,6 +241,87 @@ fn table_round_trip_and_errors() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("t.csv:1"), "{e}");
+    // tables written before the mct_src column: a number was measured, NaN none
+    let old = format!("{}\n11100000000,R+G+B,3,1.5,10,1,1,0.5,0,1\n11010000000,R+G+X,3,NaN,10,1,1,0.5,0,1\n", table::HEADER_V1);
+    let v1 = table::parse(&old, Path::new("old.csv")).unwrap();
+    assert_eq!((v1[0].mct_src, v1[1].mct_src), (MctSource::Measured, MctSource::None));
+    let e = table::parse(&csv.replacen(",none", ",guessed", 1), Path::new("t.csv")).unwrap_err().to_string();
+    assert!(e.contains("t.csv:2") && e.contains("guessed"), "{e}");
+}
+
+/// `--cost calibrated`: the first genotypes and then one in `every` are measured, the
+/// others predicted (finite, positive); every front member ends up measured; the
+/// summary and console report the model and its errors.
+#[test]
+fn cli_calibrated_cost_measures_some_and_the_whole_front() {
+    let dir = common::tmpdir("opt-calibrated");
+    let out = std::process::Command::new(common::bin())
+        .args([
+            "optimize",
+            crossing().to_str().unwrap(),
+            "--frames",
+            "6",
+            "--population",
+            "8",
+            "--elite",
+            "2",
+            "--generations",
+            "3",
+            "--cost",
+            "calibrated",
+            "--mct-first",
+            "5",
+            "--mct-every",
+            "3",
+            "--mct-samples",
+            "2",
+            "--mct-repeats",
+            "1",
+            "--no-plots",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let so = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{so}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(so.contains("MCT cost model: measured"), "{so}");
+    let cache = table::read(&dir.join("cache.csv")).unwrap();
+    let front: Vec<String> = std::fs::read_to_string(dir.join("front.csv")).unwrap().lines().skip(1).map(|l| l.to_string()).collect();
+    assert!(!front.is_empty());
+    for l in &front {
+        assert!(l.ends_with(",measured"), "front member not measured: {l}");
+    }
+    let (mut modelled, mut picks) = (0, 0);
+    for (i, r) in cache.iter().enumerate() {
+        let picked = i < 5 || (i - 5) % 3 == 0;
+        picks += picked as u64;
+        // a genotype not picked may be measured too: it was on the front at some point
+        // of the final confirmation (a measured member may then drop off the front)
+        match r.mct_src {
+            MctSource::Measured => {}
+            MctSource::Model => {
+                assert!(!picked, "genotype {i} was to be measured");
+                assert!(r.mct_ms.is_finite() && r.mct_ms > 0.0, "{r:?}");
+                modelled += 1;
+            }
+            MctSource::None => panic!("genotype {i} has no MCT: {r:?}"),
+        }
+    }
+    assert!(modelled > 0, "nothing was predicted: {cache:?}");
+    let sm: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let cm = &sm["cost_model"];
+    assert_eq!(cm["scored"].as_u64().unwrap() as usize, cache.len(), "{cm}");
+    // the model is fitted to the picked genotypes only
+    assert_eq!(cm["measured"].as_u64().unwrap(), picks, "{cm}");
+    assert!(cm["coefficients_ms"]["d^2"].is_number(), "{cm}");
+    // the exhaustive front measures every descriptor: refused with a reason
+    let out = std::process::Command::new(common::bin())
+        .args(["optimize", crossing().to_str().unwrap(), "--algorithm", "exhaustive", "--cost", "calibrated"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--cost calibrated"));
 }
 
 #[test]

@@ -74,10 +74,43 @@ pub enum AccuracyKind {
 #[serde(rename_all = "lowercase")]
 pub enum CostMode {
     /// measured standalone per-frame tracking time, ms (median of repeats on sampled frames)
-    #[default]
     Measured,
     /// counted work per frame: candidates x d^2 + region pixels x d(d+1)/2 (deterministic)
     Counted,
+    /// MCT from a linear model fitted to the MCTs measured for some genotypes (the first
+    /// ones, then one in several; see [`super::calibrate`]); the final front is measured
+    #[default]
+    Calibrated,
+}
+
+impl CostMode {
+    /// The cost is an MCT in ms (measured or modelled).
+    pub fn is_mct(self) -> bool {
+        matches!(self, CostMode::Measured | CostMode::Calibrated)
+    }
+}
+
+/// Where a record's MCT comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum MctSource {
+    /// not measured (counted cost mode, or no step could be timed): `mct_ms` is NaN
+    #[default]
+    None,
+    /// measured (`scoring::measure_mct`)
+    Measured,
+    /// predicted by the calibrated cost model
+    Model,
+}
+
+impl MctSource {
+    pub fn name(self) -> &'static str {
+        match self {
+            MctSource::None => "none",
+            MctSource::Measured => "measured",
+            MctSource::Model => "model",
+        }
+    }
 }
 
 impl FromStr for AccuracyKind {
@@ -93,6 +126,9 @@ pub struct Record {
     pub set: FeatureSet,
     /// standalone per-frame tracking time, ms (NaN when not measured)
     pub mct_ms: f64,
+    /// whether `mct_ms` was measured or predicted
+    #[serde(default)]
+    pub mct_src: MctSource,
     /// counted work units per tracked frame
     pub work: f64,
     /// mean centre location error, px
@@ -117,7 +153,7 @@ pub struct Objectives {
 impl Objectives {
     pub fn cost(&self, r: &Record) -> f64 {
         match self.cost {
-            CostMode::Measured => r.mct_ms,
+            CostMode::Measured | CostMode::Calibrated => r.mct_ms,
             CostMode::Counted => r.work,
         }
     }
@@ -135,7 +171,7 @@ impl Objectives {
     }
     pub fn cost_label(&self) -> &'static str {
         match self.cost {
-            CostMode::Measured => "MCT, ms/frame",
+            CostMode::Measured | CostMode::Calibrated => "MCT, ms/frame",
             CostMode::Counted => "work units/frame",
         }
     }

@@ -10,6 +10,7 @@
 //! [`checkpoint`], [`report`] (CSV, PNG, front, picks). This file holds the command
 //! line, the generational driver shared by all algorithms, and the comparison mode.
 
+pub mod calibrate;
 pub mod checkpoint;
 pub mod chromosome;
 pub mod exhaustive;
@@ -74,6 +75,9 @@ pub struct Settings {
     pub backend: Backend,
     pub mct_samples: usize,
     pub mct_repeats: usize,
+    /// which genotypes the calibrated cost model measures (`--cost calibrated`)
+    #[serde(default)]
+    pub calibration: calibrate::CalibrationParams,
     pub independent: bool,
     pub tracker: TrackerConfig,
 }
@@ -101,6 +105,7 @@ impl Settings {
             backend: Backend::Cpu,
             mct_samples: 8,
             mct_repeats: 3,
+            calibration: calibrate::CalibrationParams::default(),
             independent: false,
             tracker: TrackerConfig::default(),
         }
@@ -119,8 +124,11 @@ impl Settings {
             seqs,
             self.tracker.clone(),
             self.backend,
-            self.objectives.cost == CostMode::Measured,
+            self.objectives.cost.is_mct(),
         );
+        if self.objectives.cost == CostMode::Calibrated {
+            st = st.with_calibration(self.calibration);
+        }
         st.mct_samples = self.mct_samples;
         st.mct_repeats = self.mct_repeats;
         st.independent = self.independent || self.backend != Backend::Cpu;
@@ -185,9 +193,18 @@ pub struct OptimizeArgs {
     pub seed: u64,
     #[arg(long, value_enum, default_value = "iou")]
     pub accuracy: AccuracyKind,
-    /// measured: standalone MCT on the backend; counted: deterministic work units.
-    #[arg(long, value_enum, default_value = "measured")]
-    pub cost: CostMode,
+    /// calibrated (default; exhaustive: measured): standalone MCT measured for some
+    /// genotypes (`--mct-first`, `--mct-every`), a linear model fitted to those for the
+    /// rest, the final front measured; measured: every genotype's standalone MCT on the
+    /// backend; counted: deterministic work units.
+    #[arg(long, value_enum)]
+    pub cost: Option<CostMode>,
+    /// With --cost calibrated: the first N genotypes are all measured...
+    #[arg(long, default_value_t = calibrate::CalibrationParams::default().first)]
+    pub mct_first: usize,
+    /// ...then one in N.
+    #[arg(long, default_value_t = calibrate::CalibrationParams::default().every)]
+    pub mct_every: usize,
     /// Frames sampled per sequence for the MCT measurement.
     #[arg(long, default_value_t = 8)]
     pub mct_samples: usize,
@@ -330,6 +347,13 @@ impl OptimizeArgs {
                 "give training sequences, or --objectives-table FILE",
             ));
         }
+        let cost = self.cost.unwrap_or(if self.algorithm == Algorithm::Exhaustive { CostMode::Measured } else { CostMode::Calibrated });
+        if cost == CostMode::Calibrated && self.algorithm == Algorithm::Exhaustive {
+            return Err(Error::input(
+                "--cost calibrated models the MCT of most genotypes; the exhaustive front \
+                 measures every one: use --cost measured (or counted)",
+            ));
+        }
         if self.frames == Some(0) || self.frames == Some(1) {
             return Err(Error::input("--frames must be at least 2"));
         }
@@ -346,7 +370,7 @@ impl OptimizeArgs {
             seed: self.seed,
             objectives: Objectives {
                 accuracy: self.accuracy,
-                cost: self.cost,
+                cost,
             },
             seqs,
             frames: self.frames,
@@ -354,6 +378,10 @@ impl OptimizeArgs {
             backend: self.backend,
             mct_samples: self.mct_samples.max(1),
             mct_repeats: self.mct_repeats.max(1),
+            calibration: calibrate::CalibrationParams {
+                first: self.mct_first.max(1),
+                every: self.mct_every.max(1),
+            },
             independent: self.independent,
             tracker: self.tracker_config()?,
         })
@@ -431,6 +459,9 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
     } else {
         indicatif::ProgressBar::hidden()
     };
+    if skip_eval {
+        scorer.restore(&cache.records());
+    }
     bar.set_position(gen as u64 + skip_eval as u64);
     let mut stopped_by_quality = false;
     loop {
@@ -664,8 +695,11 @@ struct Summary<'a> {
     picks: &'a [report::PickRow],
     hypervolume: Option<serde_json::Value>,
     evaluation_set: Vec<serde_json::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    cost_model: Option<serde_json::Value>,
 }
 
+const MCT_MODEL_NOTE: &str = "MCT = calibrated cost model: a linear model (constant, per-feature costs, d^2, counted work) fitted to the MCTs measured (as under --cost measured) for the first genotypes and then one in several, predicting the others; every member of the final front is measured; see cost_model for its coefficients and errors";
 const MCT_NOTE: &str = "MCT = standalone per-frame tracking time on the chosen backend: median over repeats of the mean step time at frames sampled evenly over each sequence, the tracker set on the descriptor's own previous box; measured one descriptor at a time and cached per genotype";
 
 /// Writes the final reports and prints the front; returns the picks.
@@ -676,6 +710,7 @@ fn finish(
     plots: bool,
     a: &OptimizeArgs,
     header: &str,
+    cost_model: Option<&calibrate::Calibration>,
     mut summary_extra: impl FnMut(&mut Summary) -> Result<()>,
 ) -> Result<()> {
     let obj = s.objectives;
@@ -699,8 +734,11 @@ fn finish(
             if p.collapsed { "  COLLAPSED" } else { "" }
         );
     }
-    if s.objectives.cost == CostMode::Measured && s.table.is_none() {
+    if s.objectives.cost.is_mct() && s.table.is_none() {
         println!("note: {MCT_NOTE}");
+    }
+    if let Some(c) = cost_model {
+        println!("note: {}; the front's MCTs are measured", c.summary_line());
     }
     let mut evals = Vec::new();
     if !a.eval.is_empty() && !ff.picks.is_empty() {
@@ -710,7 +748,7 @@ fn finish(
             seqs,
             s.tracker.clone(),
             s.backend,
-            s.objectives.cost == CostMode::Measured,
+            s.objectives.cost.is_mct(),
         );
         st.mct_samples = s.mct_samples;
         st.mct_repeats = s.mct_repeats;
@@ -760,7 +798,9 @@ fn finish(
         let mut sm = Summary {
             algorithm: s.algorithm.name(),
             settings: s,
-            mct: if s.objectives.cost == CostMode::Measured {
+            mct: if s.objectives.cost == CostMode::Calibrated {
+                MCT_MODEL_NOTE
+            } else if s.objectives.cost.is_mct() {
                 MCT_NOTE
             } else {
                 "counted work units (candidates x d^2 + region pixels x d(d+1)/2 per frame)"
@@ -776,6 +816,7 @@ fn finish(
             picks: &ff.picks,
             hypervolume: None,
             evaluation_set: evals,
+            cost_model: cost_model.map(|c| c.report()),
         };
         summary_extra(&mut sm)?;
         write_json(&dir.join("summary.json"), &sm)?;
@@ -881,7 +922,7 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
             println!("{header}; merge the shards with `covtrack merge DIR... --out DIR`");
             return Ok(());
         }
-        return finish(&s, &recs, out.as_deref(), plots, a, &header, |_| Ok(()));
+        return finish(&s, &recs, out.as_deref(), plots, a, &header, None, |_| Ok(()));
     }
     if a.shard.is_some() {
         return Err(Error::input("--shard applies to --algorithm exhaustive"));
@@ -898,13 +939,18 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
             stop_after: None,
         },
     )?;
+    let mut cache = o.cache;
+    confirm_front(&s, scorer.as_mut(), &mut cache, a)?;
+    if let Some(dir) = &out {
+        table::write(&dir.join("cache.csv"), &cache.records())?;
+    }
     let secs = t0.elapsed().as_secs_f64();
-    let recs = o.cache.records();
+    let recs = cache.records();
     let header = format!(
         "{}: {} generations, {} distinct evaluations, {:.1} s{}",
         s.algorithm.name(),
         o.generations,
-        o.cache.order.len(),
+        cache.order.len(),
         secs,
         if o.stopped_by_quality {
             " (quality point reached)"
@@ -913,12 +959,40 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         }
     );
     let hv = hv_report(&s, &recs)?;
-    finish(&s, &recs, out.as_deref(), plots, a, &header, |sm| {
+    finish(&s, &recs, out.as_deref(), plots, a, &header, scorer.cost_model(), |sm| {
         sm.generations = o.generations;
         sm.stopped_by_quality = o.stopped_by_quality;
         sm.hypervolume = hv.clone();
         Ok(())
     })
+}
+
+/// Measures the MCT of the final front's members whose MCT the cost model predicted,
+/// until the front (with the budget picks) holds measured members only: a measured
+/// member may drop off the front and let a predicted one on.
+pub fn confirm_front(s: &Settings, scorer: &mut dyn Scorer, cache: &mut Cache, a: &OptimizeArgs) -> Result<()> {
+    loop {
+        let recs = cache.records();
+        let ff = report::final_front(&recs, &s.objectives, a.cost_budget, a.error_budget);
+        let todo: Vec<FeatureSet> = ff.front.iter().filter(|r| r.mct_src == chromosome::MctSource::Model).map(|r| r.set).collect();
+        if todo.is_empty() {
+            return Ok(());
+        }
+        let got = scorer.confirm(&todo)?;
+        if got.is_empty() {
+            return Ok(());
+        }
+        for r in got {
+            let old = cache.map.get_mut(&r.set).expect("confirmed a cached genotype");
+            // a confirmation whose steps could not be timed keeps the prediction
+            if r.mct_src == chromosome::MctSource::Measured {
+                *old = Record { mct_ms: r.mct_ms, mct_src: r.mct_src, ..old.clone() };
+            } else {
+                old.mct_ms = f64::NAN;
+                old.mct_src = chromosome::MctSource::None;
+            }
+        }
+    }
 }
 
 pub fn cmd_merge(m: &MergeArgs) -> Result<()> {

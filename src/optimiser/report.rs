@@ -62,10 +62,10 @@ pub fn write_generation_csv(
     an: &[Analysis],
     obj: &Objectives,
 ) -> Result<()> {
-    let mut s = String::from("id,bits,features,d,cost,accuracy,nos_cost,nos_accuracy,rank,niche,fitness,mct_ms,work,cle,p20,auc,collapsed\n");
+    let mut s = String::from("id,bits,features,d,cost,accuracy,nos_cost,nos_accuracy,rank,niche,fitness,mct_ms,work,cle,p20,auc,collapsed,mct_src\n");
     for (i, (r, a)) in recs.iter().zip(an).enumerate() {
         s.push_str(&format!(
-            "{},{},{},{},{},{},{:.6},{:.6},{},{},{:.6},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{:.6},{:.6},{},{},{:.6},{},{},{},{},{},{},{}\n",
             i,
             r.set.bit_string(),
             features_field(r.set),
@@ -82,7 +82,8 @@ pub fn write_generation_csv(
             r.cle,
             r.p20,
             r.auc,
-            r.collapsed as u8
+            r.collapsed as u8,
+            r.mct_src.name()
         ));
     }
     std::fs::write(path, s).map_err(|e| Error::io(path, e))
@@ -215,6 +216,8 @@ pub struct PickRow {
     pub cost: f64,
     pub accuracy: f64,
     pub mct_ms: f64,
+    /// measured, model or none
+    pub mct_src: &'static str,
     pub work: f64,
     pub cle: f64,
     pub p20: f64,
@@ -231,6 +234,7 @@ pub fn pick_row(why: &str, r: &Record, obj: &Objectives) -> PickRow {
         cost: obj.cost(r),
         accuracy: obj.accuracy(r),
         mct_ms: r.mct_ms,
+        mct_src: r.mct_src.name(),
         work: r.work,
         cle: r.cle,
         p20: r.p20,
@@ -280,10 +284,10 @@ pub fn final_front(
 
 /// Writes `front.csv`.
 pub fn write_front_csv(path: &Path, front: &[Record], obj: &Objectives) -> Result<()> {
-    let mut s = String::from("bits,features,d,cost,accuracy,mct_ms,work,cle,p20,auc,collapsed\n");
+    let mut s = String::from("bits,features,d,cost,accuracy,mct_ms,work,cle,p20,auc,collapsed,mct_src\n");
     for r in front {
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.set.bit_string(),
             features_field(r.set),
             r.set.len(),
@@ -294,7 +298,8 @@ pub fn write_front_csv(path: &Path, front: &[Record], obj: &Objectives) -> Resul
             r.cle,
             r.p20,
             r.auc,
-            r.collapsed as u8
+            r.collapsed as u8,
+            r.mct_src.name()
         ));
     }
     std::fs::write(path, s).map_err(|e| Error::io(path, e))
@@ -437,6 +442,7 @@ mod tests {
         let rec = |bits: &str, work: f64, cle: f64| Record {
             set: FeatureSet::parse(bits).unwrap(),
             mct_ms: 0.0,
+            mct_src: crate::optimiser::chromosome::MctSource::Measured,
             work,
             cle,
             p20: 0.0,

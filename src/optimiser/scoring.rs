@@ -25,7 +25,8 @@
 //! the optimiser), and cached per genotype. Cost mode `counted` uses counted work
 //! instead (deterministic).
 
-use super::chromosome::Record;
+use super::calibrate::{Calibration, CalibrationParams};
+use super::chromosome::{MctSource, Record};
 use crate::backend::{make_engine, Backend};
 use crate::distance::Model;
 use crate::engine::{batch_moments, score_windows, CovEngine, PackedCovs, Sums, WindowBatch};
@@ -881,6 +882,20 @@ pub trait Scorer {
     fn units(&self, n: usize) -> u64 {
         n as u64
     }
+    /// A resumed run's records so far, in evaluation order (the cost model's
+    /// measurements are among them).
+    fn restore(&mut self, _recs: &[Record]) {}
+    /// Brings a cached record's modelled cost up to date with the cost model.
+    fn refresh(&self, _r: &mut Record) {}
+    /// Records of `sets` with measured MCTs, for those whose MCT was modelled (none
+    /// without a cost model).
+    fn confirm(&mut self, _sets: &[FeatureSet]) -> Result<Vec<Record>> {
+        Ok(Vec::new())
+    }
+    /// The cost model's account for the summary, if there is one.
+    fn cost_model(&self) -> Option<&Calibration> {
+        None
+    }
 }
 
 /// Scoring by running the tracker over sequences.
@@ -895,6 +910,9 @@ pub struct Study {
     pub independent: bool,
     /// largest population pass
     pub chunk: usize,
+    /// the calibrated cost model (`--cost calibrated`): only the genotypes it picks are
+    /// measured (`measure_mct` must be on), the others get its prediction
+    pub calibration: Option<Calibration>,
     engine: Option<Box<dyn CovEngine>>,
 }
 
@@ -914,8 +932,15 @@ impl Study {
             mct_repeats: 3,
             independent: backend != Backend::Cpu,
             chunk: 128,
+            calibration: None,
             engine: None,
         }
+    }
+
+    /// Predicts the MCT of most genotypes from those measured (see [`super::calibrate`]).
+    pub fn with_calibration(mut self, p: CalibrationParams) -> Study {
+        self.calibration = Some(Calibration::new(p));
+        self
     }
 
     fn engine(&mut self) -> Result<&mut dyn CovEngine> {
@@ -951,12 +976,68 @@ impl Scorer for Study {
     }
 
     fn score(&mut self, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> Result<Vec<Record>> {
+        // which of them are measured (all, unless a cost model picks)
+        let measure: Vec<bool> = match &mut self.calibration {
+            Some(c) => (0..sets.len()).map(|j| self.measure_mct && c.measures(c.scored + j)).collect(),
+            None => vec![self.measure_mct; sets.len()],
+        };
+        let mut recs = self.score_with(sets, &measure, progress)?;
+        if let Some(c) = &mut self.calibration {
+            c.scored += sets.len();
+            for r in recs.iter().filter(|r| r.mct_src == MctSource::Measured) {
+                c.add(r);
+            }
+            c.refit();
+            for r in &mut recs {
+                c.refresh(r);
+            }
+        }
+        Ok(recs)
+    }
+
+    fn restore(&mut self, recs: &[Record]) {
+        if let Some(c) = &mut self.calibration {
+            c.restore(recs);
+        }
+    }
+
+    fn refresh(&self, r: &mut Record) {
+        if let Some(c) = &self.calibration {
+            c.refresh(r);
+        }
+    }
+
+    fn confirm(&mut self, sets: &[FeatureSet]) -> Result<Vec<Record>> {
+        if self.calibration.is_none() || !self.measure_mct || sets.is_empty() {
+            return Ok(Vec::new());
+        }
+        self.score_with(sets, &vec![true; sets.len()], &mut |_| {})
+    }
+
+    fn cost_model(&self) -> Option<&Calibration> {
+        self.calibration.as_ref()
+    }
+}
+
+impl Study {
+    /// Tracks `sets` over every sequence and measures the MCT of those `measure` says
+    /// (the others' `mct_src` is `Model` when a cost model will predict it, else `None`).
+    fn score_with(&mut self, sets: &[FeatureSet], measure: &[bool], progress: &mut dyn FnMut(u64)) -> Result<Vec<Record>> {
         let ns = self.seqs.len() as f64;
+        let modelled = self.calibration.is_some() && self.measure_mct;
         let mut recs: Vec<Record> = sets
             .iter()
-            .map(|&s| Record {
+            .zip(measure)
+            .map(|(&s, &m)| Record {
                 set: s,
-                mct_ms: 0.0,
+                mct_ms: if m { 0.0 } else { f64::NAN },
+                mct_src: if m {
+                    MctSource::Measured
+                } else if modelled {
+                    MctSource::Model
+                } else {
+                    MctSource::None
+                },
                 work: 0.0,
                 cle: 0.0,
                 p20: 0.0,
@@ -978,7 +1059,7 @@ impl Scorer for Study {
                     r.work += t.work / ns;
                     r.final_area_ratio = r.final_area_ratio.min(s.final_area_ratio);
                     r.collapsed |= s.final_area_ratio < 0.25;
-                    if self.measure_mct {
+                    if r.mct_src == MctSource::Measured {
                         self.engine()?;
                         let engine = self.engine.as_mut().unwrap().as_mut();
                         let m = measure_mct(
@@ -990,11 +1071,15 @@ impl Scorer for Study {
                             self.mct_repeats,
                         )?;
                         r.mct_ms += m / ns;
-                    } else {
-                        r.mct_ms = f64::NAN;
                     }
                 }
                 progress(chunk.len() as u64);
+            }
+        }
+        for r in &mut recs {
+            if r.mct_src == MctSource::Measured && r.mct_ms.is_nan() {
+                // no step could be timed
+                r.mct_src = MctSource::None;
             }
         }
         Ok(recs)
@@ -1061,6 +1146,12 @@ impl Cache {
         if !todo.is_empty() {
             for r in scorer.score(&todo, progress)? {
                 self.insert(r);
+            }
+            // a cost model's fit moved: its earlier predictions follow
+            for r in self.map.values_mut() {
+                if r.mct_src == MctSource::Model {
+                    scorer.refresh(r);
+                }
             }
         }
         Ok(sets.iter().map(|s| self.map[s].clone()).collect())

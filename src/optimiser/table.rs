@@ -3,13 +3,16 @@
 //! input). Floats are written in Rust's shortest round-trip form, so a table read back
 //! gives bit-identical records (`inf`/`NaN` included).
 
-use super::chromosome::Record;
+use super::chromosome::{MctSource, Record};
 use crate::error::{Error, Result};
 use crate::features::FeatureSet;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-pub const HEADER: &str = "bits,features,d,mct_ms,work,cle,p20,auc,collapsed,final_area_ratio";
+pub const HEADER: &str = "bits,features,d,mct_ms,work,cle,p20,auc,collapsed,final_area_ratio,mct_src";
+/// The header of tables written before `mct_src` (read as measured where `mct_ms` is a
+/// number, else none).
+pub const HEADER_V1: &str = "bits,features,d,mct_ms,work,cle,p20,auc,collapsed,final_area_ratio";
 
 pub fn features_field(s: FeatureSet) -> String {
     s.features()
@@ -24,7 +27,7 @@ pub fn to_csv(records: &[Record]) -> String {
     s.push('\n');
     for r in records {
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{}\n",
             r.set.bit_string(),
             features_field(r.set),
             r.set.len(),
@@ -34,7 +37,8 @@ pub fn to_csv(records: &[Record]) -> String {
             r.p20,
             r.auc,
             r.collapsed as u8,
-            r.final_area_ratio
+            r.final_area_ratio,
+            r.mct_src.name()
         ));
     }
     s
@@ -50,6 +54,7 @@ pub fn write(path: &Path, records: &[Record]) -> Result<()> {
 pub fn parse(text: &str, path: &Path) -> Result<Vec<Record>> {
     let mut out = Vec::new();
     let mut header_seen = false;
+    let mut fields = 11;
     for (i, line) in text.lines().enumerate() {
         let ln = i + 1;
         let line = line.trim();
@@ -57,7 +62,8 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<Record>> {
             continue;
         }
         if !header_seen {
-            if line != HEADER {
+            fields = if line == HEADER { 11 } else { 10 };
+            if line != HEADER && line != HEADER_V1 {
                 return Err(Error::file(
                     path,
                     Some(ln),
@@ -68,11 +74,11 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<Record>> {
             continue;
         }
         let v: Vec<&str> = line.split(',').collect();
-        if v.len() != 10 {
+        if v.len() != fields {
             return Err(Error::file(
                 path,
                 Some(ln),
-                format!("{} fields, expected 10", v.len()),
+                format!("{} fields, expected {fields}", v.len()),
             ));
         }
         let set =
@@ -104,9 +110,25 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<Record>> {
                 ))
             }
         };
+        let mct_ms = f(3, "mct_ms")?;
+        let mct_src = match v.get(10).map(|s| s.trim()) {
+            None if mct_ms.is_nan() => MctSource::None,
+            None => MctSource::Measured,
+            Some("none") => MctSource::None,
+            Some("measured") => MctSource::Measured,
+            Some("model") => MctSource::Model,
+            Some(o) => {
+                return Err(Error::file(
+                    path,
+                    Some(ln),
+                    format!("bad mct_src '{o}' (none, measured or model)"),
+                ))
+            }
+        };
         out.push(Record {
             set,
-            mct_ms: f(3, "mct_ms")?,
+            mct_ms,
+            mct_src,
             work: f(4, "work")?,
             cle: f(5, "cle")?,
             p20: f(6, "p20")?,
