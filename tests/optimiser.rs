@@ -315,6 +315,11 @@ fn cli_calibrated_cost_measures_some_and_the_whole_front() {
     // the model is fitted to the picked genotypes only
     assert_eq!(cm["measured"].as_u64().unwrap(), picks, "{cm}");
     assert!(cm["coefficients_ms"]["d^2"].is_number(), "{cm}");
+    // where the time went: every scored genotype's frames tracked, the measurements timed
+    let t = &sm["timing"];
+    assert!(t["chromosome_frames"].as_u64().unwrap() >= 5 * cache.len() as u64, "{t}");
+    assert!(t["mct_measurements"].as_u64().unwrap() >= picks && t["mct_s"].as_f64().unwrap() > 0.0, "{t}");
+    assert!(so.contains("tracking: ") && so.contains("chromosome-frames"), "{so}");
     // the exhaustive front measures every descriptor: refused with a reason
     let out = std::process::Command::new(common::bin())
         .args(["optimize", crossing().to_str().unwrap(), "--algorithm", "exhaustive", "--cost", "calibrated"])

@@ -697,9 +697,11 @@ struct Summary<'a> {
     evaluation_set: Vec<serde_json::Value>,
     #[serde(skip_serializing_if = "Option::is_none")]
     cost_model: Option<serde_json::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    timing: Option<scoring::StudyTiming>,
 }
 
-const MCT_MODEL_NOTE: &str = "MCT = calibrated cost model: a linear model (constant, per-feature costs, d^2, counted work) fitted to the MCTs measured (as under --cost measured) for the first genotypes and then one in several, predicting the others; every member of the final front is measured; see cost_model for its coefficients and errors";
+const MCT_MODEL_NOTE: &str = "MCT = calibrated cost model: a linear model (constant, per-feature costs, d^2, counted work) fitted to the MCTs measured (standalone per-frame tracking time, as under --cost measured) for the first genotypes and then one in several, predicting the others; every member of the final front is measured; summary.json's cost_model has its coefficients and errors";
 const MCT_NOTE: &str = "MCT = standalone per-frame tracking time on the chosen backend: median over repeats of the mean step time at frames sampled evenly over each sequence, the tracker set on the descriptor's own previous box; measured one descriptor at a time and cached per genotype";
 
 /// Writes the final reports and prints the front; returns the picks.
@@ -734,10 +736,11 @@ fn finish(
             if p.collapsed { "  COLLAPSED" } else { "" }
         );
     }
-    if s.objectives.cost.is_mct() && s.table.is_none() {
+    if s.objectives.cost == CostMode::Measured && s.table.is_none() {
         println!("note: {MCT_NOTE}");
     }
     if let Some(c) = cost_model {
+        println!("note: {MCT_MODEL_NOTE}");
         println!("note: {}; the front's MCTs are measured", c.summary_line());
     }
     let mut evals = Vec::new();
@@ -817,6 +820,7 @@ fn finish(
             hypervolume: None,
             evaluation_set: evals,
             cost_model: cost_model.map(|c| c.report()),
+            timing: None,
         };
         summary_extra(&mut sm)?;
         write_json(&dir.join("summary.json"), &sm)?;
@@ -911,6 +915,9 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         let t0 = std::time::Instant::now();
         let recs = exhaustive::run(&s, shard, scorer.as_mut(), cache, out.as_deref(), 128, true)?;
         let secs = t0.elapsed().as_secs_f64();
+        if let Some(t) = scorer.timing() {
+            println!("{}", t.line());
+        }
         let header = format!(
             "exhaustive: shard {}/{}, {} descriptors scored in {:.1} s",
             shard.index,
@@ -959,7 +966,12 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         }
     );
     let hv = hv_report(&s, &recs)?;
+    let timing = scorer.timing();
+    if let Some(t) = &timing {
+        println!("{}", t.line());
+    }
     finish(&s, &recs, out.as_deref(), plots, a, &header, scorer.cost_model(), |sm| {
+        sm.timing = timing;
         sm.generations = o.generations;
         sm.stopped_by_quality = o.stopped_by_quality;
         sm.hypervolume = hv.clone();

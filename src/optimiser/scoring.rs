@@ -73,7 +73,8 @@ pub fn load_sequence(path: &Path, frames: Option<usize>) -> Result<LoadedSeq> {
         .initial_box()
         .ok_or_else(|| Error::file(path, None, "the first frame has no ground-truth box"))?;
     let mut out = Vec::new();
-    for f in seq.reader()? {
+    // decoded on every core, a block at a time (the study holds them all anyway)
+    for f in seq.block_reader(64)? {
         out.push(f?.frame);
     }
     if out.len() < 2 {
@@ -896,6 +897,10 @@ pub trait Scorer {
     fn cost_model(&self) -> Option<&Calibration> {
         None
     }
+    /// Where the scorer's time went, if it tracks.
+    fn timing(&self) -> Option<StudyTiming> {
+        None
+    }
 }
 
 /// Scoring by running the tracker over sequences.
@@ -913,7 +918,35 @@ pub struct Study {
     /// the calibrated cost model (`--cost calibrated`): only the genotypes it picks are
     /// measured (`measure_mct` must be on), the others get its prediction
     pub calibration: Option<Calibration>,
+    /// where this study's time went (tracking passes, MCT measurements)
+    pub timing: StudyTiming,
     engine: Option<Box<dyn CovEngine>>,
+}
+
+/// Wall time a [`Study`] spent tracking and measuring in this process (a resumed run
+/// counts from its resumption), and how much it tracked.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct StudyTiming {
+    /// seconds in tracking passes (population passes or independent runs)
+    pub track_s: f64,
+    /// chromosome-frames tracked in them (chromosomes x frames stepped)
+    pub chromosome_frames: u64,
+    /// seconds in MCT measurements, and how many (genotype x sequence)
+    pub mct_s: f64,
+    pub mct_measurements: u64,
+}
+
+impl StudyTiming {
+    pub fn line(&self) -> String {
+        format!(
+            "tracking: {} chromosome-frames in {:.1} s ({:.0}/s); MCT: {} measurements in {:.1} s",
+            self.chromosome_frames,
+            self.track_s,
+            self.chromosome_frames as f64 / self.track_s.max(1e-9),
+            self.mct_measurements,
+            self.mct_s
+        )
+    }
 }
 
 impl Study {
@@ -933,6 +966,7 @@ impl Study {
             independent: backend != Backend::Cpu,
             chunk: 128,
             calibration: None,
+            timing: StudyTiming::default(),
             engine: None,
         }
     }
@@ -1017,6 +1051,10 @@ impl Scorer for Study {
     fn cost_model(&self) -> Option<&Calibration> {
         self.calibration.as_ref()
     }
+
+    fn timing(&self) -> Option<StudyTiming> {
+        Some(self.timing)
+    }
 }
 
 impl Study {
@@ -1048,7 +1086,10 @@ impl Study {
             .collect();
         for i in 0..self.seqs.len() {
             for (ci, chunk) in sets.chunks(self.chunk.max(1)).enumerate() {
+                let t0 = std::time::Instant::now();
                 let tracks = self.tracks(i, chunk)?;
+                self.timing.track_s += t0.elapsed().as_secs_f64();
+                self.timing.chromosome_frames += (chunk.len() * (self.seqs[i].frames.len() - 1)) as u64;
                 for (j, t) in tracks.iter().enumerate() {
                     let r = &mut recs[ci * self.chunk.max(1) + j];
                     let s = score_track(&self.seqs[i], t);
@@ -1061,6 +1102,7 @@ impl Study {
                     r.collapsed |= s.final_area_ratio < 0.25;
                     if r.mct_src == MctSource::Measured {
                         self.engine()?;
+                        let t0 = std::time::Instant::now();
                         let engine = self.engine.as_mut().unwrap().as_mut();
                         let m = measure_mct(
                             &self.seqs[i],
@@ -1070,6 +1112,8 @@ impl Study {
                             self.mct_samples,
                             self.mct_repeats,
                         )?;
+                        self.timing.mct_s += t0.elapsed().as_secs_f64();
+                        self.timing.mct_measurements += 1;
                         r.mct_ms += m / ns;
                     }
                 }
