@@ -1184,19 +1184,14 @@ impl ImprovedState {
         let parts = part_rects_fixed(win, self.use_parts, self.grid);
         let mut ds = [0.0f64; MAX_PARTS];
         let t = |e: usize| e * (e + 1) / 2;
-        let PartScratch { q, l8 } = sc;
         // four parts at a time, then two (their factorisations interleave)
         let mut k = 0;
         while k + 3 < parts.len() {
-            let mut e = [0usize; 4];
-            for j in 0..4 {
-                e[j] = self.descriptor_packed(covs, i * np + k + j, &parts[k + j], k + j, &mut q[j]);
-            }
-            let ms = &self.models[k..k + 4];
-            [ds[k], ds[k + 1], ds[k + 2], ds[k + 3]] = Model::distance_packed4([&ms[0], &ms[1], &ms[2], &ms[3]], [&q[0][..t(e[0])], &q[1][..t(e[1])], &q[2][..t(e[2])], &q[3][..t(e[3])]], l8);
+            let four = std::array::from_fn(|j| (i * np + k + j, parts[k + j], k + j));
+            [ds[k], ds[k + 1], ds[k + 2], ds[k + 3]] = self.four_distances(covs, four, sc);
             k += 4;
         }
-        let [u, v, ..] = q;
+        let [u, v, ..] = &mut sc.q;
         while k + 1 < parts.len() {
             let e = self.descriptor_packed(covs, i * np + k, &parts[k], k, u);
             let f = self.descriptor_packed(covs, i * np + k + 1, &parts[k + 1], k + 1, v);
@@ -1208,6 +1203,22 @@ impl ImprovedState {
             ds[k] = self.part_distance(covs, i * np + k, &parts[k], k, u);
         }
         combine_parts(&ds[..np])
+    }
+
+    /// Distances of four windows of `covs`' batch, each `(index, rectangle, part)`, to
+    /// their parts' models (the four factorisations interleave; the same values as one
+    /// at a time): the four-at-once step of [`Self::window_distance`] and
+    /// [`Self::whole_distances`].
+    #[inline(always)]
+    fn four_distances(&self, covs: &PackedCovs, four: [(usize, IRect, usize); 4], sc: &mut PartScratch) -> [f64; 4] {
+        let t = |e: usize| e * (e + 1) / 2;
+        let PartScratch { q, l8 } = sc;
+        let mut e = [0usize; 4];
+        for (j, (i, r, part)) in four.iter().enumerate() {
+            e[j] = self.descriptor_packed(covs, *i, r, *part, &mut q[j]);
+        }
+        let ms = four.map(|(_, _, part)| &self.models[part]);
+        Model::distance_packed4(ms, [&q[0][..t(e[0])], &q[1][..t(e[1])], &q[2][..t(e[2])], &q[3][..t(e[3])]], l8)
     }
 
     /// [`Self::window_distance`] compiled for AVX2 (the same operations, so the same
@@ -1223,21 +1234,15 @@ impl ImprovedState {
     /// same values as one at a time).
     #[inline(always)]
     fn whole_distances(&self, covs: &PackedCovs, wins: &[IRect], first: usize, out: &mut [f64], sc: &mut PartScratch) {
-        let m = &self.models[0];
-        let t = |e: usize| e * (e + 1) / 2;
-        let PartScratch { q, l8 } = sc;
         let mut k = 0;
         while k + 3 < wins.len() {
-            let mut e = [0usize; 4];
-            for j in 0..4 {
-                e[j] = self.descriptor_packed(covs, first + k + j, &wins[k + j], 0, &mut q[j]);
-            }
-            let v = Model::distance_packed4([m; 4], [&q[0][..t(e[0])], &q[1][..t(e[1])], &q[2][..t(e[2])], &q[3][..t(e[3])]], l8);
+            let four = std::array::from_fn(|j| (first + k + j, wins[k + j], 0));
+            let v = self.four_distances(covs, four, sc);
             out[k..k + 4].copy_from_slice(&v);
             k += 4;
         }
         for k in k..wins.len() {
-            out[k] = self.part_distance(covs, first + k, &wins[k], 0, &mut q[0]);
+            out[k] = self.part_distance(covs, first + k, &wins[k], 0, &mut sc.q[0]);
         }
     }
 
