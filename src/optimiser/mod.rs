@@ -996,7 +996,7 @@ pub fn confirm_front(s: &Settings, scorer: &mut dyn Scorer, cache: &mut Cache, a
         }
         for r in got {
             let old = cache.map.get_mut(&r.set).expect("confirmed a cached genotype");
-            // a confirmation whose steps could not be timed keeps the prediction
+            // a member none of whose steps could be timed has no MCT (as when measured)
             if r.mct_src == chromosome::MctSource::Measured {
                 *old = Record { mct_ms: r.mct_ms, mct_src: r.mct_src, ..old.clone() };
             } else {

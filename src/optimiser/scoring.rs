@@ -22,8 +22,9 @@
 //! on the chromosome's own box of the previous frame and one step of a copy of it is
 //! timed per repeat; the MCT is the median over `mct_repeats` repeats of the mean over
 //! samples, measured one chromosome at a time (never concurrently with other work of
-//! the optimiser), and cached per genotype. Cost mode `counted` uses counted work
-//! instead (deterministic).
+//! the optimiser), and cached per genotype. Cost mode `calibrated` measures it only for
+//! the genotypes a [`Calibration`] picks and predicts the rest (see
+//! [`super::calibrate`]). Cost mode `counted` uses counted work instead (deterministic).
 
 use super::calibrate::{Calibration, CalibrationParams};
 use super::chromosome::{MctSource, Record};
@@ -1023,6 +1024,10 @@ impl Scorer for Study {
             }
             c.refit();
             for r in &mut recs {
+                if self.measure_mct && r.mct_src == MctSource::None {
+                    // picked, but no step could be timed: the model's value instead
+                    r.mct_src = MctSource::Model;
+                }
                 c.refresh(r);
             }
         }
