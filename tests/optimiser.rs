@@ -249,40 +249,24 @@ fn table_round_trip_and_errors() {
     assert!(e.contains("t.csv:2") && e.contains("guessed"), "{e}");
 }
 
+/// `covtrack optimize` on the first 6 frames of Crossing, population `n` (elite 2),
+/// `gens` generations, with `extra` arguments.
+fn small_study(n: usize, gens: usize, extra: &[&str]) -> std::process::Output {
+    let (n, gens) = (n.to_string(), gens.to_string());
+    std::process::Command::new(common::bin())
+        .args(["optimize", crossing().to_str().unwrap(), "--frames", "6", "--population", &n, "--elite", "2", "--generations", &gens])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
 /// `--cost calibrated`: the first genotypes and then one in `every` are measured, the
 /// others predicted (finite, positive); every front member ends up measured; the
 /// summary and console report the model and its errors.
 #[test]
 fn cli_calibrated_cost_measures_some_and_the_whole_front() {
     let dir = common::tmpdir("opt-calibrated");
-    let out = std::process::Command::new(common::bin())
-        .args([
-            "optimize",
-            crossing().to_str().unwrap(),
-            "--frames",
-            "6",
-            "--population",
-            "8",
-            "--elite",
-            "2",
-            "--generations",
-            "3",
-            "--cost",
-            "calibrated",
-            "--mct-first",
-            "5",
-            "--mct-every",
-            "3",
-            "--mct-samples",
-            "2",
-            "--mct-repeats",
-            "1",
-            "--no-plots",
-            "--out",
-        ])
-        .arg(&dir)
-        .output()
-        .unwrap();
+    let out = small_study(8, 3, &["--cost", "calibrated", "--mct-first", "5", "--mct-every", "3", "--mct-samples", "2", "--mct-repeats", "1", "--no-plots", "--out", dir.to_str().unwrap()]);
     let so = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{so}\n{}", String::from_utf8_lossy(&out.stderr));
     assert!(so.contains("MCT cost model: measured"), "{so}");
@@ -400,26 +384,7 @@ fn study_objectives_are_means_over_sequences() {
 #[test]
 fn cli_optimize_writes_reports() {
     let dir = common::tmpdir("opt-cli");
-    let out = std::process::Command::new(common::bin())
-        .args([
-            "optimize",
-            crossing().to_str().unwrap(),
-            "--frames",
-            "6",
-            "--population",
-            "6",
-            "--elite",
-            "2",
-            "--generations",
-            "2",
-            "--cost",
-            "counted",
-            "--out",
-        ])
-        .arg(&dir)
-        .args(["--eval", crossing().to_str().unwrap()])
-        .output()
-        .unwrap();
+    let out = small_study(6, 2, &["--cost", "counted", "--out", dir.to_str().unwrap(), "--eval", crossing().to_str().unwrap()]);
     let so = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
