@@ -132,7 +132,7 @@ impl Calibration {
         if !(r.mct_ms.is_finite() && r.mct_ms > 0.0) {
             return;
         }
-        if let Some(p) = self.predict_raw(r.set, r.work) {
+        if let Some(p) = self.predict(r.set, r.work) {
             self.prospective.push((p, r.mct_ms));
         }
         self.points.retain(|p| p.0 != r.set);
@@ -149,14 +149,10 @@ impl Calibration {
         0.5 * self.points.iter().map(|p| p.2).fold(f64::INFINITY, f64::min)
     }
 
-    fn predict_raw(&self, set: FeatureSet, work: f64) -> Option<f64> {
-        let c = self.coef.as_ref()?;
-        Some(dot(c, &inputs(set, work)).max(self.floor()))
-    }
-
     /// The model's MCT of a genotype, ms (`None` before any measurement).
     pub fn predict(&self, set: FeatureSet, work: f64) -> Option<f64> {
-        self.predict_raw(set, work)
+        let c = self.coef.as_ref()?;
+        Some(dot(c, &inputs(set, work)).max(self.floor()))
     }
 
     /// Sets a predicted record's MCT from the current fit (measured ones are left).

@@ -980,8 +980,8 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
 }
 
 /// Measures the MCT of the final front's members whose MCT the cost model predicted,
-/// until the front (with the budget picks) holds measured members only: a measured
-/// member may drop off the front and let a predicted one on.
+/// until the front (where the knee and budget picks lie) holds measured members only: a
+/// measured member may drop off the front and let a predicted one on.
 pub fn confirm_front(s: &Settings, scorer: &mut dyn Scorer, cache: &mut Cache, a: &OptimizeArgs) -> Result<()> {
     loop {
         let recs = cache.records();
