@@ -1,6 +1,7 @@
 //! GPU engine against its CPU twin (on lavapipe in CI): feature images, exact integral
 //! tensors, window covariances (bound `REL_FROBENIUS_BOUND` per window size), whole-frame
-//! parity, batching of sub-descriptors, errors, backend selection and tracking parity.
+//! parity, batching of sub-descriptors, errors, backend selection, tracking parity and
+//! the optimiser's GPU population pass.
 //! Without an adapter every test prints a loud SKIP note, except under `CI=true`, where
 //! a missing adapter fails. All tests share the one process-wide device.
 
@@ -322,6 +323,35 @@ fn tracking_parity_shared_prefixes() {
         if let Some(p) = common::dataset(name) {
             parity_on(&p, Some(40));
         }
+    }
+}
+
+/// The optimiser's GPU population pass (every tracker's calls of a round in one GPU
+/// call) gives the tracks of scoring each chromosome alone on the GPU, bit for bit.
+fn coalesced_equals_alone(path: &Path, frames: usize) {
+    use covtrack::optimiser::gpu_pass::track_population_coalesced;
+    use covtrack::optimiser::scoring::{load_sequence, track_independent};
+    let Some(mut g) = gpu() else { return };
+    let seq = load_sequence(path, Some(frames)).unwrap();
+    let cfg = TrackerConfig::default();
+    let sets: Vec<FeatureSet> = ["R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag,Dir", "all"].iter().map(|s| FeatureSet::parse(s).unwrap()).collect();
+    let (pop, stats) = track_population_coalesced(&seq, &cfg, &sets, &mut g).unwrap();
+    for (s, t) in sets.iter().zip(&pop) {
+        let alone = track_independent(&seq, &cfg, *s, &mut g).unwrap();
+        assert!(t.error.is_none() && t.boxes.len() == frames, "{s}: {:?}", t.error);
+        assert_eq!(t.boxes, alone.boxes, "{}: features {s}", seq.name);
+        assert_eq!(t.work.to_bits(), alone.work.to_bits(), "{}: features {s}", seq.name);
+    }
+    eprintln!("{}: {} GPU calls answered {} tracker requests", seq.name, stats.calls, stats.requests);
+    assert!(stats.requests >= 3 * stats.calls, "{stats:?}");
+}
+
+#[test]
+fn gpu_population_pass_equals_scoring_alone() {
+    coalesced_equals_alone(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing")), 10);
+    // Dog1 is tracked on downscaled working frames (shared by the pass's trackers)
+    if let Some(p) = common::dataset("Dog1") {
+        coalesced_equals_alone(&p, 6);
     }
 }
 

@@ -5,7 +5,8 @@
 //! random search.
 //!
 //! Files: [`chromosome`] (genotypes, objectives, dominance, hypervolume), [`scoring`]
-//! (tracker runs, population-parallel pass, MCT, caching), [`npga`], [`nsga2`], [`psa`],
+//! (tracker runs, population-parallel pass, MCT, caching), [`gpu_pass`] (the population
+//! pass on a GPU: the trackers' calls coalesced), [`npga`], [`nsga2`], [`psa`],
 //! [`exhaustive`] (exact front, shards, merge), [`table`] (objectives CSV),
 //! [`checkpoint`], [`report`] (CSV, PNG, front, picks). This file holds the command
 //! line, the generational driver shared by all algorithms, and the comparison mode.
@@ -14,6 +15,7 @@ pub mod calibrate;
 pub mod checkpoint;
 pub mod chromosome;
 pub mod exhaustive;
+pub mod gpu_pass;
 pub mod npga;
 pub mod nsga2;
 pub mod psa;
@@ -131,7 +133,7 @@ impl Settings {
         }
         st.mct_samples = self.mct_samples;
         st.mct_repeats = self.mct_repeats;
-        st.independent = self.independent || self.backend != Backend::Cpu;
+        st.independent = self.independent;
         Ok(Box::new(st))
     }
 }
@@ -240,7 +242,8 @@ pub struct OptimizeArgs {
     /// With --objectives-table: run npga, nsga2, psa and random with this many seeds and compare.
     #[arg(long)]
     pub compare: Option<usize>,
-    /// Score each chromosome alone on the backend's engine (no population pass).
+    /// Score each chromosome alone on the backend's engine (no population pass, on the
+    /// CPU or the GPU).
     #[arg(long)]
     pub independent: bool,
     /// Skip the PNG plots.

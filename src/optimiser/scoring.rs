@@ -14,8 +14,11 @@
 //! sequence keeps its working frames and whole-frame images between passes (a
 //! [`PrepStore`], within `--prep-mb`): a GA tracks the same frames every generation.
 //!
-//! *Independent* scoring runs each chromosome alone on the engine of `--backend`
-//! (`crate::backend::make_engine`), e.g. the GPU engine.
+//! With a GPU engine (`--backend gpu`, or `auto` with a real GPU) the population pass
+//! is [`super::gpu_pass`]: the trackers' engine calls of each round go to the GPU as one
+//! call, with the same results as scoring each chromosome alone there (tested).
+//! *Independent* scoring (`--independent`) runs each chromosome alone on the engine of
+//! `--backend` (`crate::backend::make_engine`).
 //!
 //! MCT (cost mode `measured`) is the standalone per-frame tracking time on the chosen
 //! backend: at `mct_samples` frames spread over each sequence a fresh tracker is set
@@ -311,7 +314,7 @@ impl FrameShared {
 
     /// The frame resampled down by `k`, computed once per frame for all trackers (and
     /// once per study where the sequence keeps it).
-    fn downscaled(&self, frame: &Frame, k: f64) -> Arc<Frame> {
+    pub(super) fn downscaled(&self, frame: &Frame, k: f64) -> Arc<Frame> {
         let key = k.to_bits();
         if let Some(p) = &self.prep {
             if let Some(f) = p.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
@@ -341,7 +344,7 @@ impl FrameShared {
     /// kept by the sequence or shared by this pass's trackers where they together would
     /// sum at least a frame's pixels, else a map of `region` alone. Its sums are exact,
     /// so every choice gives the same cell means.
-    fn grey_map(&self, frame: &Frame, region: &IRect) -> GreyMap {
+    pub(super) fn grey_map(&self, frame: &Frame, region: &IRect) -> GreyMap {
         let key = (frame.width, frame.height);
         let lock = |m: &Mutex<HashMap<(u32, u32), GreyMap>>| m.lock().unwrap_or_else(|e| e.into_inner()).get(&key).map(|g| g.view(region));
         if let Some(g) = self.prep.as_ref().and_then(|p| lock(&p.grey)).or_else(|| lock(&self.grey)) {
@@ -912,7 +915,9 @@ pub struct Study {
     pub measure_mct: bool,
     pub mct_samples: usize,
     pub mct_repeats: usize,
-    /// score chromosomes one by one on the backend's engine instead of in a population pass
+    /// score chromosomes one by one on the backend's engine instead of in a population
+    /// pass (the CPU's [`track_population`], or the GPU's
+    /// [`super::gpu_pass::track_population_coalesced`] when the engine is a GPU)
     pub independent: bool,
     /// largest population pass
     pub chunk: usize,
@@ -935,12 +940,21 @@ pub struct StudyTiming {
     /// seconds in MCT measurements, and how many (genotype x sequence)
     pub mct_s: f64,
     pub mct_measurements: u64,
+    /// GPU population passes ([`super::gpu_pass`]): engine calls made, and the trackers'
+    /// requests they answered (0 on the CPU)
+    pub gpu_calls: u64,
+    pub gpu_requests: u64,
 }
 
 impl StudyTiming {
     pub fn line(&self) -> String {
+        let gpu = if self.gpu_calls > 0 {
+            format!(" (GPU: {} calls answered {} tracker requests)", self.gpu_calls, self.gpu_requests)
+        } else {
+            String::new()
+        };
         format!(
-            "tracking: {} chromosome-frames in {:.1} s ({:.0}/s); MCT: {} measurements in {:.1} s",
+            "tracking: {} chromosome-frames in {:.1} s ({:.0}/s){gpu}; MCT: {} measurements in {:.1} s",
             self.chromosome_frames,
             self.track_s,
             self.chromosome_frames as f64 / self.track_s.max(1e-9),
@@ -964,7 +978,7 @@ impl Study {
             measure_mct,
             mct_samples: 8,
             mct_repeats: 3,
-            independent: backend != Backend::Cpu,
+            independent: false,
             chunk: 128,
             calibration: None,
             timing: StudyTiming::default(),
@@ -987,6 +1001,17 @@ impl Study {
 
     /// Tracks of `sets` on sequence `i` (population pass or independent runs).
     pub fn tracks(&mut self, i: usize, sets: &[FeatureSet]) -> Result<Vec<Track>> {
+        if !self.independent && self.backend != Backend::Cpu {
+            self.engine()?;
+            let engine = self.engine.as_mut().unwrap().as_mut();
+            // `auto` without a real GPU is the CPU engine: the CPU pass then
+            if engine.backend() == "gpu" {
+                let (tracks, stats) = super::gpu_pass::track_population_coalesced(&self.seqs[i], &self.base, sets, engine)?;
+                self.timing.gpu_calls += stats.calls;
+                self.timing.gpu_requests += stats.requests;
+                return Ok(tracks);
+            }
+        }
         if self.independent {
             let mut engine = self
                 .engine

@@ -1,0 +1,396 @@
+//! Population pass on the GPU: many chromosomes' trackers, one GPU call per round.
+//!
+//! Scoring chromosomes one by one on the GPU pays a submission and a readback for
+//! every engine call of every tracker (several per frame). Here every tracker of a pass
+//! runs on its own thread with a [`Coalesced`] engine, which hands its calls to the
+//! pass's coordinator (the calling thread, which owns the backend's engine) and waits.
+//! Once every tracker is either waiting or done with the frame, the coordinator makes
+//! *one* engine call per working frame for all waiting requests (the union of their
+//! feature sets; the engine builds feature images and integral tensors once per
+//! distinct region; split in two, recursively, where the call would exceed the
+//! device's buffer limit), and hands each tracker its batches' covariances. Rounds
+//! repeat until every tracker has finished the frame. The distances stay on the
+//! trackers' threads (the CPU, in parallel).
+//!
+//! Results are those of scoring each chromosome alone on the same engine (tested on
+//! lavapipe): a batch keeps its own region, the GPU's feature images are per-pixel
+//! functions of the frame and the region, and a window's covariance comes from exact
+//! integer sums, so the other batches of a call change no value. (Moving batches onto
+//! one shared region would not do: X, Y are region-local, and the f32 rounding of their
+//! centred sums depends on the offset.) Working frames and grey maps come from the
+//! pass's [`FrameShared`] (kept by the sequence between passes, as in the CPU pass),
+//! the same pixels as a standalone tracker's.
+
+use super::scoring::{work_units, FrameShared, LoadedSeq, Track};
+use crate::engine::{CovEngine, PackedCovs, WindowBatch};
+use crate::error::{Error, Result};
+use crate::features::{FeatureSet, Frame};
+use crate::geometry::IRect;
+use crate::tracker::improved::GreyMap;
+use crate::tracker::{Tracker, TrackerConfig};
+use std::sync::mpsc::{channel, sync_channel, Receiver, Sender, SyncSender};
+use std::sync::Arc;
+
+/// A frame a waiting tracker lent the coordinator. The tracker blocks until its reply
+/// arrives, so the frame outlives every use the coordinator makes of it.
+struct FramePtr(*const Frame);
+// SAFETY: see the type's doc; `Frame` is plain data (Sync)
+unsafe impl Send for FramePtr {}
+
+struct Request {
+    frame: FramePtr,
+    set: FeatureSet,
+    batches: Vec<WindowBatch>,
+    reply: SyncSender<Result<Vec<PackedCovs>>>,
+}
+
+enum Msg {
+    Call(Request),
+    /// the tracker finished the frame (`fatal`: it could not even start)
+    Idle { fatal: bool },
+}
+
+/// What a tracker thread is told to do next.
+struct Step {
+    k: usize,
+    shared: Arc<FrameShared>,
+}
+
+/// A tracker's engine in the pass: covariances from the coordinator, working frames and
+/// grey maps from the frame's [`FrameShared`], work counted as a standalone run counts it.
+struct Coalesced {
+    tx: Sender<Msg>,
+    shared: Arc<FrameShared>,
+    backend: &'static str,
+    device: String,
+    work: f64,
+}
+
+impl CovEngine for Coalesced {
+    fn backend(&self) -> &'static str {
+        self.backend
+    }
+    fn device(&self) -> String {
+        self.device.clone()
+    }
+    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
+        for b in batches {
+            self.work += work_units(b.windows.len(), b.region.area(), b.sub.len());
+        }
+        let (reply, rx) = sync_channel(1);
+        let lost = || Error::Gpu("population pass: the coordinator stopped".into());
+        self.tx.send(Msg::Call(Request { frame: FramePtr(frame), set, batches: batches.to_vec(), reply })).map_err(|_| lost())?;
+        rx.recv().map_err(|_| lost())?
+    }
+    fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
+        self.shared.downscaled(frame, k)
+    }
+    fn grey_map(&mut self, frame: &Frame, region: &IRect) -> GreyMap {
+        self.shared.grey_map(frame, region)
+    }
+    fn split_windows(&self) -> bool {
+        // the pass's trackers keep the cores busy
+        false
+    }
+}
+
+fn copy_err(e: &Error) -> Error {
+    match e {
+        Error::Gpu(s) => Error::Gpu(s.clone()),
+        e => Error::Other(e.to_string()),
+    }
+}
+
+/// Bytes of the largest buffer one call for `reqs` with features `set` needs (the
+/// integral tensors of its distinct regions, or the covariance output).
+fn call_bytes(reqs: &[Request], set: FeatureSet) -> u64 {
+    let d = set.len() as u64;
+    let s = d + d * (d + 1) / 2;
+    let mut regions: Vec<IRect> = reqs.iter().flat_map(|r| r.batches.iter().map(|b| b.region)).collect();
+    regions.sort_by_key(|r| (r.x, r.y, r.w, r.h));
+    regions.dedup();
+    let integ: u64 = regions.iter().map(|r| s * (r.w as u64 + 1) * (r.h as u64 + 1) * 8).sum();
+    let out: u64 = reqs.iter().flat_map(|r| &r.batches).map(|b| {
+        let dm = b.sub.len() as u64;
+        b.windows.len() as u64 * (dm * (dm + 1) / 2 + dm) * 4
+    }).sum();
+    integ.max(out)
+}
+
+/// Answers `reqs` (all on `frame`) with as few engine calls as the buffer limit `cap`
+/// allows; a failed call is asked again in halves, so an error reaches only the
+/// requests that cause it. Returns the number of calls made.
+fn answer(engine: &mut dyn CovEngine, frame: &Frame, mut reqs: Vec<Request>, cap: u64) -> usize {
+    let set = reqs.iter().fold(FeatureSet::EMPTY, |u, r| u.union(r.set));
+    if reqs.len() > 1 && call_bytes(&reqs, set) > cap {
+        // two calls, each with the requests of neighbouring regions
+        reqs.sort_by_key(|r| r.batches.first().map(|b| (b.region.x, b.region.y, b.region.w, b.region.h)));
+        let rest = reqs.split_off(reqs.len() / 2);
+        return answer(engine, frame, reqs, cap) + answer(engine, frame, rest, cap);
+    }
+    let counts: Vec<usize> = reqs.iter().map(|r| r.batches.len()).collect();
+    let mut all = Vec::with_capacity(counts.iter().sum());
+    for r in reqs.iter_mut() {
+        all.append(&mut r.batches);
+    }
+    match engine.covariances(frame, set, &all) {
+        Ok(covs) => {
+            let mut it = covs.into_iter();
+            for (r, n) in reqs.into_iter().zip(counts) {
+                let _ = r.reply.send(Ok(it.by_ref().take(n).collect()));
+            }
+            1
+        }
+        Err(_) if reqs.len() > 1 => {
+            let mut back = all.into_iter();
+            for (r, n) in reqs.iter_mut().zip(counts) {
+                r.batches = back.by_ref().take(n).collect();
+            }
+            let rest = reqs.split_off(reqs.len() / 2);
+            1 + answer(engine, frame, reqs, cap) + answer(engine, frame, rest, cap)
+        }
+        Err(e) => {
+            for r in reqs {
+                let _ = r.reply.send(Err(copy_err(&e)));
+            }
+            1
+        }
+    }
+}
+
+/// Counts of a pass, for reports and tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PassStats {
+    /// engine calls the coordinator made
+    pub calls: u64,
+    /// trackers' requests they answered
+    pub requests: u64,
+    /// rounds (all waiting trackers answered at once)
+    pub rounds: u64,
+}
+
+/// Tracks every set of `sets` over `seq` in one pass, coalescing the trackers' engine
+/// calls onto `engine` (see the module header). A failed call is asked again in halves,
+/// so an error reaches only the trackers whose requests cause it, as when each
+/// chromosome is scored alone (which records it as that track's failure).
+pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSet], engine: &mut dyn CovEngine) -> Result<(Vec<Track>, PassStats)> {
+    let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
+    let n = seq.frames.len();
+    let cap = engine.max_buffer_bytes().unwrap_or(u64::MAX);
+    let (backend, device) = (engine.backend(), engine.device());
+    let mut stats = PassStats::default();
+    let (tx, rx): (Sender<Msg>, Receiver<Msg>) = channel();
+    std::thread::scope(|scope| -> Result<(Vec<Track>, PassStats)> {
+        let mut steps: Vec<Sender<Step>> = Vec::with_capacity(sets.len());
+        let mut handles = Vec::with_capacity(sets.len());
+        for &s in sets {
+            let (stx, srx) = channel::<Step>();
+            steps.push(stx);
+            let tx = tx.clone();
+            let device = device.clone();
+            let cfg = TrackerConfig { features: s, ..base.clone() };
+            handles.push(std::thread::Builder::new().stack_size(8 << 20).spawn_scoped(scope, move || -> Result<Track> {
+                let mut tracker: Option<Tracker> = None;
+                let mut track = Track { set: s, boxes: Vec::with_capacity(n), work: 0.0, error: None };
+                let mut init_err = None;
+                let mut eng: Option<Coalesced> = None;
+                while let Ok(Step { k, shared }) = srx.recv() {
+                    let e = eng.get_or_insert_with(|| Coalesced { tx: tx.clone(), shared: shared.clone(), backend, device: device.clone(), work: 0.0 });
+                    e.shared = shared;
+                    let frame = &seq.frames[k];
+                    let mut fatal = false;
+                    if k == 0 {
+                        match Tracker::new(cfg.clone(), e, frame, seq.init) {
+                            Ok(t) => {
+                                track.boxes.push(Some(t.bbox));
+                                tracker = Some(t);
+                            }
+                            Err(err) => {
+                                init_err = Some(Error::input(format!("{}: frame 1, features {s}: {err}", seq.path.display())));
+                                fatal = true;
+                            }
+                        }
+                    } else {
+                        let r = match tracker.as_mut() {
+                            Some(t) => Some(t.step(e, frame)),
+                            None => None,
+                        };
+                        match r {
+                            Some(Ok(r)) => track.boxes.push(Some(r.bbox)),
+                            Some(Err(err)) => {
+                                track.error = Some(format!("frame {}: {err}", k + 1));
+                                tracker = None;
+                                track.boxes.push(None);
+                            }
+                            None => track.boxes.push(None),
+                        }
+                    }
+                    if tx.send(Msg::Idle { fatal }).is_err() {
+                        break;
+                    }
+                }
+                if let Some(err) = init_err {
+                    return Err(err);
+                }
+                track.work = eng.map_or(0.0, |e| e.work) / (n.max(2) - 1) as f64;
+                Ok(track)
+            }).map_err(|e| Error::Other(format!("population pass: starting a tracker thread: {e}")))?);
+        }
+        drop(tx);
+        'frames: for k in 0..n {
+            let shared = Arc::new(FrameShared::with_prep(union, sets.len(), seq.prep.frame(k)));
+            for st in &steps {
+                if st.send(Step { k, shared: shared.clone() }).is_err() {
+                    break 'frames;
+                }
+            }
+            let mut idle = 0;
+            let mut fatal = false;
+            let mut pending: Vec<Request> = Vec::new();
+            while idle < sets.len() {
+                match rx.recv() {
+                    Ok(Msg::Call(r)) => pending.push(r),
+                    Ok(Msg::Idle { fatal: f }) => {
+                        idle += 1;
+                        fatal |= f;
+                    }
+                    // every tracker thread ended (one panicked): the join below says why
+                    Err(_) => break 'frames,
+                }
+                if !pending.is_empty() && pending.len() + idle == sets.len() {
+                    stats.rounds += 1;
+                    stats.requests += pending.len() as u64;
+                    // one call per working frame (the full frame, each downscaled one)
+                    let mut groups: Vec<(*const Frame, Vec<Request>)> = Vec::new();
+                    for r in pending.drain(..) {
+                        match groups.iter_mut().find(|g| g.0 == r.frame.0) {
+                            Some(g) => g.1.push(r),
+                            None => groups.push((r.frame.0, vec![r])),
+                        }
+                    }
+                    for (f, reqs) in groups {
+                        // SAFETY: every tracker whose request names `f` is blocked on
+                        // its reply (see FramePtr)
+                        let frame = unsafe { &*f };
+                        stats.calls += answer(engine, frame, reqs, cap) as u64;
+                    }
+                }
+            }
+            if fatal {
+                break;
+            }
+        }
+        drop(steps);
+        let mut tracks = Vec::with_capacity(handles.len());
+        let mut first_err = None;
+        for h in handles {
+            match h.join() {
+                Ok(Ok(t)) => tracks.push(t),
+                Ok(Err(e)) => {
+                    first_err.get_or_insert(e);
+                }
+                Err(p) => std::panic::resume_unwind(p),
+            }
+        }
+        if let Some(e) = first_err {
+            return Err(e);
+        }
+        Ok((tracks, stats))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::CpuEngine;
+    use crate::optimiser::scoring::{load_sequence, track_independent};
+    use std::path::Path;
+
+    fn crossing(frames: usize) -> LoadedSeq {
+        load_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("testdata/Crossing"), Some(frames)).unwrap()
+    }
+
+    fn sets() -> Vec<FeatureSet> {
+        ["R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag", "all", "B,Y,Ixx,Dir"].iter().map(|s| FeatureSet::parse(s).unwrap()).collect()
+    }
+
+    /// The CPU engine with a buffer limit, counting calls, failing every call that
+    /// asks for `bad` after its first `ok_calls` such calls.
+    struct Faulty {
+        inner: CpuEngine,
+        cap: Option<u64>,
+        calls: usize,
+        bad: FeatureSet,
+        ok_calls: usize,
+    }
+
+    impl CovEngine for Faulty {
+        fn backend(&self) -> &'static str {
+            "test"
+        }
+        fn device(&self) -> String {
+            "test engine".into()
+        }
+        fn max_buffer_bytes(&self) -> Option<u64> {
+            self.cap
+        }
+        fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
+            self.calls += 1;
+            if batches.iter().any(|b| b.sub == self.bad) {
+                if self.ok_calls == 0 {
+                    return Err(Error::Gpu("injected fault".into()));
+                }
+                self.ok_calls -= 1;
+            }
+            self.inner.covariances(frame, set, batches)
+        }
+    }
+
+    #[test]
+    fn coalesced_pass_equals_independent_runs_and_isolates_errors() {
+        let seq = crossing(10);
+        let cfg = TrackerConfig::default();
+        let ss = sets();
+        // alone on an engine without the CPU's fused scoring (as the GPU's)
+        let mut plain = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0 };
+        let alone: Vec<Track> = ss.iter().map(|&s| track_independent(&seq, &cfg, s, &mut plain).unwrap()).collect();
+        let mut eng = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0 };
+        let (pop, stats) = track_population_coalesced(&seq, &cfg, &ss, &mut eng).unwrap();
+        for (a, b) in pop.iter().zip(&alone) {
+            assert_eq!(a.boxes, b.boxes, "features {}", a.set);
+            assert_eq!(a.work.to_bits(), b.work.to_bits(), "features {}", a.set);
+            assert!(a.error.is_none() && a.boxes.len() == 10);
+        }
+        // every round is one call: far fewer calls than requests (5 trackers, most of
+        // them waiting in most rounds)
+        assert_eq!(stats.calls as usize, eng.calls);
+        assert_eq!(stats.calls, stats.rounds);
+        assert!(stats.requests >= 4 * stats.calls, "{stats:?}");
+        // a buffer limit below a round's needs splits its calls, with the same tracks
+        let mut small = Faulty { inner: CpuEngine::new(), cap: Some(4 << 20), calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0 };
+        let (split, st2) = track_population_coalesced(&seq, &cfg, &ss, &mut small).unwrap();
+        assert!(st2.calls > stats.calls, "{st2:?} vs {stats:?}");
+        assert_eq!(st2.requests, stats.requests);
+        for (a, b) in split.iter().zip(&alone) {
+            assert_eq!(a.boxes, b.boxes, "features {}", a.set);
+        }
+        // a call failing for one chromosome's batches fails that tracker only
+        let bad = ss[1];
+        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 12 };
+        let (pop, _) = track_population_coalesced(&seq, &cfg, &ss, &mut faulty).unwrap();
+        for (a, b) in pop.iter().zip(&alone) {
+            if a.set == bad {
+                let e = a.error.as_deref().unwrap_or_default();
+                assert!(e.starts_with("frame ") && e.contains("injected fault"), "{e}");
+                assert!(a.boxes.last().unwrap().is_none() && a.boxes.len() == 10);
+            } else {
+                assert!(a.error.is_none());
+                assert_eq!(a.boxes, b.boxes, "features {}", a.set);
+            }
+        }
+        // a tracker that cannot start fails the pass with the sequence and features named
+        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 0 };
+        let e = track_population_coalesced(&seq, &cfg, &ss, &mut faulty).unwrap_err().to_string();
+        assert!(e.contains("Crossing") && e.contains("frame 1") && e.contains(&bad.to_string()), "{e}");
+    }
+}
