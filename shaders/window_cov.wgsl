@@ -1,7 +1,10 @@
 // Covariance of every candidate window of every batch, one invocation per window.
-// Exact i64 window sums from four corners; exact per-window shift by m = round(mean)
-// (Qc_ab = Q_ab - m_a P_b - m_b P_a + n m_a m_b, Pc_a = P_a - n m_a, all mod 2^64 and
-// exact because the true values fit in 63 bits); only then f32:
+// Exact i64 window sums from four corners; exact per-window shift by M = round(mean)
+// (Qc_ab = Q_ab - M_a P_b - M_b P_a + n M_a M_b, Pc_a = P_a - n M_a, all mod 2^64 and
+// exact because the true values fit in 63 bits). Where a batch's region lies at offset
+// (ox, oy) inside the region the sums were built over, its X, Y are X - ox, Y - oy: the
+// batch's own sums are P' = P - n o, the mean m = round(P' / n) and M = m + o, so the
+// centred sums, hence every value, are those of the batch's region alone. Only then f32:
 // C_ab = (Qc_ab - Pc_a Pc_b / n) / (n - 1) / (S_a S_b), regularised on the diagonal
 // like SymMat::regularise. Output at out_base + index * t: the upper triangle, row by
 // row, then the d feature means.
@@ -64,18 +67,30 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n
     c11 = c01 + ww;
     let n = i32(ww * wh);
     let nf = f32(n);
+    let ox = i32(batches[bb + 20u]);
+    let oy = i32(batches[bb + 21u]);
     var pw: array<vec2<u32>, 16>;
+    var pl: array<vec2<u32>, 16>;
     var m: array<i32, 16>;
     var pc: array<f32, 16>;
     var sc: array<f32, 16>;
     for (var a = 0u; a < ds; a = a + 1u) {
         let fa = batches[bb + 4u + a];
+        let code = info[META_CODES + fa];
+        var off = 0;
+        if (code == 3u) {
+            off = ox;
+        } else if (code == 4u) {
+            off = oy;
+        }
         let p = window_sum(ib + fa * plane);
         pw[a] = p;
-        let ma = i32(round(i64_to_f32(p) / nf));
+        let p_own = i64_sub(p, i32_mul_wide(n, off));
+        pl[a] = p_own;
+        let ma = i32(round(i64_to_f32(p_own) / nf)) + off;
         m[a] = ma;
         pc[a] = i64_to_f32(i64_sub(p, i32_mul_wide(n, ma)));
-        sc[a] = inv_scale(info[META_CODES + fa]);
+        sc[a] = inv_scale(code);
     }
     var o = ob;
     for (var a = 0u; a < ds; a = a + 1u) {
@@ -98,7 +113,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n
     }
     // then the window's feature means (feature units)
     for (var a = 0u; a < ds; a = a + 1u) {
-        outc[o] = i64_to_f32(pw[a]) / nf * sc[a];
+        outc[o] = i64_to_f32(pl[a]) / nf * sc[a];
         o = o + 1u;
     }
 }

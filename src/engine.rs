@@ -17,7 +17,9 @@ use rayon::prelude::*;
 /// Windows of one region, all evaluated for the sub-descriptor `sub`.
 #[derive(Clone, Debug)]
 pub struct WindowBatch {
-    /// Region over which integral tensors are built (frame coordinates, inside the frame).
+    /// Region over which integral tensors are built (frame coordinates, inside the
+    /// frame); X, Y count from its corner. (An engine may build them over a region
+    /// containing it instead where that gives the same values, as the GPU's does.)
     pub region: IRect,
     /// Candidate windows (frame coordinates, inside `region`).
     pub windows: Vec<IRect>,

@@ -233,6 +233,38 @@ fn batches_of_sub_descriptors_and_regions() {
 }
 
 #[test]
+fn overlapping_regions_share_one_set_of_sums_with_the_same_values() {
+    let Some(mut g) = gpu() else { return };
+    let frame = noise_frame(120, 90, 5);
+    let set = FeatureSet::all();
+    // three overlapping regions (their bounding box has fewer pixels than they have
+    // together), windows of odd and even sizes (X, Y means on and between pixels)
+    let regions = [IRect::new(20, 15, 60, 50), IRect::new(27, 21, 61, 49), IRect::new(33, 18, 55, 52)];
+    let subs = ["all", "X,Y", "R,X,Iy,Dir", "Y,Mag"];
+    let mut batches = Vec::new();
+    for (i, r) in regions.iter().enumerate() {
+        for sub in [subs[i], subs[3]] {
+            batches.push(WindowBatch { region: *r, windows: windows_of(*r, &[(7, 6), (16, 11)]), sub: FeatureSet::parse(sub).unwrap() });
+        }
+    }
+    let planned = g.planned_regions(&frame, set, &batches).unwrap();
+    assert_eq!(planned, vec![IRect::new(20, 15, 68, 55)], "not merged into the bounding box");
+    let together = g.covariances(&frame, set, &batches).unwrap();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (bi, (b, t)) in batches.iter().zip(&together).enumerate() {
+        assert_eq!(g.planned_regions(&frame, b.sub, std::slice::from_ref(b)).unwrap(), vec![b.region]);
+        let alone = g.covariances(&frame, b.sub, std::slice::from_ref(b)).unwrap().pop().unwrap();
+        assert_eq!(t.len(), 8);
+        assert_eq!(bits(&t.data), bits(&alone.data), "batch {bi} ({}): covariances", b.sub);
+        assert_eq!(bits(&t.means), bits(&alone.means), "batch {bi} ({}): means", b.sub);
+    }
+    // regions far apart stay apart (their bounding box would be larger)
+    let far = |r: IRect| WindowBatch { region: r, windows: windows_of(r, &[(7, 6)]), sub: set };
+    let apart = [far(IRect::new(0, 0, 20, 20)), far(IRect::new(90, 60, 30, 30))];
+    assert_eq!(g.planned_regions(&frame, set, &apart).unwrap().len(), 2);
+}
+
+#[test]
 fn bad_requests_are_clear_errors() {
     let Some(mut g) = gpu() else { return };
     let frame = noise_frame(60, 40, 1);

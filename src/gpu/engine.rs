@@ -60,6 +60,7 @@ struct Buffers {
 /// Everything one submission needs, built and checked on the CPU.
 struct Plan {
     s: usize,
+    regions: Vec<IRect>,
     info: Vec<u32>,
     region_recs: Vec<u32>,
     batch_recs: Vec<u32>,
@@ -178,6 +179,21 @@ impl GpuEngine {
             };
             batch_region.push(ri);
         }
+        // overlapping regions (many trackers near one target): one region, their
+        // bounding box, where it has no more pixels than they have together; each batch
+        // keeps its own region's X, Y through its offset (exact, see window_cov.wgsl)
+        let mut offsets = vec![(0u32, 0u32); batches.len()];
+        if regions.len() > 1 {
+            let bbox = regions[1..].iter().fold(regions[0], |u, r| u.union(r));
+            let px = |r: &IRect| (r.w as i64 + 1) * (r.h as i64 + 1);
+            if px(&bbox) <= regions.iter().map(px).sum::<i64>() {
+                for (bi, b) in batches.iter().enumerate() {
+                    offsets[bi] = ((b.region.x - bbox.x) as u32, (b.region.y - bbox.y) as u32);
+                    batch_region[bi] = 0;
+                }
+                regions = vec![bbox];
+            }
+        }
         if regions.len() > WG_LIMIT as usize {
             return Err(Error::Gpu(format!("{} distinct regions in one call exceed the dispatch limit {WG_LIMIT}", regions.len())));
         }
@@ -269,8 +285,10 @@ impl GpuEngine {
             for (a, &i) in idx.iter().enumerate() {
                 rec[4 + a] = i as u32;
             }
+            (rec[20], rec[21]) = offsets[bi];
             batch_recs.extend_from_slice(&rec);
-            let r = b.region;
+            // window positions in the region the sums are built over
+            let r = regions[batch_region[bi]];
             for (li, w) in b.windows.iter().enumerate() {
                 window_recs.extend_from_slice(&[(w.x - r.x) as u32, (w.y - r.y) as u32, w.w as u32, w.h as u32, bi as u32, li as u32, 0, 0]);
             }
@@ -279,12 +297,13 @@ impl GpuEngine {
         }
         Ok(Plan {
             s,
+            nreg: regions.len() as u32,
+            regions,
             info,
             region_recs,
             batch_recs,
             window_recs,
             rgb,
-            nreg: regions.len() as u32,
             nwin: nwin as u32,
             max_w,
             max_h,
@@ -463,6 +482,13 @@ impl GpuEngine {
             self.last_times = times;
         }
         Ok(words)
+    }
+
+    /// The regions a call with `batches` builds sums over (distinct regions, or their
+    /// bounding box; see `mod.rs`). For tests.
+    pub fn planned_regions(&self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<IRect>> {
+        let plan = self.plan(frame, set, batches)?;
+        Ok(plan.regions)
     }
 
     /// The union feature images of `region` as the kernel computes them: `d` planes of

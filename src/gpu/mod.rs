@@ -12,7 +12,11 @@
 //!
 //! ## Per frame (one submission, one readback)
 //! 1. Upload every distinct region of the frame's batches with a one-pixel border
-//!    (clamped to the frame on the CPU), RGB packed in a u32.
+//!    (clamped to the frame on the CPU), RGB packed in a u32. Overlapping regions (the
+//!    optimiser's population pass sends many trackers' at once) become one, their
+//!    bounding box, where it has no more pixels than they have together; each batch
+//!    carries its region's offset in it, and the window kernel takes X, Y back to the
+//!    batch's own region exactly, so merging changes no value (tested).
 //! 2. `features.wgsl`: the union feature set's images, one invocation per pixel.
 //! 3. `scan_cols.wgsl`, `scan_rows.wgsl`: integral tensors P (d planes) and Q
 //!    (d(d+1)/2 planes), plane-major (`plane k, row y, column x`) so neighbouring

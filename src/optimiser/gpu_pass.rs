@@ -6,18 +6,17 @@
 //! pass's coordinator (the calling thread, which owns the backend's engine) and waits.
 //! Once every tracker is either waiting or done with the frame, the coordinator makes
 //! *one* engine call per working frame for all waiting requests (the union of their
-//! feature sets; the engine builds feature images and integral tensors once per
-//! distinct region; split in two, recursively, where the call would exceed the
-//! device's buffer limit), and hands each tracker its batches' covariances. Rounds
+//! feature sets; the GPU engine builds feature images and integral tensors once over
+//! the bounding box of their regions where that is smaller than the regions together;
+//! split in two, recursively, where the call would exceed the device's buffer limit),
+//! and hands each tracker its batches' covariances. Rounds
 //! repeat until every tracker has finished the frame. The distances stay on the
 //! trackers' threads (the CPU, in parallel).
 //!
 //! Results are those of scoring each chromosome alone on the same engine (tested on
-//! lavapipe): a batch keeps its own region, the GPU's feature images are per-pixel
-//! functions of the frame and the region, and a window's covariance comes from exact
-//! integer sums, so the other batches of a call change no value. (Moving batches onto
-//! one shared region would not do: X, Y are region-local, and the f32 rounding of their
-//! centred sums depends on the offset.) Working frames and grey maps come from the
+//! lavapipe): the GPU's feature images are per-pixel functions of the frame (X, Y
+//! taken back to each batch's own region exactly), and a window's covariance comes
+//! from exact integer sums, so the other batches of a call change no value. Working frames and grey maps come from the
 //! pass's [`FrameShared`] (kept by the sequence between passes, as in the CPU pass),
 //! the same pixels as a standalone tracker's.
 
@@ -102,14 +101,17 @@ fn copy_err(e: &Error) -> Error {
 }
 
 /// Bytes of the largest buffer one call for `reqs` with features `set` needs (the
-/// integral tensors of its distinct regions, or the covariance output).
+/// integral tensors of its distinct regions, or of their bounding box where that has
+/// fewer pixels, as the GPU engine builds them; or the covariance output).
 fn call_bytes(reqs: &[Request], set: FeatureSet) -> u64 {
     let d = set.len() as u64;
     let s = d + d * (d + 1) / 2;
     let mut regions: Vec<IRect> = reqs.iter().flat_map(|r| r.batches.iter().map(|b| b.region)).collect();
     regions.sort_by_key(|r| (r.x, r.y, r.w, r.h));
     regions.dedup();
-    let integ: u64 = regions.iter().map(|r| s * (r.w as u64 + 1) * (r.h as u64 + 1) * 8).sum();
+    let px = |r: &IRect| (r.w as u64 + 1) * (r.h as u64 + 1);
+    let bbox = regions.iter().skip(1).fold(regions.first().copied().unwrap_or_default(), |u, r| u.union(r));
+    let integ = s * 8 * px(&bbox).min(regions.iter().map(px).sum());
     let out: u64 = reqs.iter().flat_map(|r| &r.batches).map(|b| {
         let dm = b.sub.len() as u64;
         b.windows.len() as u64 * (dm * (dm + 1) / 2 + dm) * 4
