@@ -1,9 +1,13 @@
 //! Optimiser throughput: chromosome-frames per second of the population-parallel pass
-//! versus independent standalone runs (CPU engine), on the same random population.
+//! versus independent standalone runs, on the same random population: on the CPU
+//! engine, then (where a GPU adapter exists, lavapipe included) on the GPU engine (the
+//! coalesced pass of `optimiser::gpu_pass` versus chromosomes one by one there).
 //! `cargo bench --bench optimiser [-- SEQ FRAMES POPULATION]`
 //! (default: ../shared/datasets/Tiger1 if present, else testdata/Crossing; 100 frames; 30).
-use covtrack::engine::CpuEngine;
+use covtrack::engine::{CovEngine, CpuEngine};
+use covtrack::gpu::GpuEngine;
 use covtrack::optimiser::chromosome::random_population;
+use covtrack::optimiser::gpu_pass::track_population_coalesced;
 use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population};
 use covtrack::tracker::TrackerConfig;
 use rand::SeedableRng;
@@ -63,4 +67,39 @@ fn main() {
         cf / ti
     );
     println!("speed-up {:.2}x (tracks identical)", ti / tp);
+    let mut g = match GpuEngine::new() {
+        Ok(g) => g,
+        Err(e) => {
+            println!("GPU: not measured ({e})");
+            return;
+        }
+    };
+    println!("GPU: {}", g.device());
+    let t = Instant::now();
+    let (a, stats) = track_population_coalesced(&seq, &cfg, &pop, &mut g).unwrap();
+    let tp = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let b: Vec<_> = pop
+        .iter()
+        .map(|&s| track_independent(&seq, &cfg, s, &mut g).unwrap())
+        .collect();
+    let ti = t.elapsed().as_secs_f64();
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x.boxes == y.boxes),
+        "GPU population pass differs from independent GPU runs"
+    );
+    println!(
+        "GPU population pass: {:.1} s, {:.0} chromosome-frames/s ({} GPU calls for {} tracker requests, {:.2} calls per frame)",
+        tp,
+        cf / tp,
+        stats.calls,
+        stats.requests,
+        stats.calls as f64 / seq.frames.len() as f64
+    );
+    println!(
+        "GPU independent:     {:.1} s, {:.0} chromosome-frames/s",
+        ti,
+        cf / ti
+    );
+    println!("GPU speed-up {:.2}x (tracks identical)", ti / tp);
 }
