@@ -388,6 +388,31 @@ fn gpu_population_pass_equals_scoring_alone() {
 }
 
 #[test]
+fn optimize_on_the_gpu_pass_equals_independent_gpu_scoring() {
+    if gpu().is_none() {
+        return;
+    }
+    let dir = common::tmpdir("gpu-optimize");
+    let seq = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing");
+    let run = |out: &str, extra: &[&str]| {
+        let out = dir.join(out);
+        let o = std::process::Command::new(common::bin())
+            .args(["optimize", seq, "--frames", "8", "--generations", "1", "--population", "6", "--elite", "2", "--backend", "gpu", "--cost", "counted", "--no-plots", "--out"])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "optimize {extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        (std::fs::read(out.join("gen_000.csv")).unwrap(), summary["timing"]["gpu_calls"].as_u64().unwrap())
+    };
+    let (pass, calls) = run("pass", &[]);
+    let (alone, none) = run("alone", &["--independent"]);
+    assert_eq!(String::from_utf8_lossy(&pass), String::from_utf8_lossy(&alone), "the GPU pass changed a record");
+    assert!(calls > 0 && none == 0, "GPU calls {calls} (pass), {none} (independent)");
+}
+
+#[test]
 fn missing_adapter_is_an_error_under_gpu_and_a_fallback_under_auto() {
     // No adapter can exist for the Metal backend on this platform: runs everywhere.
     if cfg!(target_os = "macos") {
