@@ -49,6 +49,18 @@ enum Msg {
     Idle { fatal: bool },
 }
 
+/// Tells the coordinator a tracker thread is done if it panics, so the round it was in
+/// completes; the coordinator then stops the pass and the join re-raises the panic.
+struct PanicGuard(Sender<Msg>);
+
+impl Drop for PanicGuard {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            let _ = self.0.send(Msg::Idle { fatal: true });
+        }
+    }
+}
+
 /// What a tracker thread is told to do next.
 struct Step {
     k: usize,
@@ -192,6 +204,7 @@ pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &
             let device = device.clone();
             let cfg = TrackerConfig { features: s, ..base.clone() };
             handles.push(std::thread::Builder::new().stack_size(8 << 20).spawn_scoped(scope, move || -> Result<Track> {
+                let _guard = PanicGuard(tx.clone());
                 let mut tracker: Option<Tracker> = None;
                 let mut track = Track { set: s, boxes: Vec::with_capacity(n), work: 0.0, error: None };
                 let mut init_err = None;
@@ -317,13 +330,16 @@ mod tests {
     }
 
     /// The CPU engine with a buffer limit, counting calls, failing every call that
-    /// asks for `bad` after its first `ok_calls` such calls.
+    /// asks for `bad` after its first `ok_calls` such calls (when `empty`, answering
+    /// those batches with no covariances, which the original tracker does not expect:
+    /// it panics).
     struct Faulty {
         inner: CpuEngine,
         cap: Option<u64>,
         calls: usize,
         bad: FeatureSet,
         ok_calls: usize,
+        empty: bool,
     }
 
     impl CovEngine for Faulty {
@@ -340,6 +356,15 @@ mod tests {
             self.calls += 1;
             if batches.iter().any(|b| b.sub == self.bad) {
                 if self.ok_calls == 0 {
+                    if self.empty {
+                        let mut v = self.inner.covariances(frame, set, batches)?;
+                        for (c, b) in v.iter_mut().zip(batches) {
+                            if b.sub == self.bad {
+                                *c = PackedCovs { d: b.sub.len(), data: Vec::new(), means: Vec::new() };
+                            }
+                        }
+                        return Ok(v);
+                    }
                     return Err(Error::Gpu("injected fault".into()));
                 }
                 self.ok_calls -= 1;
@@ -354,9 +379,9 @@ mod tests {
         let cfg = TrackerConfig::default();
         let ss = sets();
         // alone on an engine without the CPU's fused scoring (as the GPU's)
-        let mut plain = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0 };
+        let mut plain = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0, empty: false };
         let alone: Vec<Track> = ss.iter().map(|&s| track_independent(&seq, &cfg, s, &mut plain).unwrap()).collect();
-        let mut eng = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0 };
+        let mut eng = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0, empty: false };
         let (pop, stats) = track_population_coalesced(&seq, &cfg, &ss, &mut eng).unwrap();
         for (a, b) in pop.iter().zip(&alone) {
             assert_eq!(a.boxes, b.boxes, "features {}", a.set);
@@ -369,7 +394,7 @@ mod tests {
         assert_eq!(stats.calls, stats.rounds);
         assert!(stats.requests >= 4 * stats.calls, "{stats:?}");
         // a buffer limit below a round's needs splits its calls, with the same tracks
-        let mut small = Faulty { inner: CpuEngine::new(), cap: Some(4 << 20), calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0 };
+        let mut small = Faulty { inner: CpuEngine::new(), cap: Some(4 << 20), calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0, empty: false };
         let (split, st2) = track_population_coalesced(&seq, &cfg, &ss, &mut small).unwrap();
         assert!(st2.calls > stats.calls, "{st2:?} vs {stats:?}");
         assert_eq!(st2.requests, stats.requests);
@@ -378,7 +403,7 @@ mod tests {
         }
         // a call failing for one chromosome's batches fails that tracker only
         let bad = ss[1];
-        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 12 };
+        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 12, empty: false };
         let (pop, _) = track_population_coalesced(&seq, &cfg, &ss, &mut faulty).unwrap();
         for (a, b) in pop.iter().zip(&alone) {
             if a.set == bad {
@@ -391,8 +416,14 @@ mod tests {
             }
         }
         // a tracker that cannot start fails the pass with the sequence and features named
-        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 0 };
+        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 0, empty: false };
         let e = track_population_coalesced(&seq, &cfg, &ss, &mut faulty).unwrap_err().to_string();
         assert!(e.contains("Crossing") && e.contains("frame 1") && e.contains(&bad.to_string()), "{e}");
+        // a tracker thread that panics while the others work ends the pass with its panic
+        // (no hang): the original tracker unwraps the model covariance it asks for
+        let orig = TrackerConfig { mode: crate::tracker::Mode::Original, ..cfg.clone() };
+        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 0, empty: true };
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| track_population_coalesced(&seq, &orig, &ss, &mut faulty)));
+        assert!(r.is_err(), "the panic was lost");
     }
 }
