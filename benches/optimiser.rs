@@ -89,12 +89,13 @@ fn main() {
         "GPU population pass differs from independent GPU runs"
     );
     println!(
-        "GPU population pass: {:.1} s, {:.0} chromosome-frames/s ({} GPU calls for {} tracker requests, {:.2} calls per frame)",
+        "GPU population pass: {:.1} s, {:.0} chromosome-frames/s ({} GPU calls for {} tracker requests, {:.2} calls per frame, {:.1} s in them)",
         tp,
         cf / tp,
         stats.calls,
         stats.requests,
-        stats.calls as f64 / seq.frames.len() as f64
+        stats.calls as f64 / seq.frames.len() as f64,
+        stats.engine_s
     );
     println!(
         "GPU independent:     {:.1} s, {:.0} chromosome-frames/s",

@@ -173,7 +173,7 @@ fn answer(engine: &mut dyn CovEngine, frame: &Frame, mut reqs: Vec<Request>, cap
 }
 
 /// Counts of a pass, for reports and tests.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PassStats {
     /// engine calls the coordinator made
     pub calls: u64,
@@ -181,6 +181,9 @@ pub struct PassStats {
     pub requests: u64,
     /// rounds (all waiting trackers answered at once)
     pub rounds: u64,
+    /// seconds the coordinator spent in engine calls (the trackers waiting); the rest
+    /// of the pass is the trackers' own (CPU) work
+    pub engine_s: f64,
 }
 
 /// Tracks every set of `sets` over `seq` in one pass, coalescing the trackers' engine
@@ -287,7 +290,9 @@ pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &
                         // SAFETY: every tracker whose request names `f` is blocked on
                         // its reply (see FramePtr)
                         let frame = unsafe { &*f };
+                        let t0 = std::time::Instant::now();
                         stats.calls += answer(engine, frame, reqs, cap) as u64;
+                        stats.engine_s += t0.elapsed().as_secs_f64();
                     }
                 }
             }

@@ -940,16 +940,17 @@ pub struct StudyTiming {
     /// seconds in MCT measurements, and how many (genotype x sequence)
     pub mct_s: f64,
     pub mct_measurements: u64,
-    /// GPU population passes ([`super::gpu_pass`]): engine calls made, and the trackers'
-    /// requests they answered (0 on the CPU)
+    /// GPU population passes ([`super::gpu_pass`]): engine calls made, the trackers'
+    /// requests they answered (0 on the CPU), and seconds in those calls
     pub gpu_calls: u64,
     pub gpu_requests: u64,
+    pub gpu_s: f64,
 }
 
 impl StudyTiming {
     pub fn line(&self) -> String {
         let gpu = if self.gpu_calls > 0 {
-            format!(" (GPU: {} calls answered {} tracker requests)", self.gpu_calls, self.gpu_requests)
+            format!(" (GPU: {} calls answered {} tracker requests in {:.1} s)", self.gpu_calls, self.gpu_requests, self.gpu_s)
         } else {
             String::new()
         };
@@ -1009,6 +1010,7 @@ impl Study {
                 let (tracks, stats) = super::gpu_pass::track_population_coalesced(&self.seqs[i], &self.base, sets, engine)?;
                 self.timing.gpu_calls += stats.calls;
                 self.timing.gpu_requests += stats.requests;
+                self.timing.gpu_s += stats.engine_s;
                 return Ok(tracks);
             }
         }
