@@ -8,7 +8,8 @@ use covtrack::engine::{CovEngine, CpuEngine};
 use covtrack::gpu::GpuEngine;
 use covtrack::optimiser::chromosome::random_population;
 use covtrack::optimiser::gpu_pass::track_population_coalesced;
-use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population};
+use covtrack::features::FeatureSet;
+use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population, LoadedSeq, Track};
 use covtrack::tracker::TrackerConfig;
 use rand::SeedableRng;
 use std::path::PathBuf;
@@ -35,20 +36,6 @@ fn main() {
     let pop = random_population(n, &mut rng);
     let cfg = TrackerConfig::default();
     let cf = (pop.len() * (seq.frames.len() - 1)) as f64;
-    let t = Instant::now();
-    let a = track_population(&seq, &cfg, &pop).unwrap();
-    let tp = t.elapsed().as_secs_f64();
-    let mut eng = CpuEngine::new();
-    let t = Instant::now();
-    let b: Vec<_> = pop
-        .iter()
-        .map(|&s| track_independent(&seq, &cfg, s, &mut eng).unwrap())
-        .collect();
-    let ti = t.elapsed().as_secs_f64();
-    assert!(
-        a.iter().zip(&b).all(|(x, y)| x.boxes == y.boxes),
-        "population pass differs from independent runs"
-    );
     println!(
         "{}: {} frames, {} chromosomes, {} threads",
         seq.name,
@@ -56,18 +43,14 @@ fn main() {
         pop.len(),
         rayon::current_num_threads()
     );
-    println!(
-        "population-parallel: {:.1} s, {:.0} chromosome-frames/s",
-        tp,
-        cf / tp
+    let mut eng = CpuEngine::new();
+    compare(
+        "",
+        cf,
+        || (track_population(&seq, &cfg, &pop).unwrap(), String::new()),
+        || alone(&seq, &cfg, &pop, &mut eng),
     );
-    println!(
-        "independent:         {:.1} s, {:.0} chromosome-frames/s",
-        ti,
-        cf / ti
-    );
-    println!("speed-up {:.2}x (tracks identical)", ti / tp);
-    let mut g = match GpuEngine::new() {
+    let g = match GpuEngine::new() {
         Ok(g) => g,
         Err(e) => {
             println!("GPU: not measured ({e})");
@@ -75,32 +58,59 @@ fn main() {
         }
     };
     println!("GPU: {}", g.device());
+    let g = std::cell::RefCell::new(g);
+    compare(
+        "GPU ",
+        cf,
+        || {
+            let (t, st) = track_population_coalesced(&seq, &cfg, &pop, &mut *g.borrow_mut()).unwrap();
+            let note = format!(
+                " ({} GPU calls for {} tracker requests, {:.2} calls per frame, {:.1} s in them)",
+                st.calls,
+                st.requests,
+                st.calls as f64 / seq.frames.len() as f64,
+                st.engine_s
+            );
+            (t, note)
+        },
+        || alone(&seq, &cfg, &pop, &mut *g.borrow_mut()),
+    );
+}
+
+/// Every chromosome of `pop` scored alone on `eng`.
+fn alone(seq: &LoadedSeq, cfg: &TrackerConfig, pop: &[FeatureSet], eng: &mut dyn CovEngine) -> Vec<Track> {
+    pop.iter()
+        .map(|&s| track_independent(seq, cfg, s, eng).unwrap())
+        .collect()
+}
+
+/// Times the population pass `pass` (its tracks and a note) and the independent runs
+/// `one_by_one`, checks they give the same tracks and prints both throughputs.
+fn compare(
+    label: &str,
+    cf: f64,
+    pass: impl FnOnce() -> (Vec<Track>, String),
+    one_by_one: impl FnOnce() -> Vec<Track>,
+) {
     let t = Instant::now();
-    let (a, stats) = track_population_coalesced(&seq, &cfg, &pop, &mut g).unwrap();
+    let (a, note) = pass();
     let tp = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let b: Vec<_> = pop
-        .iter()
-        .map(|&s| track_independent(&seq, &cfg, s, &mut g).unwrap())
-        .collect();
+    let b = one_by_one();
     let ti = t.elapsed().as_secs_f64();
     assert!(
         a.iter().zip(&b).all(|(x, y)| x.boxes == y.boxes),
-        "GPU population pass differs from independent GPU runs"
+        "{label}population pass differs from independent runs"
     );
     println!(
-        "GPU population pass: {:.1} s, {:.0} chromosome-frames/s ({} GPU calls for {} tracker requests, {:.2} calls per frame, {:.1} s in them)",
+        "{label}population pass: {:.1} s, {:.0} chromosome-frames/s{note}",
         tp,
-        cf / tp,
-        stats.calls,
-        stats.requests,
-        stats.calls as f64 / seq.frames.len() as f64,
-        stats.engine_s
+        cf / tp
     );
     println!(
-        "GPU independent:     {:.1} s, {:.0} chromosome-frames/s",
+        "{label}independent:     {:.1} s, {:.0} chromosome-frames/s",
         ti,
         cf / ti
     );
-    println!("GPU speed-up {:.2}x (tracks identical)", ti / tp);
+    println!("{label}speed-up {:.2}x (tracks identical)", ti / tp);
 }

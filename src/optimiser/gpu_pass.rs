@@ -9,16 +9,16 @@
 //! feature sets; the GPU engine builds feature images and integral tensors once over
 //! the bounding box of their regions where that is smaller than the regions together;
 //! split in two, recursively, where the call would exceed the device's buffer limit),
-//! and hands each tracker its batches' covariances. Rounds
-//! repeat until every tracker has finished the frame. The distances stay on the
-//! trackers' threads (the CPU, in parallel).
+//! and hands each tracker its batches' covariances. Rounds repeat until every tracker
+//! has finished the frame. The distances stay on the trackers' threads (the CPU, in
+//! parallel).
 //!
 //! Results are those of scoring each chromosome alone on the same engine (tested on
-//! lavapipe): the GPU's feature images are per-pixel functions of the frame (X, Y
-//! taken back to each batch's own region exactly), and a window's covariance comes
-//! from exact integer sums, so the other batches of a call change no value. Working frames and grey maps come from the
-//! pass's [`FrameShared`] (kept by the sequence between passes, as in the CPU pass),
-//! the same pixels as a standalone tracker's.
+//! lavapipe): the GPU's feature images are per-pixel functions of the frame (X, Y taken
+//! back to each batch's own region exactly), and a window's covariance comes from exact
+//! integer sums, so the other batches of a call change no value. Working frames and
+//! grey maps come from the pass's [`FrameShared`] (kept by the sequence between passes,
+//! as in the CPU pass), the same pixels as a standalone tracker's.
 
 use super::scoring::{work_units, FrameShared, LoadedSeq, Track};
 use crate::engine::{CovEngine, PackedCovs, WindowBatch};
@@ -229,11 +229,7 @@ pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &
                             }
                         }
                     } else {
-                        let r = match tracker.as_mut() {
-                            Some(t) => Some(t.step(e, frame)),
-                            None => None,
-                        };
-                        match r {
+                        match tracker.as_mut().map(|t| t.step(e, frame)) {
                             Some(Ok(r)) => track.boxes.push(Some(r.bbox)),
                             Some(Err(err)) => {
                                 track.error = Some(format!("frame {}: {err}", k + 1));
@@ -347,6 +343,10 @@ mod tests {
         empty: bool,
     }
 
+    fn faulty(cap: Option<u64>, bad: FeatureSet, ok_calls: usize, empty: bool) -> Faulty {
+        Faulty { inner: CpuEngine::new(), cap, calls: 0, bad, ok_calls, empty }
+    }
+
     impl CovEngine for Faulty {
         fn backend(&self) -> &'static str {
             "test"
@@ -384,9 +384,9 @@ mod tests {
         let cfg = TrackerConfig::default();
         let ss = sets();
         // alone on an engine without the CPU's fused scoring (as the GPU's)
-        let mut plain = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0, empty: false };
+        let mut plain = faulty(None, FeatureSet::EMPTY, 0, false);
         let alone: Vec<Track> = ss.iter().map(|&s| track_independent(&seq, &cfg, s, &mut plain).unwrap()).collect();
-        let mut eng = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0, empty: false };
+        let mut eng = faulty(None, FeatureSet::EMPTY, 0, false);
         let (pop, stats) = track_population_coalesced(&seq, &cfg, &ss, &mut eng).unwrap();
         for (a, b) in pop.iter().zip(&alone) {
             assert_eq!(a.boxes, b.boxes, "features {}", a.set);
@@ -399,7 +399,7 @@ mod tests {
         assert_eq!(stats.calls, stats.rounds);
         assert!(stats.requests >= 4 * stats.calls, "{stats:?}");
         // a buffer limit below a round's needs splits its calls, with the same tracks
-        let mut small = Faulty { inner: CpuEngine::new(), cap: Some(4 << 20), calls: 0, bad: FeatureSet::EMPTY, ok_calls: 0, empty: false };
+        let mut small = faulty(Some(4 << 20), FeatureSet::EMPTY, 0, false);
         let (split, st2) = track_population_coalesced(&seq, &cfg, &ss, &mut small).unwrap();
         assert!(st2.calls > stats.calls, "{st2:?} vs {stats:?}");
         assert_eq!(st2.requests, stats.requests);
@@ -408,8 +408,8 @@ mod tests {
         }
         // a call failing for one chromosome's batches fails that tracker only
         let bad = ss[1];
-        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 12, empty: false };
-        let (pop, _) = track_population_coalesced(&seq, &cfg, &ss, &mut faulty).unwrap();
+        let mut failing = faulty(None, bad, 12, false);
+        let (pop, _) = track_population_coalesced(&seq, &cfg, &ss, &mut failing).unwrap();
         for (a, b) in pop.iter().zip(&alone) {
             if a.set == bad {
                 let e = a.error.as_deref().unwrap_or_default();
@@ -421,14 +421,14 @@ mod tests {
             }
         }
         // a tracker that cannot start fails the pass with the sequence and features named
-        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 0, empty: false };
-        let e = track_population_coalesced(&seq, &cfg, &ss, &mut faulty).unwrap_err().to_string();
+        let mut no_start = faulty(None, bad, 0, false);
+        let e = track_population_coalesced(&seq, &cfg, &ss, &mut no_start).unwrap_err().to_string();
         assert!(e.contains("Crossing") && e.contains("frame 1") && e.contains(&bad.to_string()), "{e}");
         // a tracker thread that panics while the others work ends the pass with its panic
         // (no hang): the original tracker unwraps the model covariance it asks for
         let orig = TrackerConfig { mode: crate::tracker::Mode::Original, ..cfg.clone() };
-        let mut faulty = Faulty { inner: CpuEngine::new(), cap: None, calls: 0, bad, ok_calls: 0, empty: true };
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| track_population_coalesced(&seq, &orig, &ss, &mut faulty)));
+        let mut panicky = faulty(None, bad, 0, true);
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| track_population_coalesced(&seq, &orig, &ss, &mut panicky)));
         assert!(r.is_err(), "the panic was lost");
     }
 }
