@@ -98,8 +98,7 @@ impl CovEngine for AutoEngine {
         if self.gpu.is_some() {
             // the default method: GPU covariances (with fallback), CPU distances
             let covs = self.covariances(frame, set, std::slice::from_ref(batch))?.pop().unwrap();
-            use rayon::prelude::*;
-            return Ok((0..covs.len()).into_par_iter().map(|i| model.distance(&covs.get(i))).collect());
+            return Ok(crate::engine::score_packed(&covs, model));
         }
         self.cpu.score(frame, set, batch, model)
     }

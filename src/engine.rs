@@ -14,6 +14,14 @@ use crate::geometry::IRect;
 use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
 use rayon::prelude::*;
 
+/// Distance of every covariance of `covs` to `model`, in parallel, by the packed hot
+/// path the CPU engine's scoring uses too ([`Model::distance_packed`]: for JBLD a
+/// fixed-size LDL^T, no allocation).
+pub fn score_packed(covs: &PackedCovs, model: &Model) -> Vec<f64> {
+    let t = covs.d * (covs.d + 1) / 2;
+    covs.data.par_chunks(t.max(1)).map(|c| model.distance_packed(c)).collect()
+}
+
 /// Windows of one region, all evaluated for the sub-descriptor `sub`.
 #[derive(Clone, Debug)]
 pub struct WindowBatch {
@@ -105,10 +113,10 @@ pub trait CovEngine: Send {
     }
 
     /// Distance of every window of `batch` to `model`. The default computes the
-    /// covariances, then the distances on the CPU in parallel.
+    /// covariances, then the distances on the CPU in parallel ([`score_packed`]).
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
         let covs = self.covariances(frame, set, std::slice::from_ref(batch))?.pop().unwrap();
-        Ok((0..covs.len()).into_par_iter().map(|i| model.distance(&covs.get(i))).collect())
+        Ok(score_packed(&covs, model))
     }
 }
 
