@@ -90,10 +90,6 @@ impl CovEngine for AutoEngine {
         self.cpu.same_frame(on);
     }
 
-    fn max_buffer_bytes(&self) -> Option<u64> {
-        self.gpu.as_ref().and_then(|g| g.max_buffer_bytes())
-    }
-
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &crate::distance::Model) -> Result<Vec<f64>> {
         if self.gpu.is_some() {
             // the default method: GPU covariances (with fallback), CPU distances

@@ -105,13 +105,6 @@ pub trait CovEngine: Send {
         true
     }
 
-    /// The largest buffer (bytes) one call may need, where the engine has such a limit
-    /// (the GPU's storage binding size): the GPU population pass keeps its merged calls
-    /// under it. Default: no limit.
-    fn max_buffer_bytes(&self) -> Option<u64> {
-        None
-    }
-
     /// Distance of every window of `batch` to `model`. The default computes the
     /// covariances, then the distances on the CPU in parallel ([`score_packed`]).
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {

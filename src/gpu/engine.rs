@@ -564,10 +564,6 @@ impl CovEngine for GpuEngine {
         format!("{}, exact fixed-point sums", self.ctx.describe())
     }
 
-    fn max_buffer_bytes(&self) -> Option<u64> {
-        Some(self.max_buffer())
-    }
-
     fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
         let plan = self.plan(frame, set, batches)?;
         let words = if plan.nwin == 0 { Vec::new() } else { self.execute(&plan, Readback::Covs)? };

@@ -8,7 +8,8 @@
 //! *one* engine call per working frame for all waiting requests (the union of their
 //! feature sets; the GPU engine builds feature images and integral tensors once over
 //! the bounding box of their regions where that is smaller than the regions together;
-//! split in two, recursively, where the call would exceed the device's buffer limit),
+//! asked again in halves, recursively, where the call fails, e.g. for more than the
+//! device's buffer limit),
 //! and hands each tracker its batches' covariances. Rounds repeat until every tracker
 //! has finished the frame. The distances stay on the trackers' threads (the CPU, in
 //! parallel).
@@ -112,36 +113,12 @@ fn copy_err(e: &Error) -> Error {
     }
 }
 
-/// Bytes of the largest buffer one call for `reqs` with features `set` needs (the
-/// integral tensors of its distinct regions, or of their bounding box where that has
-/// fewer pixels, as the GPU engine builds them; or the covariance output).
-fn call_bytes(reqs: &[Request], set: FeatureSet) -> u64 {
-    let d = set.len() as u64;
-    let s = d + d * (d + 1) / 2;
-    let mut regions: Vec<IRect> = reqs.iter().flat_map(|r| r.batches.iter().map(|b| b.region)).collect();
-    regions.sort_by_key(|r| (r.x, r.y, r.w, r.h));
-    regions.dedup();
-    let px = |r: &IRect| (r.w as u64 + 1) * (r.h as u64 + 1);
-    let bbox = regions.iter().skip(1).fold(regions.first().copied().unwrap_or_default(), |u, r| u.union(r));
-    let integ = s * 8 * px(&bbox).min(regions.iter().map(px).sum());
-    let out: u64 = reqs.iter().flat_map(|r| &r.batches).map(|b| {
-        let dm = b.sub.len() as u64;
-        b.windows.len() as u64 * (dm * (dm + 1) / 2 + dm) * 4
-    }).sum();
-    integ.max(out)
-}
-
-/// Answers `reqs` (all on `frame`) with as few engine calls as the buffer limit `cap`
-/// allows; a failed call is asked again in halves, so an error reaches only the
-/// requests that cause it. Returns the number of calls made.
-fn answer(engine: &mut dyn CovEngine, frame: &Frame, mut reqs: Vec<Request>, cap: u64) -> usize {
+/// Answers `reqs` (all on `frame`) with one engine call; a failed call (one request's
+/// bad batch, or more than the device's buffer limit, which the GPU engine checks
+/// before it allocates) is asked again in halves of neighbouring regions, so an error
+/// reaches only the requests that cause it. Returns the number of calls made.
+fn answer(engine: &mut dyn CovEngine, frame: &Frame, mut reqs: Vec<Request>) -> usize {
     let set = reqs.iter().fold(FeatureSet::EMPTY, |u, r| u.union(r.set));
-    if reqs.len() > 1 && call_bytes(&reqs, set) > cap {
-        // two calls, each with the requests of neighbouring regions
-        reqs.sort_by_key(|r| r.batches.first().map(|b| (b.region.x, b.region.y, b.region.w, b.region.h)));
-        let rest = reqs.split_off(reqs.len() / 2);
-        return answer(engine, frame, reqs, cap) + answer(engine, frame, rest, cap);
-    }
     let counts: Vec<usize> = reqs.iter().map(|r| r.batches.len()).collect();
     let mut all = Vec::with_capacity(counts.iter().sum());
     for r in reqs.iter_mut() {
@@ -160,8 +137,9 @@ fn answer(engine: &mut dyn CovEngine, frame: &Frame, mut reqs: Vec<Request>, cap
             for (r, n) in reqs.iter_mut().zip(counts) {
                 r.batches = back.by_ref().take(n).collect();
             }
+            reqs.sort_by_key(|r| r.batches.first().map(|b| (b.region.x, b.region.y, b.region.w, b.region.h)));
             let rest = reqs.split_off(reqs.len() / 2);
-            1 + answer(engine, frame, reqs, cap) + answer(engine, frame, rest, cap)
+            1 + answer(engine, frame, reqs) + answer(engine, frame, rest)
         }
         Err(e) => {
             for r in reqs {
@@ -193,7 +171,6 @@ pub struct PassStats {
 pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSet], engine: &mut dyn CovEngine) -> Result<(Vec<Track>, PassStats)> {
     let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
     let n = seq.frames.len();
-    let cap = engine.max_buffer_bytes().unwrap_or(u64::MAX);
     let (backend, device) = (engine.backend(), engine.device());
     let mut stats = PassStats::default();
     let (tx, rx): (Sender<Msg>, Receiver<Msg>) = channel();
@@ -287,7 +264,7 @@ pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &
                         // its reply (see FramePtr)
                         let frame = unsafe { &*f };
                         let t0 = std::time::Instant::now();
-                        stats.calls += answer(engine, frame, reqs, cap) as u64;
+                        stats.calls += answer(engine, frame, reqs) as u64;
                         stats.engine_s += t0.elapsed().as_secs_f64();
                     }
                 }
@@ -330,7 +307,8 @@ mod tests {
         ["R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag", "all", "B,Y,Ixx,Dir"].iter().map(|s| FeatureSet::parse(s).unwrap()).collect()
     }
 
-    /// The CPU engine with a buffer limit, counting calls, failing every call that
+    /// The CPU engine with a buffer limit (a call over it fails, as on the GPU), counting
+    /// calls, failing every call that
     /// asks for `bad` after its first `ok_calls` such calls (when `empty`, answering
     /// those batches with no covariances, which the original tracker does not expect:
     /// it panics).
@@ -338,13 +316,15 @@ mod tests {
         inner: CpuEngine,
         cap: Option<u64>,
         calls: usize,
+        /// the most one batch alone needs
+        largest: u64,
         bad: FeatureSet,
         ok_calls: usize,
         empty: bool,
     }
 
     fn faulty(cap: Option<u64>, bad: FeatureSet, ok_calls: usize, empty: bool) -> Faulty {
-        Faulty { inner: CpuEngine::new(), cap, calls: 0, bad, ok_calls, empty }
+        Faulty { inner: CpuEngine::new(), cap, calls: 0, largest: 0, bad, ok_calls, empty }
     }
 
     impl CovEngine for Faulty {
@@ -354,11 +334,25 @@ mod tests {
         fn device(&self) -> String {
             "test engine".into()
         }
-        fn max_buffer_bytes(&self) -> Option<u64> {
-            self.cap
-        }
         fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
             self.calls += 1;
+            // the integral tensors of the call's distinct regions, as the GPU checks them
+            let need = |set: FeatureSet, r: &IRect| {
+                let d = set.len() as u64;
+                (d + d * (d + 1) / 2) * (r.w as u64 + 1) * (r.h as u64 + 1) * 8
+            };
+            for b in batches {
+                self.largest = self.largest.max(need(b.sub, &b.region));
+            }
+            if let Some(cap) = self.cap {
+                let mut regions: Vec<IRect> = batches.iter().map(|b| b.region).collect();
+                regions.sort_by_key(|r| (r.x, r.y, r.w, r.h));
+                regions.dedup();
+                let bytes: u64 = regions.iter().map(|r| need(set, r)).sum();
+                if bytes > cap {
+                    return Err(Error::Gpu(format!("{bytes} bytes exceed the {cap}-byte limit")));
+                }
+            }
             if batches.iter().any(|b| b.sub == self.bad) {
                 if self.ok_calls == 0 {
                     if self.empty {
@@ -398,8 +392,9 @@ mod tests {
         assert_eq!(stats.calls as usize, eng.calls);
         assert_eq!(stats.calls, stats.rounds);
         assert!(stats.requests >= 4 * stats.calls, "{stats:?}");
-        // a buffer limit below a round's needs splits its calls, with the same tracks
-        let mut small = faulty(Some(4 << 20), FeatureSet::EMPTY, 0, false);
+        // a buffer limit below a round's needs (but above any one tracker's) splits its
+        // calls, with the same tracks
+        let mut small = faulty(Some(eng.largest * 3 / 2), FeatureSet::EMPTY, 0, false);
         let (split, st2) = track_population_coalesced(&seq, &cfg, &ss, &mut small).unwrap();
         assert!(st2.calls > stats.calls, "{st2:?} vs {stats:?}");
         assert_eq!(st2.requests, stats.requests);
