@@ -63,7 +63,7 @@ fn main() {
         "GPU ",
         cf,
         || {
-            let (t, st) = track_population_coalesced(&seq, &cfg, &pop, &mut *g.borrow_mut()).unwrap();
+            let (t, st) = track_population_coalesced(&seq, &cfg, &pop, &mut *g.borrow_mut(), 1).unwrap();
             let note = format!(
                 " ({} GPU calls for {} tracker requests, {:.2} calls per frame, {:.1} s in them)",
                 st.calls,
@@ -74,6 +74,19 @@ fn main() {
             (t, note)
         },
         || alone(&seq, &cfg, &pop, &mut *g.borrow_mut()),
+    );
+    // two groups of trackers called in turn: one group's GPU call overlaps the other's
+    // CPU work (on lavapipe both share the CPU)
+    let t = Instant::now();
+    let (two, st) = track_population_coalesced(&seq, &cfg, &pop, &mut *g.borrow_mut(), 2).unwrap();
+    let secs = t.elapsed().as_secs_f64();
+    let (one, _) = track_population_coalesced(&seq, &cfg, &pop, &mut *g.borrow_mut(), 1).unwrap();
+    assert!(two.iter().zip(&one).all(|(x, y)| x.boxes == y.boxes), "two groups differ from one");
+    println!(
+        "GPU population pass, 2 groups: {secs:.1} s, {:.0} chromosome-frames/s ({} GPU calls, {:.1} s in them)",
+        cf / secs,
+        st.calls,
+        st.engine_s
     );
 }
 

@@ -323,13 +323,16 @@ fn parity_on(seq_path: &Path, frames: Option<usize>) {
     assert!(same as f64 >= 0.98 * n as f64, "{}: only {same}/{n} frames agree", seq.name);
 }
 
+/// For a CLI test on the GPU: a fresh temp folder named after `tag` and the shipped
+/// Crossing; `None` (the test skips, as [`gpu`] says) without an adapter.
+fn cli_on_crossing(tag: &str) -> Option<(std::path::PathBuf, &'static str)> {
+    gpu()?;
+    Some((common::tmpdir(tag), concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing")))
+}
+
 #[test]
 fn tracking_parity_crossing_cli() {
-    if gpu().is_none() {
-        return;
-    }
-    let dir = common::tmpdir("gpu-parity");
-    let seq = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing");
+    let Some((dir, seq)) = cli_on_crossing("gpu-parity") else { return };
     let mut outs = Vec::new();
     for be in ["cpu", "gpu"] {
         let out = dir.join(format!("{be}.txt"));
@@ -367,15 +370,20 @@ fn coalesced_equals_alone(path: &Path, frames: usize) {
     let seq = load_sequence(path, Some(frames)).unwrap();
     let cfg = TrackerConfig::default();
     let sets: Vec<FeatureSet> = ["R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag,Dir", "all"].iter().map(|s| FeatureSet::parse(s).unwrap()).collect();
-    let (pop, stats) = track_population_coalesced(&seq, &cfg, &sets, &mut g).unwrap();
-    for (s, t) in sets.iter().zip(&pop) {
-        let alone = track_independent(&seq, &cfg, *s, &mut g).unwrap();
-        assert!(t.error.is_none() && t.boxes.len() == frames, "{s}: {:?}", t.error);
-        assert_eq!(t.boxes, alone.boxes, "{}: features {s}", seq.name);
-        assert_eq!(t.work.to_bits(), alone.work.to_bits(), "{}: features {s}", seq.name);
+    let alone: Vec<_> = sets.iter().map(|s| track_independent(&seq, &cfg, *s, &mut g).unwrap()).collect();
+    // one group (all trackers' calls of a round at once) and two (called in turn)
+    for groups in [1, 2] {
+        let (pop, stats) = track_population_coalesced(&seq, &cfg, &sets, &mut g, groups).unwrap();
+        for ((s, t), alone) in sets.iter().zip(&pop).zip(&alone) {
+            assert!(t.error.is_none() && t.boxes.len() == frames, "{s}: {:?}", t.error);
+            assert_eq!(t.boxes, alone.boxes, "{}: features {s}, {groups} groups", seq.name);
+            assert_eq!(t.work.to_bits(), alone.work.to_bits(), "{}: features {s}", seq.name);
+        }
+        eprintln!("{}, {groups} groups: {} GPU calls answered {} tracker requests", seq.name, stats.calls, stats.requests);
+        // most rounds answer every tracker of the group (4 or 2) at once
+        let ok = if groups == 1 { stats.requests >= 3 * stats.calls } else { stats.requests > stats.calls };
+        assert!(ok, "{groups} groups: {stats:?}");
     }
-    eprintln!("{}: {} GPU calls answered {} tracker requests", seq.name, stats.calls, stats.requests);
-    assert!(stats.requests >= 3 * stats.calls, "{stats:?}");
 }
 
 #[test]
@@ -389,11 +397,7 @@ fn gpu_population_pass_equals_scoring_alone() {
 
 #[test]
 fn optimize_on_the_gpu_pass_equals_independent_gpu_scoring() {
-    if gpu().is_none() {
-        return;
-    }
-    let dir = common::tmpdir("gpu-optimize");
-    let seq = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing");
+    let Some((dir, seq)) = cli_on_crossing("gpu-optimize") else { return };
     let run = |out: &str, extra: &[&str]| {
         let out = dir.join(out);
         let o = std::process::Command::new(common::bin())
@@ -410,6 +414,10 @@ fn optimize_on_the_gpu_pass_equals_independent_gpu_scoring() {
     let (alone, none) = run("alone", &["--independent"]);
     assert_eq!(String::from_utf8_lossy(&pass), String::from_utf8_lossy(&alone), "the GPU pass changed a record");
     assert!(calls > 0 && none == 0, "GPU calls {calls} (pass), {none} (independent)");
+    // passes of 4 chromosomes in 2 groups: the same records, from more calls
+    let (shaped, more) = run("shaped", &["--pass-size", "4", "--pass-groups", "2"]);
+    assert_eq!(String::from_utf8_lossy(&pass), String::from_utf8_lossy(&shaped), "the pass shape changed a record");
+    assert!(more > calls, "GPU calls {more} (4 a pass, 2 groups) vs {calls}");
 }
 
 #[test]

@@ -12,7 +12,8 @@
 //! device's buffer limit),
 //! and hands each tracker its batches' covariances. Rounds repeat until every tracker
 //! has finished the frame. The distances stay on the trackers' threads (the CPU, in
-//! parallel).
+//! parallel). With `groups` > 1 the trackers form groups whose rounds are called
+//! separately, so the engine answers one group while the others compute.
 //!
 //! Results are those of scoring each chromosome alone on the same engine (tested on
 //! lavapipe): the GPU's feature images are per-pixel functions of the frame (X, Y taken
@@ -38,6 +39,8 @@ struct FramePtr(*const Frame);
 unsafe impl Send for FramePtr {}
 
 struct Request {
+    /// the tracker's group (see [`track_population_coalesced`])
+    group: usize,
     frame: FramePtr,
     set: FeatureSet,
     batches: Vec<WindowBatch>,
@@ -47,17 +50,17 @@ struct Request {
 enum Msg {
     Call(Request),
     /// the tracker finished the frame (`fatal`: it could not even start)
-    Idle { fatal: bool },
+    Idle { group: usize, fatal: bool },
 }
 
 /// Tells the coordinator a tracker thread is done if it panics, so the round it was in
 /// completes; the coordinator then stops the pass and the join re-raises the panic.
-struct PanicGuard(Sender<Msg>);
+struct PanicGuard(Sender<Msg>, usize);
 
 impl Drop for PanicGuard {
     fn drop(&mut self) {
         if std::thread::panicking() {
-            let _ = self.0.send(Msg::Idle { fatal: true });
+            let _ = self.0.send(Msg::Idle { group: self.1, fatal: true });
         }
     }
 }
@@ -72,6 +75,7 @@ struct Step {
 /// grey maps from the frame's [`FrameShared`], work counted as a standalone run counts it.
 struct Coalesced {
     tx: Sender<Msg>,
+    group: usize,
     shared: Arc<FrameShared>,
     backend: &'static str,
     device: String,
@@ -91,7 +95,7 @@ impl CovEngine for Coalesced {
         }
         let (reply, rx) = sync_channel(1);
         let lost = || Error::Gpu("population pass: the coordinator stopped".into());
-        self.tx.send(Msg::Call(Request { frame: FramePtr(frame), set, batches: batches.to_vec(), reply })).map_err(|_| lost())?;
+        self.tx.send(Msg::Call(Request { group: self.group, frame: FramePtr(frame), set, batches: batches.to_vec(), reply })).map_err(|_| lost())?;
         rx.recv().map_err(|_| lost())?
     }
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
@@ -168,29 +172,38 @@ pub struct PassStats {
 /// calls onto `engine` (see the module header). A failed call is asked again in halves,
 /// so an error reaches only the trackers whose requests cause it, as when each
 /// chromosome is scored alone (which records it as that track's failure).
-pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSet], engine: &mut dyn CovEngine) -> Result<(Vec<Track>, PassStats)> {
+///
+/// `groups` (at least 1) splits the trackers into that many groups (tracker `j` in
+/// group `j % groups`) whose rounds are called separately: while the engine answers one
+/// group, the others' trackers do their own (CPU) work, so the two overlap, at the price
+/// of more calls. The tracks are the same for any number of groups.
+pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSet], engine: &mut dyn CovEngine, groups: usize) -> Result<(Vec<Track>, PassStats)> {
     let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
     let n = seq.frames.len();
+    let groups = groups.clamp(1, sets.len().max(1));
+    let group_of = |j: usize| j % groups;
+    let sizes: Vec<usize> = (0..groups).map(|g| (0..sets.len()).filter(|&j| group_of(j) == g).count()).collect();
     let (backend, device) = (engine.backend(), engine.device());
     let mut stats = PassStats::default();
     let (tx, rx): (Sender<Msg>, Receiver<Msg>) = channel();
     std::thread::scope(|scope| -> Result<(Vec<Track>, PassStats)> {
         let mut steps: Vec<Sender<Step>> = Vec::with_capacity(sets.len());
         let mut handles = Vec::with_capacity(sets.len());
-        for &s in sets {
+        for (j, &s) in sets.iter().enumerate() {
+            let group = group_of(j);
             let (stx, srx) = channel::<Step>();
             steps.push(stx);
             let tx = tx.clone();
             let device = device.clone();
             let cfg = TrackerConfig { features: s, ..base.clone() };
             handles.push(std::thread::Builder::new().stack_size(8 << 20).spawn_scoped(scope, move || -> Result<Track> {
-                let _guard = PanicGuard(tx.clone());
+                let _guard = PanicGuard(tx.clone(), group);
                 let mut tracker: Option<Tracker> = None;
                 let mut track = Track { set: s, boxes: Vec::with_capacity(n), work: 0.0, error: None };
                 let mut init_err = None;
                 let mut eng: Option<Coalesced> = None;
                 while let Ok(Step { k, shared }) = srx.recv() {
-                    let e = eng.get_or_insert_with(|| Coalesced { tx: tx.clone(), shared: shared.clone(), backend, device: device.clone(), work: 0.0 });
+                    let e = eng.get_or_insert_with(|| Coalesced { tx: tx.clone(), group, shared: shared.clone(), backend, device: device.clone(), work: 0.0 });
                     e.shared = shared;
                     let frame = &seq.frames[k];
                     let mut fatal = false;
@@ -216,7 +229,7 @@ pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &
                             None => track.boxes.push(None),
                         }
                     }
-                    if tx.send(Msg::Idle { fatal }).is_err() {
+                    if tx.send(Msg::Idle { group, fatal }).is_err() {
                         break;
                     }
                 }
@@ -235,31 +248,37 @@ pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &
                     break 'frames;
                 }
             }
-            let mut idle = 0;
+            // per group: trackers done with the frame, requests waiting
+            let mut idle = vec![0usize; groups];
             let mut fatal = false;
-            let mut pending: Vec<Request> = Vec::new();
-            while idle < sets.len() {
-                match rx.recv() {
-                    Ok(Msg::Call(r)) => pending.push(r),
-                    Ok(Msg::Idle { fatal: f }) => {
-                        idle += 1;
+            let mut pending: Vec<Vec<Request>> = (0..groups).map(|_| Vec::new()).collect();
+            while idle.iter().sum::<usize>() < sets.len() {
+                let g = match rx.recv() {
+                    Ok(Msg::Call(r)) => {
+                        let g = r.group;
+                        pending[g].push(r);
+                        g
+                    }
+                    Ok(Msg::Idle { group, fatal: f }) => {
+                        idle[group] += 1;
                         fatal |= f;
+                        group
                     }
                     // every tracker thread ended (one panicked): the join below says why
                     Err(_) => break 'frames,
-                }
-                if !pending.is_empty() && pending.len() + idle == sets.len() {
+                };
+                if !pending[g].is_empty() && pending[g].len() + idle[g] == sizes[g] {
                     stats.rounds += 1;
-                    stats.requests += pending.len() as u64;
+                    stats.requests += pending[g].len() as u64;
                     // one call per working frame (the full frame, each downscaled one)
-                    let mut groups: Vec<(*const Frame, Vec<Request>)> = Vec::new();
-                    for r in pending.drain(..) {
-                        match groups.iter_mut().find(|g| g.0 == r.frame.0) {
-                            Some(g) => g.1.push(r),
-                            None => groups.push((r.frame.0, vec![r])),
+                    let mut by_frame: Vec<(*const Frame, Vec<Request>)> = Vec::new();
+                    for r in pending[g].drain(..) {
+                        match by_frame.iter_mut().find(|b| b.0 == r.frame.0) {
+                            Some(b) => b.1.push(r),
+                            None => by_frame.push((r.frame.0, vec![r])),
                         }
                     }
-                    for (f, reqs) in groups {
+                    for (f, reqs) in by_frame {
                         // SAFETY: every tracker whose request names `f` is blocked on
                         // its reply (see FramePtr)
                         let frame = unsafe { &*f };
@@ -381,7 +400,7 @@ mod tests {
         let mut plain = faulty(None, FeatureSet::EMPTY, 0, false);
         let alone: Vec<Track> = ss.iter().map(|&s| track_independent(&seq, &cfg, s, &mut plain).unwrap()).collect();
         let mut eng = faulty(None, FeatureSet::EMPTY, 0, false);
-        let (pop, stats) = track_population_coalesced(&seq, &cfg, &ss, &mut eng).unwrap();
+        let (pop, stats) = track_population_coalesced(&seq, &cfg, &ss, &mut eng, 1).unwrap();
         for (a, b) in pop.iter().zip(&alone) {
             assert_eq!(a.boxes, b.boxes, "features {}", a.set);
             assert_eq!(a.work.to_bits(), b.work.to_bits(), "features {}", a.set);
@@ -395,35 +414,52 @@ mod tests {
         // a buffer limit below a round's needs (but above any one tracker's) splits its
         // calls, with the same tracks
         let mut small = faulty(Some(eng.largest * 3 / 2), FeatureSet::EMPTY, 0, false);
-        let (split, st2) = track_population_coalesced(&seq, &cfg, &ss, &mut small).unwrap();
+        let (split, st2) = track_population_coalesced(&seq, &cfg, &ss, &mut small, 1).unwrap();
         assert!(st2.calls > stats.calls, "{st2:?} vs {stats:?}");
         assert_eq!(st2.requests, stats.requests);
         for (a, b) in split.iter().zip(&alone) {
             assert_eq!(a.boxes, b.boxes, "features {}", a.set);
         }
-        // a call failing for one chromosome's batches fails that tracker only
+        // groups of trackers called separately: the same tracks, each group's rounds
+        // their own calls
+        for groups in [2, 3, 9] {
+            let mut eng_g = faulty(None, FeatureSet::EMPTY, 0, false);
+            let (grouped, stg) = track_population_coalesced(&seq, &cfg, &ss, &mut eng_g, groups).unwrap();
+            for (a, b) in grouped.iter().zip(&alone) {
+                assert_eq!(a.boxes, b.boxes, "features {}, {groups} groups", a.set);
+                assert_eq!(a.work.to_bits(), b.work.to_bits(), "features {}", a.set);
+            }
+            assert_eq!((stg.calls, stg.requests), (stg.rounds, stats.requests), "{groups} groups: {stg:?}");
+            assert!(stg.calls > stats.calls, "{groups} groups: {stg:?} vs {stats:?}");
+        }
+        // a call failing for one chromosome's batches fails that tracker only (with one
+        // group or two)
         let bad = ss[1];
-        let mut failing = faulty(None, bad, 12, false);
-        let (pop, _) = track_population_coalesced(&seq, &cfg, &ss, &mut failing).unwrap();
-        for (a, b) in pop.iter().zip(&alone) {
-            if a.set == bad {
-                let e = a.error.as_deref().unwrap_or_default();
-                assert!(e.starts_with("frame ") && e.contains("injected fault"), "{e}");
-                assert!(a.boxes.last().unwrap().is_none() && a.boxes.len() == 10);
-            } else {
-                assert!(a.error.is_none());
-                assert_eq!(a.boxes, b.boxes, "features {}", a.set);
+        for groups in [1, 2] {
+            let mut failing = faulty(None, bad, 12, false);
+            let (pop, _) = track_population_coalesced(&seq, &cfg, &ss, &mut failing, groups).unwrap();
+            for (a, b) in pop.iter().zip(&alone) {
+                if a.set == bad {
+                    let e = a.error.as_deref().unwrap_or_default();
+                    assert!(e.starts_with("frame ") && e.contains("injected fault"), "{e}");
+                    assert!(a.boxes.last().unwrap().is_none() && a.boxes.len() == 10);
+                } else {
+                    assert!(a.error.is_none());
+                    assert_eq!(a.boxes, b.boxes, "features {}", a.set);
+                }
             }
         }
         // a tracker that cannot start fails the pass with the sequence and features named
         let mut no_start = faulty(None, bad, 0, false);
-        let e = track_population_coalesced(&seq, &cfg, &ss, &mut no_start).unwrap_err().to_string();
+        let e = track_population_coalesced(&seq, &cfg, &ss, &mut no_start, 1).unwrap_err().to_string();
         assert!(e.contains("Crossing") && e.contains("frame 1") && e.contains(&bad.to_string()), "{e}");
         // a tracker thread that panics while the others work ends the pass with its panic
         // (no hang): the original tracker unwraps the model covariance it asks for
         let orig = TrackerConfig { mode: crate::tracker::Mode::Original, ..cfg.clone() };
-        let mut panicky = faulty(None, bad, 0, true);
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| track_population_coalesced(&seq, &orig, &ss, &mut panicky)));
-        assert!(r.is_err(), "the panic was lost");
+        for groups in [1, 2] {
+            let mut panicky = faulty(None, bad, 0, true);
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| track_population_coalesced(&seq, &orig, &ss, &mut panicky, groups)));
+            assert!(r.is_err(), "the panic was lost ({groups} groups)");
+        }
     }
 }

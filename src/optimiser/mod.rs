@@ -249,6 +249,15 @@ pub struct OptimizeArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Most chromosomes per population pass (an exhaustive run checkpoints after each).
+    /// Changes speed and memory only, never a result.
+    #[arg(long, default_value_t = scoring::DEFAULT_PASS_SIZE)]
+    pub pass_size: usize,
+    /// GPU population passes: groups of trackers whose engine calls are made
+    /// separately, so one group's GPU call overlaps the others' CPU work (more calls in
+    /// all). Changes speed only, never a result.
+    #[arg(long, default_value_t = 1)]
+    pub pass_groups: usize,
     /// Memory for what population passes keep of each frame between generations
     /// (working frames, whole-frame feature images), MiB; 0 recomputes them every pass.
     /// Changes speed only, never a result.
@@ -899,6 +908,8 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         return Ok(());
     }
     let mut scorer = s.scorer()?;
+    let pass = scoring::PassShape { size: a.pass_size.max(1), groups: a.pass_groups.max(1) };
+    scorer.set_pass(pass);
     if s.algorithm == Algorithm::Exhaustive {
         let resumed_shard = resume.as_ref().and_then(|r| r.0.shard);
         let shard = match (&a.shard, resumed_shard) {
@@ -916,7 +927,7 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         }
         let cache = resume.map(|r| r.1).unwrap_or_default();
         let t0 = std::time::Instant::now();
-        let recs = exhaustive::run(&s, shard, scorer.as_mut(), cache, out.as_deref(), 128, true)?;
+        let recs = exhaustive::run(&s, shard, scorer.as_mut(), cache, out.as_deref(), pass.size, true)?;
         let secs = t0.elapsed().as_secs_f64();
         if let Some(t) = scorer.timing() {
             println!("{}", t.line());

@@ -905,6 +905,29 @@ pub trait Scorer {
     fn timing(&self) -> Option<StudyTiming> {
         None
     }
+    /// The shape of its population passes (speed only, never a result).
+    fn set_pass(&mut self, _p: PassShape) {}
+}
+
+/// How population passes are cut (`--pass-size`, `--pass-groups`): speed only, the
+/// records are the same for any shape.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PassShape {
+    /// most chromosomes per pass (an exhaustive run also checkpoints after each)
+    pub size: usize,
+    /// GPU passes: groups of trackers whose engine calls are made separately, so one
+    /// group's GPU call overlaps the others' CPU work (see
+    /// [`super::gpu_pass::track_population_coalesced`])
+    pub groups: usize,
+}
+
+/// Chromosomes a population pass takes by default.
+pub const DEFAULT_PASS_SIZE: usize = 128;
+
+impl Default for PassShape {
+    fn default() -> PassShape {
+        PassShape { size: DEFAULT_PASS_SIZE, groups: 1 }
+    }
 }
 
 /// Scoring by running the tracker over sequences.
@@ -919,8 +942,8 @@ pub struct Study {
     /// pass (the CPU's [`track_population`], or the GPU's
     /// [`super::gpu_pass::track_population_coalesced`] when the engine is a GPU)
     pub independent: bool,
-    /// largest population pass
-    pub chunk: usize,
+    /// population passes' size and GPU groups
+    pub pass: PassShape,
     /// the calibrated cost model (`--cost calibrated`): only the genotypes it picks are
     /// measured (`measure_mct` must be on), the others get its prediction
     pub calibration: Option<Calibration>,
@@ -980,7 +1003,7 @@ impl Study {
             mct_samples: 8,
             mct_repeats: 3,
             independent: false,
-            chunk: 128,
+            pass: PassShape::default(),
             calibration: None,
             timing: StudyTiming::default(),
             engine: None,
@@ -1007,7 +1030,7 @@ impl Study {
             let engine = self.engine.as_mut().unwrap().as_mut();
             // `auto` without a real GPU is the CPU engine: the CPU pass then
             if engine.backend() == "gpu" {
-                let (tracks, stats) = super::gpu_pass::track_population_coalesced(&self.seqs[i], &self.base, sets, engine)?;
+                let (tracks, stats) = super::gpu_pass::track_population_coalesced(&self.seqs[i], &self.base, sets, engine, self.pass.groups)?;
                 self.timing.gpu_calls += stats.calls;
                 self.timing.gpu_requests += stats.requests;
                 self.timing.gpu_s += stats.engine_s;
@@ -1015,17 +1038,9 @@ impl Study {
             }
         }
         if self.independent {
-            let mut engine = self
-                .engine
-                .take()
-                .map(Ok)
-                .unwrap_or_else(|| make_engine(self.backend))?;
-            let r = sets
-                .iter()
-                .map(|&s| track_independent(&self.seqs[i], &self.base, s, engine.as_mut()))
-                .collect();
-            self.engine = Some(engine);
-            r
+            self.engine()?;
+            let engine = self.engine.as_mut().unwrap().as_mut();
+            sets.iter().map(|&s| track_independent(&self.seqs[i], &self.base, s, engine)).collect()
         } else {
             track_population(&self.seqs[i], &self.base, sets)
         }
@@ -1087,6 +1102,10 @@ impl Scorer for Study {
     fn timing(&self) -> Option<StudyTiming> {
         Some(self.timing)
     }
+
+    fn set_pass(&mut self, p: PassShape) {
+        self.pass = p;
+    }
 }
 
 impl Study {
@@ -1117,13 +1136,13 @@ impl Study {
             })
             .collect();
         for i in 0..self.seqs.len() {
-            for (ci, chunk) in sets.chunks(self.chunk.max(1)).enumerate() {
+            for (ci, chunk) in sets.chunks(self.pass.size.max(1)).enumerate() {
                 let t0 = std::time::Instant::now();
                 let tracks = self.tracks(i, chunk)?;
                 self.timing.track_s += t0.elapsed().as_secs_f64();
                 self.timing.chromosome_frames += (chunk.len() * (self.seqs[i].frames.len() - 1)) as u64;
                 for (j, t) in tracks.iter().enumerate() {
-                    let r = &mut recs[ci * self.chunk.max(1) + j];
+                    let r = &mut recs[ci * self.pass.size.max(1) + j];
                     let s = score_track(&self.seqs[i], t);
                     // a missing (infinite) CLE stays infinite in the mean
                     r.cle += s.cle / ns;
