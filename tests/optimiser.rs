@@ -102,11 +102,13 @@ fn population_pass_equals_independent_runs() {
 #[test]
 fn same_seed_same_result_and_resume_equals_uninterrupted() {
     let s = study_settings(Algorithm::Npga, 6, 3, 8, 7);
-    let run = |o: GaOptions| {
+    let timed = |o: GaOptions| {
         let mut sc = s.scorer().unwrap();
-        run_ga(&s, sc.as_mut(), o).unwrap()
+        let r = run_ga(&s, sc.as_mut(), o).unwrap();
+        (r, sc.timing().unwrap())
     };
-    let a = run(GaOptions::default());
+    let run = |o: GaOptions| timed(o).0;
+    let (a, ta) = timed(GaOptions::default());
     let b = run(GaOptions::default());
     assert_eq!(
         table::to_csv(&a.cache.records()),
@@ -125,11 +127,16 @@ fn same_seed_same_result_and_resume_equals_uninterrupted() {
     assert_eq!(cp.generation, 0);
     assert!(!cp.finished);
     assert!(dir.join("gen_000.csv").is_file());
-    let r = run(GaOptions {
+    let first = cp.timing.expect("the checkpoint records the timing");
+    assert!(first.chromosome_frames > 0 && first.chromosome_frames < ta.chromosome_frames, "{first:?} vs {ta:?}");
+    let (r, tr) = timed(GaOptions {
         out: Some(&dir),
         resume: Some((cp, cache)),
         ..Default::default()
     });
+    // the resumed run counts on from its checkpoint: the uninterrupted run's counts
+    assert_eq!(tr.chromosome_frames, ta.chromosome_frames);
+    assert!(tr.track_s >= first.track_s);
     assert_eq!(
         table::to_csv(&r.cache.records()),
         table::to_csv(&a.cache.records())
@@ -455,4 +462,28 @@ fn cli_exhaustive_shards_merge_to_the_one_run_table() {
     assert_eq!(one.lines().count(), 1982);
     assert_eq!(merged, one);
     assert_eq!(std::fs::read_to_string(base.join("merged/front.csv")).unwrap(), std::fs::read_to_string(base.join("one/front.csv")).unwrap());
+}
+
+/// An exhaustive run resumed from its checkpoint keeps its records and its timing: the
+/// summary counts what the run tracked before, not only this process's work.
+#[test]
+fn resumed_exhaustive_run_keeps_its_timing() {
+    let dir = common::tmpdir("opt-exh-resume");
+    let run = |extra: &[&str]| {
+        let o = std::process::Command::new(common::bin())
+            .args(["optimize", "--algorithm", "exhaustive", "--cost", "counted", "--no-plots"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "optimize {extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+        let sm: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+        (std::fs::read(dir.join("objectives.csv")).unwrap(), sm["timing"]["chromosome_frames"].as_u64().unwrap())
+    };
+    let d = dir.to_str().unwrap();
+    let (first, tracked) = run(&[crossing().to_str().unwrap(), "--frames", "4", "--pass-size", "700", "--out", d]);
+    assert_eq!(tracked, 1981 * 3);
+    // everything is in the cache: nothing is tracked again, the counts stay
+    let (again, still) = run(&["--resume", d]);
+    assert_eq!(first, again);
+    assert_eq!(still, tracked);
 }

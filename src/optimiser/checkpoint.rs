@@ -30,6 +30,9 @@ pub struct Checkpoint {
     /// the shard of an exhaustive run
     #[serde(default)]
     pub shard: Option<super::exhaustive::Shard>,
+    /// where the run's time went so far (a resumed run's summary adds to it)
+    #[serde(default)]
+    pub timing: Option<super::scoring::StudyTiming>,
 }
 
 pub fn save(dir: &Path, cp: &Checkpoint, cache: &Cache) -> Result<()> {

@@ -92,6 +92,7 @@ pub fn run(
                 history: vec![cache.order.len()],
                 finished: false,
                 shard: Some(shard),
+                timing: scorer.timing(),
             };
             checkpoint::save(dir, &cp, &cache)?;
         }

@@ -450,14 +450,19 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
     let obj = s.objectives;
     let n = s.npga.population;
     let (mut gen, mut pop, mut psa_state, mut cache, mut history, mut skip_eval) = match o.resume {
-        Some((cp, cache)) => (
+        Some((cp, cache)) => {
+            if let Some(t) = cp.timing {
+                scorer.resume_timing(t);
+            }
+            (
             cp.generation,
             cp.population,
             cp.psa,
             cache,
             cp.history,
             true,
-        ),
+        )
+        }
         None => {
             let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
             let pop = random_population(n, &mut rng);
@@ -519,6 +524,7 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
                     history: history.clone(),
                     finished: done,
                     shard: None,
+                    timing: scorer.timing(),
                 };
                 checkpoint::save(dir, &cp, &cache)?;
             }
@@ -925,11 +931,20 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
                 )));
             }
         }
-        let cache = resume.map(|r| r.1).unwrap_or_default();
+        let cache = match resume {
+            Some((cp, cache)) => {
+                if let Some(t) = cp.timing {
+                    scorer.resume_timing(t);
+                }
+                cache
+            }
+            None => Cache::default(),
+        };
         let t0 = std::time::Instant::now();
         let recs = exhaustive::run(&s, shard, scorer.as_mut(), cache, out.as_deref(), pass.size, true)?;
         let secs = t0.elapsed().as_secs_f64();
-        if let Some(t) = scorer.timing() {
+        let timing = scorer.timing();
+        if let Some(t) = &timing {
             println!("{}", t.line());
         }
         let header = format!(
@@ -943,7 +958,10 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
             println!("{header}; merge the shards with `covtrack merge DIR... --out DIR`");
             return Ok(());
         }
-        return finish(&s, &recs, out.as_deref(), plots, a, &header, None, |_| Ok(()));
+        return finish(&s, &recs, out.as_deref(), plots, a, &header, None, |sm| {
+            sm.timing = timing;
+            Ok(())
+        });
     }
     if a.shard.is_some() {
         return Err(Error::input("--shard applies to --algorithm exhaustive"));

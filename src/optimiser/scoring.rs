@@ -907,6 +907,8 @@ pub trait Scorer {
     }
     /// The shape of its population passes (speed only, never a result).
     fn set_pass(&mut self, _p: PassShape) {}
+    /// A resumed run's timing so far (from its checkpoint), to count on from.
+    fn resume_timing(&mut self, _t: StudyTiming) {}
 }
 
 /// How population passes are cut (`--pass-size`, `--pass-groups`): speed only, the
@@ -952,9 +954,11 @@ pub struct Study {
     engine: Option<Box<dyn CovEngine>>,
 }
 
-/// Wall time a [`Study`] spent tracking and measuring in this process (a resumed run
-/// counts from its resumption), and how much it tracked.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+/// Wall time a [`Study`] spent tracking and measuring, and how much it tracked (a
+/// resumed run adds to what its checkpoint recorded, so its counts are those of an
+/// uninterrupted run).
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct StudyTiming {
     /// seconds in tracking passes (population passes or independent runs)
     pub track_s: f64,
@@ -1105,6 +1109,10 @@ impl Scorer for Study {
 
     fn set_pass(&mut self, p: PassShape) {
         self.pass = p;
+    }
+
+    fn resume_timing(&mut self, t: StudyTiming) {
+        self.timing = t;
     }
 }
 
