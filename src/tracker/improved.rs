@@ -1253,6 +1253,40 @@ impl ImprovedState {
         self.whole_distances(covs, wins, first, out, sc)
     }
 
+    /// The coarse grid's raw distances: each whole-box window of `batch` (all of size
+    /// `size`) to the whole-box model (part 0), the same descriptor the fine stage
+    /// scores (X, Y normalised by the window size, ridge, means).
+    fn coarse_distances(&self, engine: &mut dyn CovEngine, frame: &Frame, batch: &WindowBatch, metric: crate::distance::Metric, size: (i32, i32)) -> Result<Vec<f64>> {
+        if self.beta == 0.0 && self.ridge == 0.0 {
+            // the fused path: the model brought to this window size instead of every
+            // candidate normalised (a congruence, under which JBLD is invariant; the
+            // candidates' relative ridge has no such counterpart, so it takes the other
+            // path)
+            let mut cm = self.models[0].cov;
+            if self.xy != (None, None) {
+                scale_xy(&mut cm, self.xy, size.0 as f64, size.1 as f64);
+            }
+            return engine.score(frame, self.set, batch, &Model::new(metric, cm));
+        }
+        // whole-box descriptors as the fine stage scores them (normalised, ridge, means)
+        let covs = self.batch_covs(engine, frame, batch)?;
+        let mut raw = vec![0.0; batch.windows.len()];
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::is_x86_feature_detected!("avx2");
+        raw.par_chunks_mut(64).zip(batch.windows.par_chunks(64)).enumerate().for_each(|(c, (out, wins))| {
+            PART_SCRATCH.with(|sc| {
+                let sc = &mut *sc.borrow_mut();
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: the CPU has AVX2 (checked above)
+                    return unsafe { self.whole_distances_avx2(&covs, wins, c * 64, out, sc) };
+                }
+                self.whole_distances(&covs, wins, c * 64, out, sc)
+            })
+        });
+        Ok(raw)
+    }
+
     /// Scores windows with the part models; returns them in input order.
     fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: IRect, prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
         let covs = std::sync::Arc::new(self.part_covs(engine, frame, wins, Some(region))?);
@@ -1383,33 +1417,7 @@ impl ImprovedState {
             }
             p
         };
-        let raw = if self.beta == 0.0 {
-            // the fused path: the model brought to this window size instead of every
-            // candidate normalised
-            let mut cm = self.models[0].cov;
-            if self.xy != (None, None) {
-                scale_xy(&mut cm, self.xy, ww as f64, wh as f64);
-            }
-            engine.score(frame, self.set, &batch, &Model::new(cfg.metric, cm))?
-        } else {
-            // whole-box descriptors with their means (the fused path knows covariances only)
-            let covs = self.batch_covs(engine, frame, &batch)?;
-            let mut raw = vec![0.0; batch.windows.len()];
-            #[cfg(target_arch = "x86_64")]
-            let avx2 = std::is_x86_feature_detected!("avx2");
-            raw.par_chunks_mut(64).zip(batch.windows.par_chunks(64)).enumerate().for_each(|(c, (out, wins))| {
-                PART_SCRATCH.with(|sc| {
-                    let sc = &mut *sc.borrow_mut();
-                    #[cfg(target_arch = "x86_64")]
-                    if avx2 {
-                        // SAFETY: the CPU has AVX2 (checked above)
-                        return unsafe { self.whole_distances_avx2(&covs, wins, c * 64, out, sc) };
-                    }
-                    self.whole_distances(&covs, wins, c * 64, out, sc)
-                })
-            });
-            raw
-        };
+        let raw = self.coarse_distances(engine, frame, &batch, cfg.metric, (ww, wh))?;
         // reference floor: 2% of the median coarse distance (background vs model)
         let finite: Vec<f64> = raw.iter().copied().filter(|d| d.is_finite()).collect();
         if !finite.is_empty() {
@@ -1668,6 +1676,34 @@ mod tests {
                 // the model of a part scores the first frame's own part at zero
                 let c0 = st.part_covs(&mut eng, &frame, &[r], None).unwrap();
                 assert!(st.part_distance(&c0, k, &part_rects(&r, st.use_parts, st.grid)[k], k, &mut [0.0; PACKED_MAX]) < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn coarse_grid_scores_the_fine_stage_descriptor() {
+        // the coarse grid's distances (fused or not) are those of the whole-box
+        // descriptor the fine stage builds (X, Y normalised, ridge, means), for every
+        // combination of means and ridge
+        let set = FeatureSet::parse("R,X,Y,Ix").unwrap();
+        let rgb: Vec<u8> = (0..48 * 36).flat_map(|i| [(i * 7 % 251) as u8, (i * 13 % 241) as u8, (i * 3 % 239) as u8]).collect();
+        let frame = Frame::new(48, 36, rgb);
+        let mut eng = crate::engine::CpuEngine::new();
+        let r = IRect::new(6, 5, 20, 16);
+        let wins: Vec<IRect> = (0..9).map(|k| IRect::new(4 + 3 * (k % 3), 3 + 4 * (k / 3), 20, 16)).collect();
+        let region = IRect::new(0, 0, 48, 36);
+        for (beta, ridge) in [(0.0, 0.0), (0.0, 0.05), (1.0, 0.0), (1.0, 0.05)] {
+            let mut cfg = TrackerConfig { features: set, ..Default::default() };
+            cfg.improved.mean_weight = beta;
+            cfg.improved.ridge = ridge;
+            let st = ImprovedState::new(&cfg, &mut eng, &frame, BBox::from_irect(&r)).unwrap();
+            let batch = WindowBatch { region, windows: wins.clone(), sub: set };
+            let got = st.coarse_distances(&mut eng, &frame, &batch, cfg.metric, (20, 16)).unwrap();
+            let covs = st.batch_covs(&mut eng, &frame, &batch).unwrap();
+            for (i, w) in wins.iter().enumerate() {
+                let want = st.part_distance(&covs, i, w, 0, &mut [0.0; PACKED_MAX]);
+                assert!(want > 1e-6, "window {w:?}: {want}");
+                assert!((got[i] - want).abs() <= 1e-9 * want, "mean_weight {beta}, ridge {ridge}, window {w:?}: coarse {} vs {want}", got[i]);
             }
         }
     }
