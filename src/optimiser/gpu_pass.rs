@@ -161,7 +161,7 @@ pub struct PassStats {
     pub calls: u64,
     /// trackers' requests they answered
     pub requests: u64,
-    /// rounds (all waiting trackers answered at once)
+    /// rounds (all waiting trackers of a group answered at once)
     pub rounds: u64,
     /// seconds the coordinator spent in engine calls (the trackers waiting); the rest
     /// of the pass is the trackers' own (CPU) work

@@ -454,14 +454,7 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
             if let Some(t) = cp.timing {
                 scorer.resume_timing(t);
             }
-            (
-            cp.generation,
-            cp.population,
-            cp.psa,
-            cache,
-            cp.history,
-            true,
-        )
+            (cp.generation, cp.population, cp.psa, cache, cp.history, true)
         }
         None => {
             let mut rng = ChaCha8Rng::seed_from_u64(s.seed);

@@ -62,8 +62,9 @@
 //!    last bits; every box of the eight shared sequences' one-pass tracks came out the
 //!    same as before.
 //!
-//! All covariances come from the [`CovEngine`] (`score` for the coarse grid,
-//! `covariances` for the part windows), so the mode runs on every backend.
+//! All covariances come from the [`CovEngine`] (`score` for the coarse grid of a
+//! covariance-only descriptor without ridge, else `covariances`), so the mode runs on
+//! every backend.
 
 use super::{min_window_ok, validate_box, Assessment, Confidence, TrackerConfig};
 use crate::covariance::SymMat;
