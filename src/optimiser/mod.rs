@@ -908,6 +908,9 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
     }
     let mut scorer = s.scorer()?;
     let pass = scoring::PassShape { size: a.pass_size.max(1), groups: a.pass_groups.max(1) };
+    if pass.groups > 1 && (s.backend == Backend::Cpu || s.independent || s.table.is_some()) {
+        eprintln!("note: --pass-groups {} applies to GPU population passes; this run has none", pass.groups);
+    }
     scorer.set_pass(pass);
     if s.algorithm == Algorithm::Exhaustive {
         let resumed_shard = resume.as_ref().and_then(|r| r.0.shard);
