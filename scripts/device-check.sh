@@ -3,7 +3,8 @@
 # figures, the exhaustive study (1981 descriptors x 300 frames of Tiger1) on the GPU
 # (counted cost: the passes alone; then measured MCT), and the lab configuration on the
 # GPU and on that machine's CPU, and the population pass's shape (--pass-size,
-# --pass-groups) on a third of the frames. Summaries and a log land in $OUT. QUICK=1 runs a few frames of each, for a dry run on any machine.
+# --pass-groups) on a third of the frames. Summaries and a log land in $OUT. QUICK=1
+# runs a few frames of each, for a dry run on any machine.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/device-out}
