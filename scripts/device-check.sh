@@ -32,6 +32,9 @@ step() { # name timeout args...
     echo "== $name: covtrack $*" >>"$log"
     /usr/bin/time -f "$name: %e s wall, %M KB max RSS" timeout "$t" $B "$@" --out "/tmp/dev_$name" --no-plots >"/tmp/dev_$name.log" 2>&1
     grep -E '^(tracking:|pick|error|note: MCT cost|exact front|hypervolume)|wall' "/tmp/dev_$name.log" >>"$log"
+    # a run cut off by its limit still tells its rate: the descriptors checkpointed
+    [ -f "/tmp/dev_$name/summary.json" ] || [ ! -f "/tmp/dev_$name/cache.csv" ] ||
+        echo "$name: cut off with $(($(wc -l <"/tmp/dev_$name/cache.csv") - 1)) descriptors checkpointed" >>"$log"
     # 8 files at most come back: the shape runs' lines stay in the log alone
     case $name in
         exh_f*) [ -f "/tmp/dev_$name/summary.json" ] || echo "$name: no summary" >>"$log" ;;
