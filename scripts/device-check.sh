@@ -30,6 +30,7 @@ log="$OUT/log.txt"
 step() { # name timeout args...
     local name=$1 t=$2; shift 2
     echo "== $name: covtrack $*" >>"$log"
+    rm -rf "/tmp/dev_$name"
     /usr/bin/time -f "$name: %e s wall, %M KB max RSS" timeout "$t" $B "$@" --out "/tmp/dev_$name" --no-plots >"/tmp/dev_$name.log" 2>&1
     grep -E '^(tracking:|pick|error|note: MCT cost|exact front|hypervolume)|wall' "/tmp/dev_$name.log" >>"$log"
     # a run cut off by its limit still tells its rate: the descriptors checkpointed
