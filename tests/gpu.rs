@@ -400,15 +400,9 @@ fn optimize_on_the_gpu_pass_equals_independent_gpu_scoring() {
     let Some((dir, seq)) = cli_on_crossing("gpu-optimize") else { return };
     let run = |out: &str, extra: &[&str]| {
         let out = dir.join(out);
-        let o = std::process::Command::new(common::bin())
-            .args(["optimize", seq, "--frames", "8", "--generations", "1", "--population", "6", "--elite", "2", "--backend", "gpu", "--cost", "counted", "--no-plots", "--out"])
-            .arg(&out)
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "optimize {extra:?}: {}", String::from_utf8_lossy(&o.stderr));
-        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-        (std::fs::read(out.join("gen_000.csv")).unwrap(), summary["timing"]["gpu_calls"].as_u64().unwrap())
+        let fixed = [seq, "--frames", "8", "--generations", "1", "--population", "6", "--elite", "2", "--backend", "gpu", "--cost", "counted", "--no-plots", "--out", out.to_str().unwrap()];
+        common::optimize(fixed.iter().chain(extra));
+        (std::fs::read(out.join("gen_000.csv")).unwrap(), common::summary(&out)["timing"]["gpu_calls"].as_u64().unwrap())
     };
     let (pass, calls) = run("pass", &[]);
     let (alone, none) = run("alone", &["--independent"]);

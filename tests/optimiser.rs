@@ -300,7 +300,7 @@ fn cli_calibrated_cost_measures_some_and_the_whole_front() {
         }
     }
     assert!(modelled > 0, "nothing was predicted: {cache:?}");
-    let sm: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let sm = common::summary(&dir);
     let cm = &sm["cost_model"];
     assert_eq!(cm["scored"].as_u64().unwrap() as usize, cache.len(), "{cm}");
     // the model is fitted to the picked genotypes only
@@ -434,13 +434,9 @@ fn cli_optimize_writes_reports() {
 fn cli_exhaustive_shards_merge_to_the_one_run_table() {
     let base = common::tmpdir("opt-cli-exh");
     let run = |extra: &[&str], out: &Path| {
-        let o = std::process::Command::new(common::bin())
-            .args(["optimize", crossing().to_str().unwrap(), "--algorithm", "exhaustive", "--frames", "2", "--cost", "counted", "--no-plots", "--out"])
-            .arg(out)
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let seq = crossing();
+        let fixed = [seq.to_str().unwrap(), "--algorithm", "exhaustive", "--frames", "2", "--cost", "counted", "--no-plots", "--out", out.to_str().unwrap()];
+        let o = common::optimize(fixed.iter().chain(extra));
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
     let so = run(&[], &base.join("one"));
@@ -470,14 +466,8 @@ fn cli_exhaustive_shards_merge_to_the_one_run_table() {
 fn resumed_exhaustive_run_keeps_its_timing() {
     let dir = common::tmpdir("opt-exh-resume");
     let run = |extra: &[&str]| {
-        let o = std::process::Command::new(common::bin())
-            .args(["optimize", "--algorithm", "exhaustive", "--cost", "counted", "--no-plots"])
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "optimize {extra:?}: {}", String::from_utf8_lossy(&o.stderr));
-        let sm: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
-        (std::fs::read(dir.join("objectives.csv")).unwrap(), sm["timing"]["chromosome_frames"].as_u64().unwrap())
+        common::optimize(["--algorithm", "exhaustive", "--cost", "counted", "--no-plots"].iter().chain(extra));
+        (std::fs::read(dir.join("objectives.csv")).unwrap(), common::summary(&dir)["timing"]["chromosome_frames"].as_u64().unwrap())
     };
     let d = dir.to_str().unwrap();
     let (first, tracked) = run(&[crossing().to_str().unwrap(), "--frames", "4", "--pass-size", "700", "--out", d]);

@@ -29,3 +29,18 @@ pub fn tmpdir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&p).unwrap();
     p
 }
+
+/// Runs `covtrack optimize ARGS`; fails the test, with the run's stderr, unless it
+/// succeeds.
+pub fn optimize<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> std::process::Output {
+    let args: Vec<std::ffi::OsString> = args.into_iter().map(|a| a.as_ref().to_owned()).collect();
+    let o = std::process::Command::new(bin()).arg("optimize").args(&args).output().unwrap();
+    assert!(o.status.success(), "optimize {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+/// The `summary.json` an `optimize` run wrote into `dir`.
+pub fn summary(dir: &std::path::Path) -> serde_json::Value {
+    let p = dir.join("summary.json");
+    serde_json::from_str(&std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
+}
