@@ -59,7 +59,7 @@ fn main() {
     };
     println!("GPU: {}", g.device());
     let g = std::cell::RefCell::new(g);
-    compare(
+    let one = compare(
         "GPU ",
         cf,
         || {
@@ -80,7 +80,6 @@ fn main() {
     let t = Instant::now();
     let (two, st) = track_population_coalesced(&seq, &cfg, &pop, &mut *g.borrow_mut(), 2).unwrap();
     let secs = t.elapsed().as_secs_f64();
-    let (one, _) = track_population_coalesced(&seq, &cfg, &pop, &mut *g.borrow_mut(), 1).unwrap();
     assert!(two.iter().zip(&one).all(|(x, y)| x.boxes == y.boxes), "two groups differ from one");
     println!(
         "GPU population pass, 2 groups: {secs:.1} s, {:.0} chromosome-frames/s ({} GPU calls, {:.1} s in them)",
@@ -98,13 +97,14 @@ fn alone(seq: &LoadedSeq, cfg: &TrackerConfig, pop: &[FeatureSet], eng: &mut dyn
 }
 
 /// Times the population pass `pass` (its tracks and a note) and the independent runs
-/// `one_by_one`, checks they give the same tracks and prints both throughputs.
+/// `one_by_one`, checks they give the same tracks and prints both throughputs; returns
+/// the pass's tracks.
 fn compare(
     label: &str,
     cf: f64,
     pass: impl FnOnce() -> (Vec<Track>, String),
     one_by_one: impl FnOnce() -> Vec<Track>,
-) {
+) -> Vec<Track> {
     let t = Instant::now();
     let (a, note) = pass();
     let tp = t.elapsed().as_secs_f64();
@@ -126,4 +126,5 @@ fn compare(
         cf / ti
     );
     println!("{label}speed-up {:.2}x (tracks identical)", ti / tp);
+    a
 }
