@@ -1257,7 +1257,7 @@ impl ImprovedState {
     /// The coarse grid's raw distances: each whole-box window of `batch` (all of size
     /// `size`) to the whole-box model (part 0), the same descriptor the fine stage
     /// scores (X, Y normalised by the window size, ridge, means).
-    fn coarse_distances(&self, engine: &mut dyn CovEngine, frame: &Frame, batch: &WindowBatch, metric: crate::distance::Metric, size: (i32, i32)) -> Result<Vec<f64>> {
+    fn coarse_distances(&self, engine: &mut dyn CovEngine, frame: &Frame, batch: &WindowBatch, size: (i32, i32)) -> Result<Vec<f64>> {
         if self.beta == 0.0 && self.ridge == 0.0 {
             // the fused path: the model brought to this window size instead of every
             // candidate normalised (a congruence, under which JBLD is invariant; the
@@ -1267,7 +1267,7 @@ impl ImprovedState {
             if self.xy != (None, None) {
                 scale_xy(&mut cm, self.xy, size.0 as f64, size.1 as f64);
             }
-            return engine.score(frame, self.set, batch, &Model::new(metric, cm));
+            return engine.score(frame, self.set, batch, &Model::new(self.models[0].metric, cm));
         }
         // whole-box descriptors as the fine stage scores them (normalised, ridge, means)
         let covs = self.batch_covs(engine, frame, batch)?;
@@ -1418,7 +1418,7 @@ impl ImprovedState {
             }
             p
         };
-        let raw = self.coarse_distances(engine, frame, &batch, cfg.metric, (ww, wh))?;
+        let raw = self.coarse_distances(engine, frame, &batch, (ww, wh))?;
         // reference floor: 2% of the median coarse distance (background vs model)
         let finite: Vec<f64> = raw.iter().copied().filter(|d| d.is_finite()).collect();
         if !finite.is_empty() {
@@ -1699,7 +1699,7 @@ mod tests {
             cfg.improved.ridge = ridge;
             let st = ImprovedState::new(&cfg, &mut eng, &frame, BBox::from_irect(&r)).unwrap();
             let batch = WindowBatch { region, windows: wins.clone(), sub: set };
-            let got = st.coarse_distances(&mut eng, &frame, &batch, cfg.metric, (20, 16)).unwrap();
+            let got = st.coarse_distances(&mut eng, &frame, &batch, (20, 16)).unwrap();
             let covs = st.batch_covs(&mut eng, &frame, &batch).unwrap();
             for (i, w) in wins.iter().enumerate() {
                 let want = st.part_distance(&covs, i, w, 0, &mut [0.0; PACKED_MAX]);
