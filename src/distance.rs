@@ -327,7 +327,9 @@ pub fn log_euclidean_mean_of_logs(logs: &[&DMatrix<f64>], weights: &[f64]) -> Op
     }
     let mut acc = logs[0] * (weights[0] / total);
     for (l, w) in logs.iter().zip(weights).skip(1) {
-        acc += *l * (*w / total);
+        // acc + l w in place (the same sums as `acc += l * w`, without a temporary)
+        let w = *w / total;
+        acc.zip_apply(*l, |a, b| *a += b * w);
     }
     Some(SymMat::from_dmatrix(&sym_exp(&acc)))
 }

@@ -134,7 +134,7 @@ pub fn set_prep_budget(bytes: usize) {
 #[derive(Default)]
 pub struct FramePrep {
     /// keyed by frame size (`None`: being computed)
-    whole: Mutex<HashMap<(u32, u32), Option<Arc<FeatureStack>>>>,
+    whole: Mutex<HashMap<(u32, u32), Option<Arc<PlanarStack>>>>,
     /// keyed by the factor's bits
     scaled: Mutex<HashMap<u64, Arc<Frame>>>,
     /// the whole (working) frame's grey map, keyed by frame size
@@ -207,7 +207,7 @@ pub struct FrameShared {
     prep: Option<Arc<FramePrep>>,
     /// the union less X, Y over the whole frame, per frame size, for this pass only
     /// (`None`: being computed)
-    whole: Mutex<HashMap<(u32, u32), Option<Arc<FeatureStack>>>>,
+    whole: Mutex<HashMap<(u32, u32), Option<Arc<PlanarStack>>>>,
     /// keyed by region and the size of the frame it is in (trackers may work on the
     /// frame downscaled by different factors)
     /// (and the row Y counts from)
@@ -239,7 +239,7 @@ impl FrameShared {
 
     /// The whole-frame images (see the type's header), if kept or worth computing for
     /// trackers with regions like `region`.
-    fn whole_stack(&self, frame: &Frame, region: IRect) -> Option<Arc<FeatureStack>> {
+    fn whole_stack(&self, frame: &Frame, region: IRect) -> Option<Arc<PlanarStack>> {
         let set = FeatureSet(self.union.0 & !FeatureSet::from_features(&[Feature::X, Feature::Y]).0);
         if set.is_empty() {
             return None;
@@ -249,7 +249,7 @@ impl FrameShared {
         let compute = |set: FeatureSet| {
             let mut st = FeatureStack { set, region: frame.bounds(), d: 0, data: Vec::new() };
             compute_features_from(frame, frame.bounds(), 0, set, &mut st);
-            Arc::new(st)
+            Arc::new(PlanarStack::from_stack(&st))
         };
         if let Some(p) = &self.prep {
             let mut m = p.whole.lock().unwrap_or_else(|e| e.into_inner());
@@ -271,7 +271,7 @@ impl FrameShared {
                 let st = compute(set);
                 p.whole.lock().unwrap_or_else(|e| e.into_inner()).insert(key, Some(st.clone()));
                 if let Some(o) = old {
-                    p.release(o.data.len() * std::mem::size_of::<f64>());
+                    p.release(o.planes.len() * std::mem::size_of::<f64>());
                 }
                 return Some(st);
             }
@@ -375,12 +375,66 @@ impl FrameShared {
     }
 }
 
-/// Copies the features `set` over `region` out of `src` (a stack over `region` or over
+/// Whole-frame feature images stored plane by plane (`d` planes of `w x h` values, in
+/// the set's catalogue order), so a tracker's row reads its own features' values only
+/// (pixel-interleaved images make every row read all of the union's values).
+pub struct PlanarStack {
+    pub set: FeatureSet,
+    pub region: IRect,
+    pub d: usize,
+    pub planes: Vec<f64>,
+}
+
+impl PlanarStack {
+    /// The planes of `st`'s images (the same values).
+    pub fn from_stack(st: &FeatureStack) -> PlanarStack {
+        let (n, d) = (st.region.area() as usize, st.d);
+        let mut planes = vec![0.0; n * d];
+        for (k, plane) in planes.chunks_exact_mut(n.max(1)).enumerate().take(d) {
+            for (o, px) in plane.iter_mut().zip(st.data.chunks_exact(d)) {
+                *o = px[k];
+            }
+        }
+        PlanarStack { set: st.set, region: st.region, d, planes }
+    }
+
+    /// Feature `k`'s plane.
+    #[inline]
+    fn plane(&self, k: usize) -> &[f64] {
+        let n = self.region.area() as usize;
+        &self.planes[k * n..(k + 1) * n]
+    }
+}
+
+/// Where [`ColumnCopy`] reads: pixel-interleaved images, or planes.
+#[derive(Clone, Copy)]
+enum Images<'a> {
+    Pixels(&'a FeatureStack),
+    Planes(&'a PlanarStack),
+}
+
+impl Images<'_> {
+    fn set(&self) -> FeatureSet {
+        match self {
+            Images::Pixels(s) => s.set,
+            Images::Planes(s) => s.set,
+        }
+    }
+
+    fn region(&self) -> IRect {
+        match self {
+            Images::Pixels(s) => s.region,
+            Images::Planes(s) => s.region,
+        }
+    }
+}
+
+/// Copies the features `set` over `region` out of `src` (images over `region` or over
 /// a larger one, for a superset of `set`, or of it less X and Y) one row at a time: a
 /// feature `src` has is copied, X and Y it lacks are written as
 /// `compute_features_from(.., region, y0, ..)` writes them.
 struct ColumnCopy<'a> {
-    src: &'a FeatureStack,
+    src: Images<'a>,
     region: IRect,
     y0: i32,
     srcs: Vec<Src>,
@@ -395,8 +449,8 @@ enum Src {
 }
 
 impl<'a> ColumnCopy<'a> {
-    fn new(src: &'a FeatureStack, region: IRect, y0: i32, set: FeatureSet) -> ColumnCopy<'a> {
-        let cols = src.set.features();
+    fn new(src: Images<'a>, region: IRect, y0: i32, set: FeatureSet) -> ColumnCopy<'a> {
+        let cols = src.set().features();
         let srcs: Vec<Src> = set
             .features()
             .into_iter()
@@ -407,7 +461,7 @@ impl<'a> ColumnCopy<'a> {
                 None => panic!("feature {f:?} is not in the shared images"),
             })
             .collect();
-        debug_assert!(src.region.contains_rect(&region));
+        debug_assert!(src.region().contains_rect(&region));
         let idx = srcs.iter().map(|s| if let Src::Col(i) = *s { i } else { 0 }).collect();
         ColumnCopy { src, region, y0, srcs, idx }
     }
@@ -416,14 +470,24 @@ impl<'a> ColumnCopy<'a> {
     #[inline]
     fn row(&self, y: usize, o: &mut [f64]) {
         let (w, d) = (self.region.w as usize, self.srcs.len());
-        let (sw, dw) = (self.src.region.w as usize, self.src.d);
-        let (ox, oy) = ((self.region.x - self.src.region.x) as usize, (self.region.y - self.src.region.y) as usize);
+        let sr = self.src.region();
+        let sw = sr.w as usize;
+        let (ox, oy) = ((self.region.x - sr.x) as usize, (self.region.y - sr.y) as usize);
         let yv = (y as i32 + self.region.y - self.y0) as f64;
-        let row = &self.src.data[((oy + y) * sw + ox) * dw..][..w * dw];
         let o = &mut o[..w * d];
-        // the copied columns pixel by pixel (X and Y first take column 0, then are
-        // written over)
-        crate::dispatch_d!(d, gather_pixels(&self.idx, row, dw, o));
+        match self.src {
+            Images::Pixels(st) => {
+                // the copied columns pixel by pixel (X and Y first take column 0, then
+                // are written over)
+                let dw = st.d;
+                let row = &st.data[((oy + y) * sw + ox) * dw..][..w * dw];
+                crate::dispatch_d!(d, gather_pixels(&self.idx, row, dw, o));
+            }
+            Images::Planes(st) => {
+                let start = (oy + y) * sw + ox;
+                crate::dispatch_d!(d, gather_planes(&self.idx, st, start, o));
+            }
+        }
         for (k, s) in self.srcs.iter().enumerate() {
             let col = o[k..].iter_mut().step_by(d);
             match *s {
@@ -445,6 +509,21 @@ fn gather_pixels<const D: usize>(idx: &[usize], row: &[f64], dw: usize, o: &mut 
         for k in 0..D {
             // SAFETY: idx[k] < dw = s.len() (clamped above)
             o[k] = unsafe { *s.get_unchecked(idx[k]) };
+        }
+    }
+}
+
+/// `o`'s pixels (`D` values each, `o.len() / D` of them) from planes: value `k` is
+/// plane `idx[k]`'s, read from `start` on.
+#[inline(always)]
+fn gather_planes<const D: usize>(idx: &[usize], st: &PlanarStack, start: usize, o: &mut [f64]) {
+    let w = o.len() / D;
+    let rows: [&[f64]; D] = std::array::from_fn(|k| &st.plane(idx[k])[start..start + w]);
+    for (x, o) in o.chunks_exact_mut(D).enumerate() {
+        let o: &mut [f64; D] = o.try_into().unwrap();
+        for k in 0..D {
+            // SAFETY: x < w = rows[k].len()
+            o[k] = unsafe { *rows[k].get_unchecked(x) };
         }
     }
 }
@@ -498,12 +577,12 @@ impl SharedEngine {
         };
         // the tensors are built from the shared images' rows, each tracker's columns
         // selected into one row at a time (no copy of its region's features)
-        let from = |it: &mut IntegralTensor, src: &FeatureStack| {
+        let from = |it: &mut IntegralTensor, src: Images| {
             let cc = ColumnCopy::new(src, region, y0, set);
             it.rebuild_rows(region, set, &mut |y, row| cc.row(y, row), lattice);
         };
         if let Some(wh) = self.shared.whole_stack(frame, region) {
-            from(&mut self.integral, &wh);
+            from(&mut self.integral, Images::Planes(&wh));
             return;
         }
         let full = self.shared.stack(frame, region, y0, set);
@@ -511,7 +590,7 @@ impl SharedEngine {
             build(&mut self.integral, &full);
             return;
         }
-        from(&mut self.integral, &full);
+        from(&mut self.integral, Images::Pixels(&full));
     }
 }
 
@@ -1262,5 +1341,40 @@ impl Cache {
 
     pub fn records(&self) -> Vec<Record> {
         self.order.iter().map(|s| self.map[s].clone()).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_from_planes_equal_rows_from_pixel_images() {
+        // a frame with distinct values everywhere, its images of the union less X, Y
+        let (w, h) = (23u32, 17u32);
+        let rgb = (0..w * h * 3).map(|i| ((i * 37 + i / 5) % 251) as u8).collect();
+        let frame = Frame::new(w, h, rgb);
+        let union = FeatureSet::parse("R,B,Ix,Iy,Iyy,Mag,Dir").unwrap();
+        let mut st = FeatureStack { set: union, region: frame.bounds(), d: 0, data: Vec::new() };
+        compute_features_from(&frame, frame.bounds(), 0, union, &mut st);
+        let planes = PlanarStack::from_stack(&st);
+        assert_eq!(planes.planes.len(), st.data.len());
+        let region = IRect::new(4, 3, 11, 9);
+        for names in ["R,B,Iyy", "X,Y,Dir", "R,X,Iy,Mag,Y", "B"] {
+            let set = FeatureSet::parse(names).unwrap();
+            let d = set.len();
+            // the reference: the region's own images (X, Y counted from row 3)
+            let mut own = FeatureStack { set, region, d: 0, data: Vec::new() };
+            compute_features_from(&frame, region, region.y, set, &mut own);
+            let (a, b) = (ColumnCopy::new(Images::Pixels(&st), region, region.y, set), ColumnCopy::new(Images::Planes(&planes), region, region.y, set));
+            let (mut ra, mut rb) = (vec![f64::NAN; region.w as usize * d], vec![f64::NAN; region.w as usize * d]);
+            for y in 0..region.h as usize {
+                a.row(y, &mut ra);
+                b.row(y, &mut rb);
+                let want = &own.data[y * region.w as usize * d..][..region.w as usize * d];
+                assert_eq!(ra, want, "{names}, row {y}, pixel images");
+                assert_eq!(rb, want, "{names}, row {y}, planes");
+            }
+        }
     }
 }

@@ -828,12 +828,14 @@ impl GreyMap {
                 c[j * G1 + i] = row[(x - reg.x) as usize];
             }
         }
+        // 3 x a cell's area in f64 (exact: small integers), so the loop vectorises
+        let wx: [f64; TEMPLATE_GRID] = std::array::from_fn(|i| 3.0 * (xs[i + 1] - xs[i]) as f64);
         let mut v = [0.0; TEMPLATE_CELLS];
         for j in 0..TEMPLATE_GRID {
+            let hy = (ys[j + 1] - ys[j]) as f64;
             for i in 0..TEMPLATE_GRID {
-                let area = (xs[i + 1] - xs[i]) as i64 * (ys[j + 1] - ys[j]) as i64;
                 let sum = c[(j + 1) * G1 + i + 1] - c[j * G1 + i + 1] - c[(j + 1) * G1 + i] + c[j * G1 + i];
-                v[j * TEMPLATE_GRID + i] = sum / (3 * area) as f64;
+                v[j * TEMPLATE_GRID + i] = sum / (wx[i] * hy);
             }
         }
         Some(v)
@@ -1171,7 +1173,10 @@ impl ImprovedState {
     /// Covariances of every part of every window, one engine call, over `region` (the
     /// frame's search region, so the engine can reuse its tensors) or the windows' union.
     fn part_covs(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: Option<IRect>) -> Result<PackedCovs> {
-        let windows: Vec<IRect> = wins.iter().flat_map(|w| part_rects(w, self.use_parts, self.grid)).collect();
+        let mut windows = Vec::with_capacity(wins.len() * self.np);
+        for w in wins {
+            windows.extend_from_slice(&part_rects_fixed(w, self.use_parts, self.grid));
+        }
         let u = union_all(&windows);
         let region = region.map_or(u, |r| if r.contains_rect(&u) { r } else { r.union(&u) });
         self.batch_covs(engine, frame, &WindowBatch { region, windows, sub: self.set })
