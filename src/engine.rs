@@ -220,9 +220,21 @@ pub fn batch_moments(it: &IntegralTensor, set: FeatureSet, b: &WindowBatch, par:
     let si = SubIndex::new(b.sub, set);
     let d = si.d;
     let t = d * (d + 1) / 2;
+    let sub = (b.sub != set).then_some(&si);
+    if !par {
+        // window by window into scratch, appended (no zero-fill of the outputs first)
+        const M: usize = crate::features::MAX_FEATURES;
+        let (mut data, mut means) = (Vec::with_capacity(b.windows.len() * t), Vec::with_capacity(b.windows.len() * d));
+        let (mut c, mut m) = ([0.0; M * (M + 1) / 2], [0.0; M]);
+        for w in &b.windows {
+            it.window_moments(&w.relative_to(&b.region), sub, &mut c[..t], Some(&mut m[..d]));
+            data.extend_from_slice(&c[..t]);
+            means.extend_from_slice(&m[..d]);
+        }
+        return PackedCovs { d, data, means };
+    }
     let mut data = vec![0.0; b.windows.len() * t];
     let mut means = vec![0.0; b.windows.len() * d];
-    let sub = (b.sub != set).then_some(&si);
     let work = |((chunk, mean), w): ((&mut [f64], &mut [f64]), &IRect)| {
         it.window_moments(&w.relative_to(&b.region), sub, chunk, Some(mean));
     };
@@ -232,10 +244,8 @@ pub fn batch_moments(it: &IntegralTensor, set: FeatureSet, b: &WindowBatch, par:
         let ((da, db), (ma, mb)) = (data.split_at_mut(h * t), means.split_at_mut(h * d));
         let (wa, wb) = b.windows.split_at(h);
         crate::duo::join(|| da.chunks_mut(t).zip(ma.chunks_mut(d)).zip(wa).for_each(work), || db.chunks_mut(t).zip(mb.chunks_mut(d)).zip(wb).for_each(work));
-    } else if par {
-        data.par_chunks_mut(t).zip(means.par_chunks_mut(d)).zip(b.windows.par_iter()).for_each(work);
     } else {
-        data.chunks_mut(t).zip(means.chunks_mut(d)).zip(b.windows.iter()).for_each(work);
+        data.par_chunks_mut(t).zip(means.par_chunks_mut(d)).zip(b.windows.par_iter()).for_each(work);
     }
     PackedCovs { d, data, means }
 }

@@ -758,14 +758,18 @@ impl PixelSums {
     fn new(frame: &Frame, region: &IRect, value: impl Fn(&[u8]) -> f64) -> PixelSums {
         let (w, h) = (region.w as usize, region.h as usize);
         let w1 = w + 1;
-        let mut sums = vec![0.0; w1 * (h + 1)];
+        // appended row by row (no zero-fill of the whole first)
+        let mut sums = Vec::with_capacity(w1 * (h + 1));
+        sums.resize(w1, 0.0);
         let fw = frame.width as usize;
         for y in 0..h {
             let mut acc = 0.0;
+            sums.push(0.0);
             let row = (region.y as usize + y) * fw + region.x as usize;
             for (x, p) in frame.rgb[row * 3..(row + w) * 3].chunks_exact(3).enumerate() {
                 acc += value(p);
-                sums[(y + 1) * w1 + x + 1] = sums[y * w1 + x + 1] + acc;
+                let v = sums[y * w1 + x + 1] + acc;
+                sums.push(v);
             }
         }
         PixelSums { region: *region, sums }
