@@ -66,6 +66,37 @@ impl PackedCovs {
     }
 }
 
+/// One batch's covariances as an engine's call left them: unpacked, or still the
+/// device's f32 results (shared by every batch of the call: window `i`'s `d(d+1)/2`
+/// covariance values then its `d` means, at `base + i * (d(d+1)/2 + d)`), unpacked by
+/// [`RawCovs::unpack`] on whichever thread needs them. The GPU population pass hands
+/// them out so that each tracker unpacks its own on its own thread, in parallel,
+/// instead of the coordinator unpacking every tracker's while all of them wait.
+pub enum RawCovs {
+    Packed(PackedCovs),
+    F32 { words: std::sync::Arc<Vec<u32>>, d: usize, base: usize, n: usize },
+}
+
+impl RawCovs {
+    /// The covariances and means in f64 (the f32 values widened: exact).
+    pub fn unpack(self) -> PackedCovs {
+        match self {
+            RawCovs::Packed(p) => p,
+            RawCovs::F32 { words, d, base, n } => {
+                let t = d * (d + 1) / 2;
+                let vals: &[f32] = bytemuck::cast_slice(&words[base..base + (t + d) * n]);
+                let mut data = Vec::with_capacity(t * n);
+                let mut means = Vec::with_capacity(d * n);
+                for w in vals.chunks_exact((t + d).max(1)) {
+                    data.extend(w[..t].iter().map(|&v| v as f64));
+                    means.extend(w[t..].iter().map(|&v| v as f64));
+                }
+                PackedCovs { d, data, means }
+            }
+        }
+    }
+}
+
 pub trait CovEngine: Send {
     /// Backend name for reports (`cpu`, `gpu`).
     fn backend(&self) -> &'static str;
@@ -74,6 +105,12 @@ pub trait CovEngine: Send {
     /// Regularised covariances of every window of every batch; features are those of
     /// `set` (each batch's `sub` must be a subset).
     fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>>;
+
+    /// [`Self::covariances`], each batch's possibly left for the caller to unpack
+    /// ([`RawCovs`]; the default unpacks them all here).
+    fn covariances_raw(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<RawCovs>> {
+        Ok(self.covariances(frame, set, batches)?.into_iter().map(RawCovs::Packed).collect())
+    }
 
     /// `frame` area-resampled down by `k` >= 1 (the improved tracker's working frame,
     /// [`crate::tracker::improved::resample_with`]). Engines that see many trackers on

@@ -5,7 +5,7 @@
 
 use super::context::GpuContext;
 use super::feature_scale;
-use crate::engine::{CovEngine, PackedCovs, WindowBatch};
+use crate::engine::{CovEngine, PackedCovs, RawCovs, WindowBatch};
 use crate::error::{Error, Result};
 use crate::features::{Frame, FeatureSet, MAX_FEATURES};
 use crate::geometry::IRect;
@@ -565,23 +565,15 @@ impl CovEngine for GpuEngine {
     }
 
     fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
+        Ok(self.covariances_raw(frame, set, batches)?.into_iter().map(RawCovs::unpack).collect())
+    }
+
+    /// The call's f32 results, shared by its batches (each window's `out_stride(d)`
+    /// words: the covariance's upper triangle, then the means).
+    fn covariances_raw(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<RawCovs>> {
         let plan = self.plan(frame, set, batches)?;
-        let words = if plan.nwin == 0 { Vec::new() } else { self.execute(&plan, Readback::Covs)? };
-        let vals: &[f32] = bytemuck::cast_slice(&words);
-        Ok(plan
-            .outs
-            .iter()
-            .map(|&(d, base, n)| {
-                let (t, all) = (tri(d), &vals[base..base + out_stride(d) * n]);
-                let mut data = Vec::with_capacity(t * n);
-                let mut means = Vec::with_capacity(d * n);
-                for w in all.chunks_exact(out_stride(d)) {
-                    data.extend(w[..t].iter().map(|&v| v as f64));
-                    means.extend(w[t..].iter().map(|&v| v as f64));
-                }
-                PackedCovs { d, data, means }
-            })
-            .collect())
+        let words = Arc::new(if plan.nwin == 0 { Vec::new() } else { self.execute(&plan, Readback::Covs)? });
+        Ok(plan.outs.iter().map(|&(d, base, n)| RawCovs::F32 { words: words.clone(), d, base, n }).collect())
     }
 }
 

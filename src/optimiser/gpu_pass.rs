@@ -10,8 +10,10 @@
 //! the bounding box of their regions where that is smaller than the regions together;
 //! asked again in halves, recursively, where the call fails, e.g. for more than the
 //! device's buffer limit),
-//! and hands each tracker its batches' covariances. Rounds repeat until every tracker
-//! has finished the frame. The distances stay on the trackers' threads (the CPU, in
+//! and hands each tracker its batches' covariances, still the device's f32 results
+//! ([`RawCovs`]), which each tracker unpacks on its own thread (the coordinator, which
+//! all trackers wait on, only reads them back). Rounds repeat until every tracker has
+//! finished the frame. The distances stay on the trackers' threads (the CPU, in
 //! parallel). With `groups` > 1 the trackers form groups whose rounds are called
 //! separately, so the engine answers one group while the others compute.
 //!
@@ -23,7 +25,7 @@
 //! as in the CPU pass), the same pixels as a standalone tracker's.
 
 use super::scoring::{work_units, FrameShared, LoadedSeq, Track};
-use crate::engine::{CovEngine, PackedCovs, WindowBatch};
+use crate::engine::{CovEngine, PackedCovs, RawCovs, WindowBatch};
 use crate::error::{Error, Result};
 use crate::features::{FeatureSet, Frame};
 use crate::geometry::IRect;
@@ -44,7 +46,8 @@ struct Request {
     frame: FramePtr,
     set: FeatureSet,
     batches: Vec<WindowBatch>,
-    reply: SyncSender<Result<Vec<PackedCovs>>>,
+    /// the batches' covariances, unpacked by the tracker (on its own thread)
+    reply: SyncSender<Result<Vec<RawCovs>>>,
 }
 
 enum Msg {
@@ -96,7 +99,7 @@ impl CovEngine for Coalesced {
         let (reply, rx) = sync_channel(1);
         let lost = || Error::Gpu("population pass: the coordinator stopped".into());
         self.tx.send(Msg::Call(Request { group: self.group, frame: FramePtr(frame), set, batches: batches.to_vec(), reply })).map_err(|_| lost())?;
-        rx.recv().map_err(|_| lost())?
+        Ok(rx.recv().map_err(|_| lost())??.into_iter().map(RawCovs::unpack).collect())
     }
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
         self.shared.downscaled(frame, k)
@@ -128,7 +131,7 @@ fn answer(engine: &mut dyn CovEngine, frame: &Frame, mut reqs: Vec<Request>) -> 
     for r in reqs.iter_mut() {
         all.append(&mut r.batches);
     }
-    match engine.covariances(frame, set, &all) {
+    match engine.covariances_raw(frame, set, &all) {
         Ok(covs) => {
             let mut it = covs.into_iter();
             for (r, n) in reqs.into_iter().zip(counts) {
