@@ -378,16 +378,15 @@ impl FrameShared {
 /// Whole-frame feature images stored plane by plane (`d` planes of `w x h` values, in
 /// the set's catalogue order), so a tracker's row reads its own features' values only
 /// (pixel-interleaved images make every row read all of the union's values).
-pub struct PlanarStack {
-    pub set: FeatureSet,
-    pub region: IRect,
-    pub d: usize,
-    pub planes: Vec<f64>,
+pub(crate) struct PlanarStack {
+    set: FeatureSet,
+    region: IRect,
+    planes: Vec<f64>,
 }
 
 impl PlanarStack {
     /// The planes of `st`'s images (the same values).
-    pub fn from_stack(st: &FeatureStack) -> PlanarStack {
+    fn from_stack(st: &FeatureStack) -> PlanarStack {
         let (n, d) = (st.region.area() as usize, st.d);
         let mut planes = vec![0.0; n * d];
         for (k, plane) in planes.chunks_exact_mut(n.max(1)).enumerate().take(d) {
@@ -395,7 +394,7 @@ impl PlanarStack {
                 *o = px[k];
             }
         }
-        PlanarStack { set: st.set, region: st.region, d, planes }
+        PlanarStack { set: st.set, region: st.region, planes }
     }
 
     /// Feature `k`'s plane.
