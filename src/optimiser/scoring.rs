@@ -389,7 +389,7 @@ impl PlanarStack {
     fn from_stack(st: &FeatureStack) -> PlanarStack {
         let (n, d) = (st.region.area() as usize, st.d);
         let mut planes = vec![0.0; n * d];
-        for (k, plane) in planes.chunks_exact_mut(n.max(1)).enumerate().take(d) {
+        for (k, plane) in planes.chunks_exact_mut(n.max(1)).enumerate() {
             for (o, px) in plane.iter_mut().zip(st.data.chunks_exact(d)) {
                 *o = px[k];
             }

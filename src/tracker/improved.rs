@@ -1020,6 +1020,55 @@ struct Scored {
     first: usize,
 }
 
+/// [`ImprovedState::descriptor_packed`] for `D = st.d` known at compile time (its loops
+/// unrolled; the same operations, so the same values).
+#[inline(always)]
+fn descriptor_fixed<const D: usize>(st: &ImprovedState, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, out: &mut [f64; PACKED_MAX]) -> usize {
+    let d = D;
+    let t = d * (d + 1) / 2;
+    let c = &covs.data[i * t..(i + 1) * t];
+    let ridge = 1.0 + st.ridge;
+    let mut s = [1.0f64; crate::features::MAX_FEATURES];
+    if let Some(k) = st.xy.0 {
+        s[k] = 1.0 / pr.w as f64;
+    }
+    if let Some(k) = st.xy.1 {
+        s[k] = 1.0 / pr.h as f64;
+    }
+    let embed = st.beta != 0.0;
+    let mut delta = [0.0f64; crate::features::MAX_FEATURES];
+    if embed {
+        for (k, (m, m0)) in covs.mean(i).iter().zip(&st.mu0[part]).enumerate() {
+            if Some(k) != st.xy_pos.0 && Some(k) != st.xy_pos.1 {
+                delta[k] = st.beta * (m - m0);
+            }
+        }
+    }
+    let scaled = |k: usize, a: usize, b: usize| c[k] * (s[a] * s[b]) * if a == b { ridge } else { 1.0 };
+    let mut k = 0;
+    if !embed {
+        for a in 0..d {
+            for b in a..d {
+                out[k] = scaled(k, a, b);
+                k += 1;
+            }
+        }
+        return d;
+    }
+    let mut o = 0;
+    for a in 0..d {
+        for b in a..d {
+            out[o] = scaled(k, a, b) + delta[a] * delta[b];
+            k += 1;
+            o += 1;
+        }
+        out[o] = delta[a];
+        o += 1;
+    }
+    out[o] = 1.0;
+    d + 1
+}
+
 impl ImprovedState {
     pub(crate) fn new(cfg: &TrackerConfig, engine: &mut dyn CovEngine, full: &Frame, init: BBox) -> Result<ImprovedState> {
         let set = cfg.features;
@@ -1118,58 +1167,7 @@ impl ImprovedState {
     fn descriptor_packed(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, out: &mut [f64; PACKED_MAX]) -> usize {
         crate::dispatch_d!(self.d, descriptor_fixed(self, covs, i, pr, part, out))
     }
-}
 
-/// [`ImprovedState::descriptor_packed`] for `D = st.d` known at compile time (its loops
-/// unrolled; the same operations, so the same values).
-#[inline(always)]
-fn descriptor_fixed<const D: usize>(st: &ImprovedState, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, out: &mut [f64; PACKED_MAX]) -> usize {
-    let d = D;
-    let t = d * (d + 1) / 2;
-    let c = &covs.data[i * t..(i + 1) * t];
-    let ridge = 1.0 + st.ridge;
-    let mut s = [1.0f64; crate::features::MAX_FEATURES];
-    if let Some(k) = st.xy.0 {
-        s[k] = 1.0 / pr.w as f64;
-    }
-    if let Some(k) = st.xy.1 {
-        s[k] = 1.0 / pr.h as f64;
-    }
-    let embed = st.beta != 0.0;
-    let mut delta = [0.0f64; crate::features::MAX_FEATURES];
-    if embed {
-        for (k, (m, m0)) in covs.mean(i).iter().zip(&st.mu0[part]).enumerate() {
-            if Some(k) != st.xy_pos.0 && Some(k) != st.xy_pos.1 {
-                delta[k] = st.beta * (m - m0);
-            }
-        }
-    }
-    let scaled = |k: usize, a: usize, b: usize| c[k] * (s[a] * s[b]) * if a == b { ridge } else { 1.0 };
-    let mut k = 0;
-    if !embed {
-        for a in 0..d {
-            for b in a..d {
-                out[k] = scaled(k, a, b);
-                k += 1;
-            }
-        }
-        return d;
-    }
-    let mut o = 0;
-    for a in 0..d {
-        for b in a..d {
-            out[o] = scaled(k, a, b) + delta[a] * delta[b];
-            k += 1;
-            o += 1;
-        }
-        out[o] = delta[a];
-        o += 1;
-    }
-    out[o] = 1.0;
-    d + 1
-}
-
-impl ImprovedState {
     /// Distance of part `part`'s model to window `i` of `covs` (`u`: scratch, reused by
     /// the caller across parts: zeroing a fresh one per part was a memset per distance).
     #[inline(always)]
