@@ -758,15 +758,45 @@ impl PixelSums {
     fn new(frame: &Frame, region: &IRect, value: impl Fn(&[u8]) -> f64) -> PixelSums {
         let (w, h) = (region.w as usize, region.h as usize);
         let w1 = w + 1;
-        // appended row by row (no zero-fill of the whole first)
+        let fw = frame.width as usize;
+        let px = |y: usize| {
+            let row = (region.y as usize + y) * fw + region.x as usize;
+            frame.rgb[row * 3..(row + w) * 3].chunks_exact(3)
+        };
+        // appended row by row (no zero-fill of the whole first); four rows at a time,
+        // their running sums interleaved (four independent chains of additions instead
+        // of one; each value is the same chain as row by row: the row's running sum,
+        // added to the value above)
         let mut sums = Vec::with_capacity(w1 * (h + 1));
         sums.resize(w1, 0.0);
-        let fw = frame.width as usize;
-        for y in 0..h {
+        let mut y = 0;
+        // four rows' values, each row's first (its zero column) never written
+        let mut rows = vec![0.0f64; if h >= 4 { 4 * w1 } else { 0 }];
+        while y + 4 <= h {
+            let mut acc = [0.0f64; 4];
+            let (mut r0, mut r1, mut r2, mut r3) = (px(y), px(y + 1), px(y + 2), px(y + 3));
+            let up = &sums[y * w1..(y + 1) * w1];
+            for x in 0..w {
+                let v = [value(r0.next().unwrap()), value(r1.next().unwrap()), value(r2.next().unwrap()), value(r3.next().unwrap())];
+                for k in 0..4 {
+                    acc[k] += v[k];
+                }
+                let s0 = up[x + 1] + acc[0];
+                let s1 = s0 + acc[1];
+                let s2 = s1 + acc[2];
+                let s3 = s2 + acc[3];
+                rows[x + 1] = s0;
+                rows[w1 + x + 1] = s1;
+                rows[2 * w1 + x + 1] = s2;
+                rows[3 * w1 + x + 1] = s3;
+            }
+            sums.extend_from_slice(&rows);
+            y += 4;
+        }
+        for y in y..h {
             let mut acc = 0.0;
             sums.push(0.0);
-            let row = (region.y as usize + y) * fw + region.x as usize;
-            for (x, p) in frame.rgb[row * 3..(row + w) * 3].chunks_exact(3).enumerate() {
+            for (x, p) in px(y).enumerate() {
                 acc += value(p);
                 let v = sums[y * w1 + x + 1] + acc;
                 sums.push(v);
@@ -1764,6 +1794,29 @@ mod tests {
         assert_eq!(g.pixel(0, 0), [100, 100, 100]);
         assert_eq!(g.pixel(1, 0), [200, 200, 200]);
         assert_eq!(downscale_with(&f, 1, false).rgb, f.rgb);
+    }
+
+    #[test]
+    fn pixel_sums_are_the_row_by_row_chain_bit_for_bit() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        // non-integer values (a likelihood's), so the order of additions shows
+        let lik: Vec<f64> = (0..512).map(|_| rng.gen::<f64>()).collect();
+        for (fw, fh, region) in [(40u32, 30u32, IRect::new(3, 2, 31, 23)), (9, 7, IRect::new(0, 0, 9, 7)), (12, 4, IRect::new(1, 0, 10, 4)), (8, 3, IRect::new(2, 1, 5, 2)), (20, 20, IRect::new(4, 4, 0, 0))] {
+            let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
+            let value = |p: &[u8]| lik[colour_bin(p)];
+            let got = PixelSums::new(&f, &region, value);
+            let (w, h) = (region.w as usize, region.h as usize);
+            let mut want = vec![0.0f64; (w + 1) * (h + 1)];
+            for y in 0..h {
+                let mut acc = 0.0;
+                for x in 0..w {
+                    acc += value(&f.pixel(region.x as u32 + x as u32, region.y as u32 + y as u32));
+                    want[(y + 1) * (w + 1) + x + 1] = want[y * (w + 1) + x + 1] + acc;
+                }
+            }
+            assert_eq!(got.sums.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{region:?}");
+        }
     }
 
     #[test]
