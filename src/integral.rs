@@ -180,6 +180,26 @@ impl IntegralTensor {
         self.rowbuf = row;
     }
 
+    /// [`Self::rebuild_rows`] from features read in place from whole-image planes
+    /// ([`PlaneRows`]): the same values, without writing each row's pixels out
+    /// interleaved first (the kernels read each pixel's features from the planes).
+    pub fn rebuild_planes(&mut self, region: IRect, set: FeatureSet, src: &PlaneRows, lattice: Option<(&[usize], &[usize])>) {
+        let (w, h, d) = (region.w as usize, region.h as usize, set.len());
+        assert_eq!(src.cols.len(), d, "one plane per feature");
+        let s = d + d * (d + 1) / 2;
+        match lattice {
+            Some((cols, rows)) => {
+                let len = self.begin_lattice(region, set, d, cols, rows);
+                dispatch_ds!(d, build_lattice_planes(src, w, cols, rows, &mut self.vacc, &mut self.data[..len]));
+            }
+            None if w * h * s < PAR_VALUES => {
+                let len = self.begin_full(region, set, d);
+                dispatch_ds!(d, build_fused_planes(src, w, h, &mut self.data[..len]));
+            }
+            None => self.rebuild_rows(region, set, &mut |y, row| src.row(y, row), None),
+        }
+    }
+
     /// Window sums of `r` (region-local): all `P` then `Q` entries (`sub = None`), or
     /// those of a sub-descriptor, written to the front of `out`.
     #[inline]
@@ -414,6 +434,64 @@ impl Rows for Filled<'_> {
     }
 }
 
+/// Where [`PlaneRows`] reads one feature: a whole-image plane, or the local column
+/// (`X`) or row (`Y`, offset) as a value.
+#[derive(Clone, Copy)]
+pub enum PlaneCol<'a> {
+    Plane(&'a [f64]),
+    X,
+    Y,
+}
+
+/// A region's features in whole-image planes, read in place: local pixel `(x, y)`'s
+/// feature `k` is `cols[k]`'s plane at `start + y * stride + x`, or `x` (X), or
+/// `y + y_base` (Y), as f64.
+pub struct PlaneRows<'a> {
+    pub cols: Vec<PlaneCol<'a>>,
+    pub start: usize,
+    pub stride: usize,
+    pub y_base: i32,
+}
+
+impl PlaneRows<'_> {
+    /// Local row `y`'s value of a Y column.
+    #[inline]
+    fn y_value(&self, y: usize) -> f64 {
+        (y as i32 + self.y_base) as f64
+    }
+
+    /// Local row `y`'s pixels, interleaved (`d` values each, `o.len() / d` of them),
+    /// into `o`.
+    pub fn row(&self, y: usize, o: &mut [f64]) {
+        let d = self.cols.len();
+        let w = o.len() / d;
+        for (k, c) in self.cols.iter().enumerate() {
+            let col = o[k..].iter_mut().step_by(d);
+            match *c {
+                PlaneCol::Plane(p) => col.zip(&p[self.start + y * self.stride..][..w]).for_each(|(o, v)| *o = *v),
+                PlaneCol::X => col.enumerate().for_each(|(x, o)| *o = x as f64),
+                PlaneCol::Y => col.for_each(|o| *o = self.y_value(y)),
+            }
+        }
+    }
+
+    /// Local row `y`'s `D` feature rows of `w` pixels each: slices of the planes, and
+    /// of `ramp` (X: `0..w`) or `yrow` (Y: refilled with the row's value).
+    #[inline(always)]
+    fn rows<'b, const D: usize>(&'b self, y: usize, w: usize, ramp: &'b [f64], yrow: &'b mut Vec<f64>) -> [&'b [f64]; D] {
+        if self.cols.iter().any(|c| matches!(c, PlaneCol::Y)) {
+            yrow.clear();
+            yrow.resize(w, self.y_value(y));
+        }
+        let yrow = &*yrow;
+        std::array::from_fn(|k| match self.cols[k] {
+            PlaneCol::Plane(p) => &p[self.start + y * self.stride..][..w],
+            PlaneCol::X => &ramp[..w],
+            PlaneCol::Y => &yrow[..w],
+        })
+    }
+}
+
 /// The running sums of a row handed from the thread building its left half to the one
 /// building its right half, row by row ([`build_fused_split`], [`build_lattice`]).
 struct HandOver<const S: usize> {
@@ -502,6 +580,55 @@ fn row_kernel<const D: usize, const S: usize>() -> RowKernel<S> {
         return |a, f, h, u| unsafe { fused_row_avx2::<D, S>(a, f, h, u) };
     }
     fused_row::<D, S>
+}
+
+/// [`build_fused`] from planes ([`IntegralTensor::rebuild_planes`]): the same
+/// additions on the same values.
+fn build_fused_planes<const D: usize, const S: usize>(src: &PlaneRows, w: usize, h: usize, data: &mut [f64]) {
+    let row = (w + 1) * S;
+    let kernel = plane_kernel::<D, S>();
+    let ramp: Vec<f64> = (0..w).map(|x| x as f64).collect();
+    let mut yrow = Vec::new();
+    for y in 0..h {
+        let mut acc = [0.0f64; S];
+        let (above, below) = data.split_at_mut((y + 1) * row);
+        let up = &above[y * row..(y + 1) * row];
+        let here = &mut below[..row];
+        let rows = src.rows::<D>(y, w, &ramp, &mut yrow);
+        kernel(&mut acc, &rows, &mut here[S..], &up[S..]);
+    }
+}
+
+/// [`fused_row`] over `rows[k]` (feature `k` of each of the row's pixels) instead of
+/// interleaved pixels.
+#[inline(always)]
+fn fused_row_planes<const D: usize, const S: usize>(acc: &mut [f64; S], rows: &[&[f64]; D], here: &mut [f64], up: &[f64]) {
+    let w = here.len() / S;
+    assert!(rows.iter().all(|r| r.len() >= w));
+    for (x, (hb, ub)) in here.chunks_exact_mut(S).zip(up.chunks_exact(S)).enumerate() {
+        // SAFETY: x < w <= every row's length (asserted above)
+        let f: [f64; D] = std::array::from_fn(|k| unsafe { *rows[k].get_unchecked(x) });
+        fused_pixel::<D, S>(acc, &f, hb.try_into().unwrap(), ub.try_into().unwrap());
+    }
+}
+
+/// [`fused_row_planes`] compiled for AVX2 (the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fused_row_planes_avx2<const D: usize, const S: usize>(acc: &mut [f64; S], rows: &[&[f64]; D], here: &mut [f64], up: &[f64]) {
+    fused_row_planes::<D, S>(acc, rows, here, up)
+}
+
+type PlaneKernel<const D: usize, const S: usize> = fn(&mut [f64; S], &[&[f64]; D], &mut [f64], &[f64]);
+
+/// The planar row kernel for this CPU (see [`row_kernel`]).
+fn plane_kernel<const D: usize, const S: usize>() -> PlaneKernel<D, S> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above)
+        return |a, r, h, u| unsafe { fused_row_planes_avx2::<D, S>(a, r, h, u) };
+    }
+    fused_row_planes::<D, S>
 }
 
 /// One pixel of [`build_fused`]: its features `f` and their products added to the
@@ -653,6 +780,70 @@ fn lattice_kernel<const D: usize, const S: usize>() -> LatticeKernel<S> {
         return |a, f, x0, c, v| unsafe { lattice_row_avx2::<D, S>(a, f, x0, c, v) };
     }
     lattice_row::<D, S>
+}
+
+/// [`build_lattice_one`] from planes ([`IntegralTensor::rebuild_planes`]): the same
+/// additions on the same values.
+fn build_lattice_planes<const D: usize, const S: usize>(src: &PlaneRows, w: usize, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64]) {
+    let nc = cols.len();
+    if nc == 0 || rows.is_empty() {
+        return;
+    }
+    let (last_col, last_row) = (cols[nc - 1], rows[rows.len() - 1]);
+    debug_assert!(last_col <= w);
+    let mut ri = lattice_zero_row::<S>(nc, rows, data);
+    let kernel = lattice_plane_kernel::<D, S>();
+    let ramp: Vec<f64> = (0..last_col).map(|x| x as f64).collect();
+    let mut yrow = Vec::new();
+    for y in 0..last_row {
+        let mut acc = [0.0f64; S];
+        let feat = src.rows::<D>(y, last_col, &ramp, &mut yrow);
+        kernel(&mut acc, &feat, cols, vacc);
+        if rows.get(ri) == Some(&(y + 1)) {
+            data[ri * nc * S..(ri + 1) * nc * S].copy_from_slice(vacc);
+            ri += 1;
+        }
+    }
+}
+
+/// [`lattice_row`] from pixel 0 over `feat[k]` (feature `k` of each pixel up to the
+/// last lattice column) instead of interleaved pixels.
+#[inline(always)]
+fn lattice_row_planes<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[&[f64]; D], cols: &[usize], vacc: &mut [f64]) {
+    let n = cols.last().map_or(0, |&c| c);
+    assert!(feat.iter().all(|r| r.len() >= n));
+    let mut x = 0;
+    for (&c, v) in cols.iter().zip(vacc.chunks_exact_mut(S)) {
+        for p in x..c {
+            // SAFETY: p < c <= n <= every row's length (asserted above; cols ascend)
+            let f: [f64; D] = std::array::from_fn(|k| unsafe { *feat[k].get_unchecked(p) });
+            accumulate_pixel::<D>(acc, &f);
+        }
+        x = c;
+        let v: &mut [f64; S] = v.try_into().unwrap();
+        for k in 0..S {
+            v[k] = acc[k] + v[k];
+        }
+    }
+}
+
+/// [`lattice_row_planes`] compiled for AVX2 (the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn lattice_row_planes_avx2<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[&[f64]; D], cols: &[usize], vacc: &mut [f64]) {
+    lattice_row_planes::<D, S>(acc, feat, cols, vacc)
+}
+
+type LatticePlaneKernel<const D: usize, const S: usize> = fn(&mut [f64; S], &[&[f64]; D], &[usize], &mut [f64]);
+
+/// The planar lattice row kernel for this CPU (see [`row_kernel`]).
+fn lattice_plane_kernel<const D: usize, const S: usize>() -> LatticePlaneKernel<D, S> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above)
+        return |a, f, c, v| unsafe { lattice_row_planes_avx2::<D, S>(a, f, c, v) };
+    }
+    lattice_row_planes::<D, S>
 }
 
 /// [`build_fused`] on two threads ([`crate::duo::join`]), the same values: this thread
@@ -875,6 +1066,63 @@ mod tests {
             t.rebuild(&st);
             assert!(full.data[..(w + 1) * (h + 1) * full.stride].iter().zip(&t.data).all(|(a, b)| a.to_bits() == b.to_bits()));
             assert_eq!(t.corner(w, h), full.corner(w, h));
+        }
+    }
+
+    #[test]
+    fn planes_read_in_place_give_the_stacks_build_bit_for_bit() {
+        use crate::features::{compute_features_from, Feature, Frame};
+        let (fw, fh) = (400u32, 300u32);
+        let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
+        let f = Frame::new(fw, fh, rgb);
+        // whole-frame images of every feature but X and Y, one plane each
+        let union = FeatureSet::parse("R,G,B,Ix,Iy,Ixx,Iyy,Mag,Dir").unwrap();
+        let mut st = FeatureStack { set: union, region: f.bounds(), d: 0, data: Vec::new() };
+        compute_features_from(&f, f.bounds(), 0, union, &mut st);
+        let planes: Vec<Vec<f64>> = (0..st.d).map(|k| st.data.iter().skip(k).step_by(st.d).copied().collect()).collect();
+        let all = FeatureSet::all();
+        // (set, region, the frame row Y counts from); the last is above PAR_VALUES
+        for (set, region, y0) in [
+            (FeatureSet::parse("R,X,Iy,Y,Dir").unwrap(), IRect::new(7, 5, 60, 45), 5),
+            (FeatureSet::parse("G,Ixx").unwrap(), IRect::new(31, 0, 17, 300), 0),
+            (FeatureSet::parse("X,Y,Mag").unwrap(), IRect::new(100, 50, 33, 70), 20),
+            (all, IRect::new(0, 10, 400, 290), 4),
+        ] {
+            let d = set.len();
+            assert_eq!(set == all, region.area() as usize * (d + d * (d + 1) / 2) >= PAR_VALUES);
+            let mut own = FeatureStack { set, region, d: 0, data: Vec::new() };
+            compute_features_from(&f, region, y0, set, &mut own);
+            let want = IntegralTensor::build(&own);
+            let cols = set
+                .features()
+                .into_iter()
+                .map(|ft| match ft {
+                    Feature::X => PlaneCol::X,
+                    Feature::Y => PlaneCol::Y,
+                    _ => PlaneCol::Plane(&planes[union.features().iter().position(|u| *u == ft).unwrap()]),
+                })
+                .collect();
+            let src = PlaneRows { cols, start: (region.y * fw as i32 + region.x) as usize, stride: fw as usize, y_base: region.y - y0 };
+            let mut got = IntegralTensor::default();
+            got.rebuild_planes(region, set, &src, None);
+            let len = (region.w as usize + 1) * (region.h as usize + 1) * want.stride;
+            assert!(want.data[..len].iter().zip(&got.data[..len]).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} {region:?}");
+            let (w, h) = (region.w as usize, region.h as usize);
+            let (lc, lr) = ((1..=w).step_by(6).collect::<Vec<_>>(), (0..=h).step_by(4).chain([h]).collect::<Vec<_>>());
+            let mut lr = lr;
+            lr.dedup();
+            got.rebuild_planes(region, set, &src, Some((&lc, &lr)));
+            for &y in &lr {
+                for &x in &lc {
+                    assert!(want.corner(x, y).iter().zip(got.corner(x, y)).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} {region:?} lattice ({x}, {y})");
+                }
+            }
+            // the interleaved rows the planes give are the region's own images
+            let mut row = vec![f64::NAN; w * d];
+            for y in [0, h / 2, h - 1] {
+                src.row(y, &mut row);
+                assert_eq!(row, own.data[y * w * d..(y + 1) * w * d], "{set} {region:?} row {y}");
+            }
         }
     }
 

@@ -37,7 +37,7 @@ use crate::engine::{batch_moments, score_windows, CovEngine, PackedCovs, Sums, W
 use crate::error::{Error, Result};
 use crate::features::{compute_features_from, Feature, FeatureSet, FeatureStack, Frame};
 use crate::geometry::{BBox, IRect};
-use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
+use crate::integral::{IntegralTensor, PlaneCol, PlaneRows, SplitTensor, SubIndex};
 use crate::metrics::evaluate;
 use crate::sequence::Sequence;
 use crate::tracker::improved::GreyMap;
@@ -469,24 +469,20 @@ impl<'a> ColumnCopy<'a> {
     #[inline]
     fn row(&self, y: usize, o: &mut [f64]) {
         let (w, d) = (self.region.w as usize, self.srcs.len());
-        let sr = self.src.region();
+        let o = &mut o[..w * d];
+        let st = match self.src {
+            Images::Pixels(st) => st,
+            Images::Planes(_) => return self.plane_rows().unwrap().row(y, o),
+        };
+        let sr = st.region;
         let sw = sr.w as usize;
         let (ox, oy) = ((self.region.x - sr.x) as usize, (self.region.y - sr.y) as usize);
         let yv = (y as i32 + self.region.y - self.y0) as f64;
-        let o = &mut o[..w * d];
-        match self.src {
-            Images::Pixels(st) => {
-                // the copied columns pixel by pixel (X and Y first take column 0, then
-                // are written over)
-                let dw = st.d;
-                let row = &st.data[((oy + y) * sw + ox) * dw..][..w * dw];
-                crate::dispatch_d!(d, gather_pixels(&self.idx, row, dw, o));
-            }
-            Images::Planes(st) => {
-                let start = (oy + y) * sw + ox;
-                crate::dispatch_d!(d, gather_planes(&self.idx, st, start, o));
-            }
-        }
+        // the copied columns pixel by pixel (X and Y first take column 0, then are
+        // written over)
+        let dw = st.d;
+        let row = &st.data[((oy + y) * sw + ox) * dw..][..w * dw];
+        crate::dispatch_d!(d, gather_pixels(&self.idx, row, dw, o));
         for (k, s) in self.srcs.iter().enumerate() {
             let col = o[k..].iter_mut().step_by(d);
             match *s {
@@ -495,6 +491,24 @@ impl<'a> ColumnCopy<'a> {
                 Src::Y => col.for_each(|o| *o = yv),
             }
         }
+    }
+
+    /// The region's features read in place from planes (`None` from pixel images).
+    fn plane_rows(&self) -> Option<PlaneRows<'a>> {
+        let Images::Planes(st) = self.src else { return None };
+        let sr = st.region;
+        let sw = sr.w as usize;
+        let (ox, oy) = ((self.region.x - sr.x) as usize, (self.region.y - sr.y) as usize);
+        let cols = self
+            .srcs
+            .iter()
+            .map(|s| match *s {
+                Src::Col(i) => PlaneCol::Plane(st.plane(i)),
+                Src::X => PlaneCol::X,
+                Src::Y => PlaneCol::Y,
+            })
+            .collect();
+        Some(PlaneRows { cols, start: oy * sw + ox, stride: sw, y_base: self.region.y - self.y0 })
     }
 }
 
@@ -508,21 +522,6 @@ fn gather_pixels<const D: usize>(idx: &[usize], row: &[f64], dw: usize, o: &mut 
         for k in 0..D {
             // SAFETY: idx[k] < dw = s.len() (clamped above)
             o[k] = unsafe { *s.get_unchecked(idx[k]) };
-        }
-    }
-}
-
-/// `o`'s pixels (`D` values each, `o.len() / D` of them) from planes: value `k` is
-/// plane `idx[k]`'s, read from `start` on.
-#[inline(always)]
-fn gather_planes<const D: usize>(idx: &[usize], st: &PlanarStack, start: usize, o: &mut [f64]) {
-    let w = o.len() / D;
-    let rows: [&[f64]; D] = std::array::from_fn(|k| &st.plane(idx[k])[start..start + w]);
-    for (x, o) in o.chunks_exact_mut(D).enumerate() {
-        let o: &mut [f64; D] = o.try_into().unwrap();
-        for k in 0..D {
-            // SAFETY: x < w = rows[k].len()
-            o[k] = unsafe { *rows[k].get_unchecked(x) };
         }
     }
 }
@@ -578,7 +577,11 @@ impl SharedEngine {
         // selected into one row at a time (no copy of its region's features)
         let from = |it: &mut IntegralTensor, src: Images| {
             let cc = ColumnCopy::new(src, region, y0, set);
-            it.rebuild_rows(region, set, &mut |y, row| cc.row(y, row), lattice);
+            match cc.plane_rows() {
+                // planes are read in place by the tensor's kernels
+                Some(pr) => it.rebuild_planes(region, set, &pr, lattice),
+                None => it.rebuild_rows(region, set, &mut |y, row| cc.row(y, row), lattice),
+            }
         };
         if let Some(wh) = self.shared.whole_stack(frame, region) {
             from(&mut self.integral, Images::Planes(&wh));
