@@ -259,16 +259,12 @@ pub fn batch_moments(it: &IntegralTensor, set: FeatureSet, b: &WindowBatch, par:
     let t = d * (d + 1) / 2;
     let sub = (b.sub != set).then_some(&si);
     if !par {
-        // window by window into scratch, appended (no zero-fill of the outputs first)
-        const M: usize = crate::features::MAX_FEATURES;
-        let (mut data, mut means) = (Vec::with_capacity(b.windows.len() * t), Vec::with_capacity(b.windows.len() * d));
-        let (mut c, mut m) = ([0.0; M * (M + 1) / 2], [0.0; M]);
-        for w in &b.windows {
-            it.window_moments(&w.relative_to(&b.region), sub, &mut c[..t], Some(&mut m[..d]));
-            data.extend_from_slice(&c[..t]);
-            means.extend_from_slice(&m[..d]);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above)
+            return unsafe { crate::dispatch_d!(d, moments_appended_avx2(it, sub, b)) };
         }
-        return PackedCovs { d, data, means };
+        return crate::dispatch_d!(d, moments_appended(it, sub, b));
     }
     let mut data = vec![0.0; b.windows.len() * t];
     let mut means = vec![0.0; b.windows.len() * d];
@@ -285,6 +281,30 @@ pub fn batch_moments(it: &IntegralTensor, set: FeatureSet, b: &WindowBatch, par:
         data.par_chunks_mut(t).zip(means.par_chunks_mut(d)).zip(b.windows.par_iter()).for_each(work);
     }
     PackedCovs { d, data, means }
+}
+
+/// [`batch_moments`] on one thread for `D` features: window by window into scratch,
+/// appended (no zero-fill of the outputs first); the copies' sizes are known at compile
+/// time, so they are moves in line, not a `memcpy` call per window.
+#[inline(always)]
+fn moments_appended<const D: usize>(it: &IntegralTensor, sub: Option<&SubIndex>, b: &WindowBatch) -> PackedCovs {
+    const M: usize = crate::features::MAX_FEATURES;
+    let t = D * (D + 1) / 2;
+    let (mut data, mut means) = (Vec::with_capacity(b.windows.len() * t), Vec::with_capacity(b.windows.len() * D));
+    let (mut c, mut m) = ([0.0; M * (M + 1) / 2], [0.0; D]);
+    for w in &b.windows {
+        it.window_moments(&w.relative_to(&b.region), sub, &mut c[..t], Some(&mut m));
+        data.extend_from_slice(&c[..t]);
+        means.extend_from_slice(&m);
+    }
+    PackedCovs { d: D, data, means }
+}
+
+/// [`moments_appended`] compiled for AVX2 (the same values; wider moves in line).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn moments_appended_avx2<const D: usize>(it: &IntegralTensor, sub: Option<&SubIndex>, b: &WindowBatch) -> PackedCovs {
+    moments_appended::<D>(it, sub, b)
 }
 
 thread_local! {
