@@ -13,6 +13,11 @@
 //! of windows reads few distinct columns and rows, and skipping the rest turns a
 //! memory-bound pass (every corner's block written) into the per-pixel products alone
 //! (measured: a 200 x 140 region, 11 features, 44 of 201 columns: 2.5 -> 0.6 ms).
+//!
+//! Features come from a stack (pixel-interleaved), from rows written on demand
+//! ([`IntegralTensor::rebuild_rows`]), or read in place from whole-image planes
+//! ([`IntegralTensor::rebuild_planes`]: the optimiser's trackers, each taking its own
+//! features out of one frame's shared images); every way gives the same values.
 
 use crate::covariance::SymMat;
 use crate::covariance::packed_cov_from_sums;
