@@ -195,11 +195,11 @@ impl IntegralTensor {
         match lattice {
             Some((cols, rows)) => {
                 let len = self.begin_lattice(region, set, d, cols, rows);
-                dispatch_ds!(d, build_lattice_planes(src, w, cols, rows, &mut self.vacc, &mut self.data[..len]));
+                dispatch_ds!(d, build_lattice_one(&mut PlaneSource::new(src, w), cols, rows, &mut self.vacc, &mut self.data[..len]));
             }
             None if w * h * s < PAR_VALUES => {
                 let len = self.begin_full(region, set, d);
-                dispatch_ds!(d, build_fused_planes(src, w, h, &mut self.data[..len]));
+                dispatch_ds!(d, build_fused(&mut PlaneSource::new(src, w), w, h, &mut self.data[..len]));
             }
             None => self.rebuild_rows(region, set, &mut |y, row| src.row(y, row), None),
         }
@@ -394,23 +394,46 @@ fn moments_fixed<const D: usize, const S: usize>(it: &IntegralTensor, r: &IRect,
 /// row's running sums plus the block above, `acc + above`, the same additions as the
 /// two-pass [`build_fixed`], so the same values. With the block size `S` known at compile
 /// time the loops unroll and the running sums can live in registers.
-fn build_fused<const D: usize, const S: usize>(src: &mut impl Rows, w: usize, h: usize, data: &mut [f64]) {
+fn build_fused<const D: usize, const S: usize>(src: &mut impl Rows<D, S>, w: usize, h: usize, data: &mut [f64]) {
     debug_assert_eq!(S, D + D * (D + 1) / 2);
     let row = (w + 1) * S;
-    let kernel = row_kernel::<D, S>();
     for y in 0..h {
         let mut acc = [0.0f64; S];
         let (above, below) = data.split_at_mut((y + 1) * row);
         let up = &above[y * row..(y + 1) * row];
         let here = &mut below[..row];
-        kernel(&mut acc, &src.row(y)[..w * D], &mut here[S..], &up[S..]);
+        src.fused(y, &mut acc, &mut here[S..], &up[S..]);
     }
 }
 
-/// Where a one-thread build reads each row's features (`w x D` values): a stack's rows
-/// in place ([`Flat`]), or rows written on demand into one buffer ([`Filled`]).
-trait Rows {
+/// Where a one-thread build reads each row's features, and the row kernels that read
+/// them: interleaved rows ([`Interleaved`]: a stack's, or rows written on demand) or
+/// planes read in place ([`PlaneSource`]).
+trait Rows<const D: usize, const S: usize> {
+    /// [`fused_row`] over row `y`'s pixels (as many as `here` has blocks).
+    fn fused(&mut self, y: usize, acc: &mut [f64; S], here: &mut [f64], up: &[f64]);
+    /// [`lattice_row`] from pixel 0 over row `y`'s pixels up to the last of `cols`.
+    fn lattice(&mut self, y: usize, acc: &mut [f64; S], cols: &[usize], vacc: &mut [f64]);
+}
+
+/// Rows of `D`-value pixels, interleaved: a stack's rows in place ([`Flat`]), or rows
+/// written on demand into one buffer ([`Filled`]).
+trait Interleaved {
     fn row(&mut self, y: usize) -> &[f64];
+}
+
+impl<T: Interleaved, const D: usize, const S: usize> Rows<D, S> for T {
+    #[inline]
+    fn fused(&mut self, y: usize, acc: &mut [f64; S], here: &mut [f64], up: &[f64]) {
+        let n = here.len() / S;
+        row_kernel::<D, S>()(acc, &self.row(y)[..n * D], here, up)
+    }
+
+    #[inline]
+    fn lattice(&mut self, y: usize, acc: &mut [f64; S], cols: &[usize], vacc: &mut [f64]) {
+        let n = cols.last().map_or(0, |&c| c);
+        lattice_kernel::<D, S>()(acc, &self.row(y)[..n * D], 0, cols, vacc)
+    }
 }
 
 /// A stack's rows of `n` values each.
@@ -419,7 +442,7 @@ struct Flat<'a> {
     n: usize,
 }
 
-impl Rows for Flat<'_> {
+impl Interleaved for Flat<'_> {
     #[inline]
     fn row(&mut self, y: usize) -> &[f64] {
         &self.feat[y * self.n..(y + 1) * self.n]
@@ -432,7 +455,7 @@ struct Filled<'a> {
     buf: &'a mut [f64],
 }
 
-impl Rows for Filled<'_> {
+impl Interleaved for Filled<'_> {
     fn row(&mut self, y: usize) -> &[f64] {
         (self.fill)(y, self.buf);
         self.buf
@@ -494,6 +517,35 @@ impl PlaneRows<'_> {
             PlaneCol::X => &ramp[..w],
             PlaneCol::Y => &yrow[..w],
         })
+    }
+}
+
+/// [`PlaneRows`] as a one-thread build's row source, with the X ramp and the Y row its
+/// rows point into.
+struct PlaneSource<'a> {
+    src: &'a PlaneRows<'a>,
+    ramp: Vec<f64>,
+    yrow: Vec<f64>,
+}
+
+impl<'a> PlaneSource<'a> {
+    /// For rows of at most `w` pixels.
+    fn new(src: &'a PlaneRows<'a>, w: usize) -> PlaneSource<'a> {
+        PlaneSource { src, ramp: (0..w).map(|x| x as f64).collect(), yrow: Vec::new() }
+    }
+}
+
+impl<const D: usize, const S: usize> Rows<D, S> for PlaneSource<'_> {
+    #[inline]
+    fn fused(&mut self, y: usize, acc: &mut [f64; S], here: &mut [f64], up: &[f64]) {
+        let rows = self.src.rows::<D>(y, here.len() / S, &self.ramp, &mut self.yrow);
+        plane_kernel::<D, S>()(acc, &rows, here, up)
+    }
+
+    #[inline]
+    fn lattice(&mut self, y: usize, acc: &mut [f64; S], cols: &[usize], vacc: &mut [f64]) {
+        let rows = self.src.rows::<D>(y, cols.last().map_or(0, |&c| c), &self.ramp, &mut self.yrow);
+        lattice_plane_kernel::<D, S>()(acc, &rows, cols, vacc)
     }
 }
 
@@ -585,23 +637,6 @@ fn row_kernel<const D: usize, const S: usize>() -> RowKernel<S> {
         return |a, f, h, u| unsafe { fused_row_avx2::<D, S>(a, f, h, u) };
     }
     fused_row::<D, S>
-}
-
-/// [`build_fused`] from planes ([`IntegralTensor::rebuild_planes`]): the same
-/// additions on the same values.
-fn build_fused_planes<const D: usize, const S: usize>(src: &PlaneRows, w: usize, h: usize, data: &mut [f64]) {
-    let row = (w + 1) * S;
-    let kernel = plane_kernel::<D, S>();
-    let ramp: Vec<f64> = (0..w).map(|x| x as f64).collect();
-    let mut yrow = Vec::new();
-    for y in 0..h {
-        let mut acc = [0.0f64; S];
-        let (above, below) = data.split_at_mut((y + 1) * row);
-        let up = &above[y * row..(y + 1) * row];
-        let here = &mut below[..row];
-        let rows = src.rows::<D>(y, w, &ramp, &mut yrow);
-        kernel(&mut acc, &rows, &mut here[S..], &up[S..]);
-    }
 }
 
 /// [`fused_row`] over `rows[k]` (feature `k` of each of the row's pixels) instead of
@@ -728,17 +763,16 @@ fn lattice_zero_row<const S: usize>(nc: usize, rows: &[usize], data: &mut [f64])
 
 /// [`build_lattice`] on one thread, from any row source. Pixels right of the last
 /// lattice column and below the last lattice row never reach a lattice corner.
-fn build_lattice_one<const D: usize, const S: usize>(src: &mut impl Rows, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64]) {
+fn build_lattice_one<const D: usize, const S: usize>(src: &mut impl Rows<D, S>, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64]) {
     let nc = cols.len();
     if nc == 0 || rows.is_empty() {
         return;
     }
-    let (last_col, last_row) = (cols[nc - 1], rows[rows.len() - 1]);
+    let last_row = rows[rows.len() - 1];
     let mut ri = lattice_zero_row::<S>(nc, rows, data);
-    let kernel = lattice_kernel::<D, S>();
     for y in 0..last_row {
         let mut acc = [0.0f64; S];
-        kernel(&mut acc, &src.row(y)[..last_col * D], 0, cols, vacc);
+        src.lattice(y, &mut acc, cols, vacc);
         if rows.get(ri) == Some(&(y + 1)) {
             data[ri * nc * S..(ri + 1) * nc * S].copy_from_slice(vacc);
             ri += 1;
@@ -785,30 +819,6 @@ fn lattice_kernel<const D: usize, const S: usize>() -> LatticeKernel<S> {
         return |a, f, x0, c, v| unsafe { lattice_row_avx2::<D, S>(a, f, x0, c, v) };
     }
     lattice_row::<D, S>
-}
-
-/// [`build_lattice_one`] from planes ([`IntegralTensor::rebuild_planes`]): the same
-/// additions on the same values.
-fn build_lattice_planes<const D: usize, const S: usize>(src: &PlaneRows, w: usize, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64]) {
-    let nc = cols.len();
-    if nc == 0 || rows.is_empty() {
-        return;
-    }
-    let (last_col, last_row) = (cols[nc - 1], rows[rows.len() - 1]);
-    debug_assert!(last_col <= w);
-    let mut ri = lattice_zero_row::<S>(nc, rows, data);
-    let kernel = lattice_plane_kernel::<D, S>();
-    let ramp: Vec<f64> = (0..last_col).map(|x| x as f64).collect();
-    let mut yrow = Vec::new();
-    for y in 0..last_row {
-        let mut acc = [0.0f64; S];
-        let feat = src.rows::<D>(y, last_col, &ramp, &mut yrow);
-        kernel(&mut acc, &feat, cols, vacc);
-        if rows.get(ri) == Some(&(y + 1)) {
-            data[ri * nc * S..(ri + 1) * nc * S].copy_from_slice(vacc);
-            ri += 1;
-        }
-    }
 }
 
 /// [`lattice_row`] from pixel 0 over `feat[k]` (feature `k` of each pixel up to the

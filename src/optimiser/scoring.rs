@@ -433,12 +433,19 @@ impl Images<'_> {
 /// feature `src` has is copied, X and Y it lacks are written as
 /// `compute_features_from(.., region, y0, ..)` writes them.
 struct ColumnCopy<'a> {
-    src: Images<'a>,
+    read: Read<'a>,
     region: IRect,
     y0: i32,
     srcs: Vec<Src>,
     /// the source column of each copied feature (0 for X and Y)
     idx: Vec<usize>,
+}
+
+/// How [`ColumnCopy`] reads: rows of pixel images, or the region's features in planes,
+/// read in place.
+enum Read<'a> {
+    Pixels(&'a FeatureStack),
+    Planes(PlaneRows<'a>),
 }
 
 enum Src {
@@ -462,7 +469,23 @@ impl<'a> ColumnCopy<'a> {
             .collect();
         debug_assert!(src.region().contains_rect(&region));
         let idx = srcs.iter().map(|s| if let Src::Col(i) = *s { i } else { 0 }).collect();
-        ColumnCopy { src, region, y0, srcs, idx }
+        let read = match src {
+            Images::Planes(st) => {
+                let sw = st.region.w as usize;
+                let (ox, oy) = ((region.x - st.region.x) as usize, (region.y - st.region.y) as usize);
+                let cols = srcs
+                    .iter()
+                    .map(|s| match *s {
+                        Src::Col(i) => PlaneCol::Plane(st.plane(i)),
+                        Src::X => PlaneCol::X,
+                        Src::Y => PlaneCol::Y,
+                    })
+                    .collect();
+                Read::Planes(PlaneRows { cols, start: oy * sw + ox, stride: sw, y_base: region.y - y0 })
+            }
+            Images::Pixels(st) => Read::Pixels(st),
+        };
+        ColumnCopy { read, region, y0, srcs, idx }
     }
 
     /// Row `y` of the region (`w x d` values) into `o`.
@@ -470,9 +493,9 @@ impl<'a> ColumnCopy<'a> {
     fn row(&self, y: usize, o: &mut [f64]) {
         let (w, d) = (self.region.w as usize, self.srcs.len());
         let o = &mut o[..w * d];
-        let st = match self.src {
-            Images::Pixels(st) => st,
-            Images::Planes(_) => return self.plane_rows().unwrap().row(y, o),
+        let st = match &self.read {
+            Read::Pixels(st) => st,
+            Read::Planes(pr) => return pr.row(y, o),
         };
         let sr = st.region;
         let sw = sr.w as usize;
@@ -491,24 +514,6 @@ impl<'a> ColumnCopy<'a> {
                 Src::Y => col.for_each(|o| *o = yv),
             }
         }
-    }
-
-    /// The region's features read in place from planes (`None` from pixel images).
-    fn plane_rows(&self) -> Option<PlaneRows<'a>> {
-        let Images::Planes(st) = self.src else { return None };
-        let sr = st.region;
-        let sw = sr.w as usize;
-        let (ox, oy) = ((self.region.x - sr.x) as usize, (self.region.y - sr.y) as usize);
-        let cols = self
-            .srcs
-            .iter()
-            .map(|s| match *s {
-                Src::Col(i) => PlaneCol::Plane(st.plane(i)),
-                Src::X => PlaneCol::X,
-                Src::Y => PlaneCol::Y,
-            })
-            .collect();
-        Some(PlaneRows { cols, start: oy * sw + ox, stride: sw, y_base: self.region.y - self.y0 })
     }
 }
 
@@ -577,10 +582,10 @@ impl SharedEngine {
         // selected into one row at a time (no copy of its region's features)
         let from = |it: &mut IntegralTensor, src: Images| {
             let cc = ColumnCopy::new(src, region, y0, set);
-            match cc.plane_rows() {
+            match &cc.read {
                 // planes are read in place by the tensor's kernels
-                Some(pr) => it.rebuild_planes(region, set, &pr, lattice),
-                None => it.rebuild_rows(region, set, &mut |y, row| cc.row(y, row), lattice),
+                Read::Planes(pr) => it.rebuild_planes(region, set, pr, lattice),
+                Read::Pixels(_) => it.rebuild_rows(region, set, &mut |y, row| cc.row(y, row), lattice),
             }
         };
         if let Some(wh) = self.shared.whole_stack(frame, region) {
