@@ -794,7 +794,7 @@ pub fn track_population(
         engine: SharedEngine,
         track: Track,
     }
-    let mut states: Vec<State> = sets
+    let states: Vec<State> = sets
         .par_iter()
         .map(|&s| {
             let mut engine = SharedEngine::new(first.clone());
@@ -819,28 +819,74 @@ pub fn track_population(
             })
         })
         .collect::<Result<_>>()?;
-    for k in 1..n {
-        let shared = Arc::new(FrameShared::with_prep(union, sets.len(), seq.prep.frame(k)));
-        let frame = &seq.frames[k];
-        states.par_iter_mut().with_max_len(1).for_each(|st| {
-            st.engine.shared = shared.clone();
-            let r = match st.tracker.as_mut() {
-                Some(t) => t.step(&mut st.engine, frame).map(|r| r.bbox),
-                None => {
-                    st.track.boxes.push(None);
-                    return;
-                }
-            };
-            match r {
-                Ok(b) => st.track.boxes.push(Some(b)),
-                Err(e) => {
-                    st.track.error = Some(format!("frame {}: {e}", k + 1));
-                    st.tracker = None;
-                    st.track.boxes.push(None);
-                }
-            }
-        });
+    // No barrier between frames: each worker takes the tracker furthest behind (the
+    // lowest next frame), steps it one frame and puts it back, so a frame's slowest
+    // tracker does not leave the other cores idle (a lab run's passes of 2-15 trackers
+    // used 1.70-1.91 of 2 cores with a barrier per frame, 1.86-1.99 without). Trackers
+    // stay within about a frame of each other, so only a few frames' shared images are
+    // alive at once: a frame's go when every tracker has stepped past it (an engine
+    // keeps its last frame's until its next step). Each tracker still sees its frames
+    // in order, and what it computes does not depend on the others, so the tracks are
+    // the same whatever the interleaving.
+    let slots: Vec<Mutex<Option<Arc<FrameShared>>>> = (0..n).map(|_| Mutex::new(None)).collect();
+    let pending: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(states.len())).collect();
+    let shared_of = |k: usize| -> Arc<FrameShared> {
+        let mut g = slots[k].lock().unwrap_or_else(|e| e.into_inner());
+        g.get_or_insert_with(|| Arc::new(FrameShared::with_prep(union, sets.len(), seq.prep.frame(k)))).clone()
+    };
+    let passed = |k: usize| {
+        if pending[k].fetch_sub(1, Ordering::AcqRel) == 1 {
+            slots[k].lock().unwrap_or_else(|e| e.into_inner()).take();
+        }
+    };
+    // frame 0's images were the trackers' first (their engines hold them)
+    drop(first);
+    for _ in 0..states.len() {
+        passed(0);
     }
+    let queue: Mutex<std::collections::BinaryHeap<std::cmp::Reverse<(usize, usize)>>> =
+        Mutex::new((0..states.len()).filter(|_| n > 1).map(|i| std::cmp::Reverse((1, i))).collect());
+    let cells: Vec<Mutex<State>> = states.into_iter().map(Mutex::new).collect();
+    let workers = rayon::current_num_threads().min(cells.len());
+    rayon::scope(|sc| {
+        for _ in 0..workers {
+            sc.spawn(|_| loop {
+                // none queued: the rest are being stepped by other workers (this thread
+                // goes back to the pool and helps inside their steps)
+                let Some(std::cmp::Reverse((k, i))) = queue.lock().unwrap_or_else(|e| e.into_inner()).pop() else {
+                    return;
+                };
+                let st = &mut *cells[i].lock().unwrap_or_else(|e| e.into_inner());
+                let r = st.tracker.as_mut().map(|t| {
+                    st.engine.shared = shared_of(k);
+                    t.step(&mut st.engine, &seq.frames[k]).map(|r| r.bbox)
+                });
+                match r {
+                    Some(Ok(b)) => st.track.boxes.push(Some(b)),
+                    Some(Err(e)) => {
+                        st.track.error = Some(format!("frame {}: {e}", k + 1));
+                        st.tracker = None;
+                        st.track.boxes.push(None);
+                    }
+                    None => st.track.boxes.push(None),
+                }
+                if st.tracker.is_none() {
+                    // a lost tracker passes the rest of the frames at once
+                    passed(k);
+                    for k in k + 1..n {
+                        st.track.boxes.push(None);
+                        passed(k);
+                    }
+                    continue;
+                }
+                passed(k);
+                if k + 1 < n {
+                    queue.lock().unwrap_or_else(|e| e.into_inner()).push(std::cmp::Reverse((k + 1, i)));
+                }
+            });
+        }
+    });
+    let states: Vec<State> = cells.into_iter().map(|c| c.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
     Ok(states
         .into_iter()
         .map(|mut st| {
