@@ -7,7 +7,7 @@
 //! chromosome whose features they contain (a [`FrameShared`] cache). Each chromosome's own [`Tracker`] talks to
 //! a [`SharedEngine`], which selects its features' columns from the shared images,
 //! builds its integral tensors and scores its windows; the trackers run in parallel
-//! (rayon). Feature values are per-pixel functions of the frame (X/Y relative to the
+//! (rayon), with no barrier between frames (see [`track_population`]). Feature values are per-pixel functions of the frame (X/Y relative to the
 //! region, and a region is shared only when identical), and integral sums are built
 //! from the chromosome's own columns in the same order as [`CpuEngine`] does, so every
 //! distance, hence every track, is bit-identical to a standalone run (tested). Each
