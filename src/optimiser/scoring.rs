@@ -7,7 +7,8 @@
 //! chromosome whose features they contain (a [`FrameShared`] cache). Each chromosome's own [`Tracker`] talks to
 //! a [`SharedEngine`], which selects its features' columns from the shared images,
 //! builds its integral tensors and scores its windows; the trackers run in parallel
-//! (rayon), with no barrier between frames (see [`track_population`]). Feature values are per-pixel functions of the frame (X/Y relative to the
+//! (rayon), with no barrier between frames (see [`track_population`]). Feature values
+//! are per-pixel functions of the frame (X/Y relative to the
 //! region, and a region is shared only when identical), and integral sums are built
 //! from the chromosome's own columns in the same order as [`CpuEngine`] does, so every
 //! distance, hence every track, is bit-identical to a standalone run (tested). Each
@@ -839,11 +840,8 @@ pub fn track_population(
             slots[k].lock().unwrap_or_else(|e| e.into_inner()).take();
         }
     };
-    // frame 0's images were the trackers' first (their engines hold them)
+    // frame 0's images: the engines hold them until their first step
     drop(first);
-    for _ in 0..states.len() {
-        passed(0);
-    }
     let queue: Mutex<std::collections::BinaryHeap<std::cmp::Reverse<(usize, usize)>>> =
         Mutex::new((0..states.len()).filter(|_| n > 1).map(|i| std::cmp::Reverse((1, i))).collect());
     let cells: Vec<Mutex<State>> = states.into_iter().map(Mutex::new).collect();
@@ -857,31 +855,25 @@ pub fn track_population(
                     return;
                 };
                 let st = &mut *cells[i].lock().unwrap_or_else(|e| e.into_inner());
-                let r = st.tracker.as_mut().map(|t| {
-                    st.engine.shared = shared_of(k);
-                    t.step(&mut st.engine, &seq.frames[k]).map(|r| r.bbox)
-                });
-                match r {
-                    Some(Ok(b)) => st.track.boxes.push(Some(b)),
-                    Some(Err(e)) => {
+                let t = st.tracker.as_mut().expect("a lost tracker is not queued");
+                st.engine.shared = shared_of(k);
+                match t.step(&mut st.engine, &seq.frames[k]) {
+                    Ok(r) => {
+                        st.track.boxes.push(Some(r.bbox));
+                        passed(k);
+                        if k + 1 < n {
+                            queue.lock().unwrap_or_else(|e| e.into_inner()).push(std::cmp::Reverse((k + 1, i)));
+                        }
+                    }
+                    Err(e) => {
+                        // a lost tracker passes the rest of the frames at once
                         st.track.error = Some(format!("frame {}: {e}", k + 1));
                         st.tracker = None;
-                        st.track.boxes.push(None);
+                        for k in k..n {
+                            st.track.boxes.push(None);
+                            passed(k);
+                        }
                     }
-                    None => st.track.boxes.push(None),
-                }
-                if st.tracker.is_none() {
-                    // a lost tracker passes the rest of the frames at once
-                    passed(k);
-                    for k in k + 1..n {
-                        st.track.boxes.push(None);
-                        passed(k);
-                    }
-                    continue;
-                }
-                passed(k);
-                if k + 1 < n {
-                    queue.lock().unwrap_or_else(|e| e.into_inner()).push(std::cmp::Reverse((k + 1, i)));
                 }
             });
         }
