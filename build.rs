@@ -12,10 +12,8 @@ fn main() {
     let Ok(rd) = fs::read_dir(dir) else {
         return;
     };
-    let mut files: Vec<_> = rd
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "wgsl"))
-        .collect();
+    let mut files: Vec<_> =
+        rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "wgsl")).collect();
     files.sort();
     let is_lib = |p: &Path| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("lib_"));
     let mut prelude = String::new();
@@ -46,17 +44,19 @@ fn main() {
         let module = match naga::front::wgsl::parse_str(&full) {
             Ok(m) => m,
             Err(e) => {
-                let (f, l) = e.location(&full).map(|loc| locate(loc.line_number as usize)).unwrap_or((p.display().to_string(), 0));
+                let (f, l) = e
+                    .location(&full)
+                    .map(|loc| locate(loc.line_number as usize))
+                    .unwrap_or((p.display().to_string(), 0));
                 errors.push(format!("{f}:{l}: WGSL parse error: {}", e.emit_to_string(&full)));
                 continue;
             }
         };
-        let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty());
+        let mut v =
+            naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty());
         if let Err(e) = v.validate(&module) {
-            let (f, l) = e
-                .location(&full)
-                .map(|loc| locate(loc.line_number as usize))
-                .unwrap_or((p.display().to_string(), 0));
+            let (f, l) =
+                e.location(&full).map(|loc| locate(loc.line_number as usize)).unwrap_or((p.display().to_string(), 0));
             errors.push(format!("{f}:{l}: WGSL validation error: {}", e.emit_to_string(&full)));
             continue;
         }

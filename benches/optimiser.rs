@@ -5,10 +5,10 @@
 //! `cargo bench --bench optimiser [-- SEQ FRAMES POPULATION]`
 //! (default: ../shared/datasets/Tiger1 if present, else testdata/Crossing; 100 frames; 30).
 use covtrack::engine::{CovEngine, CpuEngine};
+use covtrack::features::FeatureSet;
 use covtrack::gpu::GpuEngine;
 use covtrack::optimiser::chromosome::random_population;
 use covtrack::optimiser::gpu_pass::track_population_coalesced;
-use covtrack::features::FeatureSet;
 use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population, LoadedSeq, Track};
 use covtrack::tracker::TrackerConfig;
 use rand::SeedableRng;
@@ -16,10 +16,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 fn main() {
-    let args: Vec<String> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with("--"))
-        .collect();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let seq = args.first().map(PathBuf::from).unwrap_or_else(|| {
         let t = root.join("../shared/datasets/Tiger1");
@@ -91,9 +88,7 @@ fn main() {
 
 /// Every chromosome of `pop` scored alone on `eng`.
 fn alone(seq: &LoadedSeq, cfg: &TrackerConfig, pop: &[FeatureSet], eng: &mut dyn CovEngine) -> Vec<Track> {
-    pop.iter()
-        .map(|&s| track_independent(seq, cfg, s, eng).unwrap())
-        .collect()
+    pop.iter().map(|&s| track_independent(seq, cfg, s, eng).unwrap()).collect()
 }
 
 /// Times the population pass `pass` (its tracks and a note) and the independent runs
@@ -111,20 +106,9 @@ fn compare(
     let t = Instant::now();
     let b = one_by_one();
     let ti = t.elapsed().as_secs_f64();
-    assert!(
-        a.iter().zip(&b).all(|(x, y)| x.boxes == y.boxes),
-        "{label}population pass differs from independent runs"
-    );
-    println!(
-        "{label}population pass: {:.1} s, {:.0} chromosome-frames/s{note}",
-        tp,
-        cf / tp
-    );
-    println!(
-        "{label}independent:     {:.1} s, {:.0} chromosome-frames/s",
-        ti,
-        cf / ti
-    );
+    assert!(a.iter().zip(&b).all(|(x, y)| x.boxes == y.boxes), "{label}population pass differs from independent runs");
+    println!("{label}population pass: {:.1} s, {:.0} chromosome-frames/s{note}", tp, cf / tp);
+    println!("{label}independent:     {:.1} s, {:.0} chromosome-frames/s", ti, cf / ti);
     println!("{label}speed-up {:.2}x (tracks identical)", ti / tp);
     a
 }

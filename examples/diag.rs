@@ -38,17 +38,29 @@ fn parts(r: &IRect, spec: &str) -> Vec<IRect> {
         v.push(IRect::new(r.x + hw, r.y, r.w - hw, r.h));
     }
     if spec.contains('q') {
-        for j in 0..2 { for i in 0..2 { v.push(IRect::new(r.x + i * hw, r.y + j * hh, hw, hh)); } }
+        for j in 0..2 {
+            for i in 0..2 {
+                v.push(IRect::new(r.x + i * hw, r.y + j * hh, hw, hh));
+            }
+        }
     }
     if spec.contains('v') {
         let t = r.h / 3;
-        for j in 0..3 { v.push(IRect::new(r.x, r.y + j * t, r.w, t)); }
+        for j in 0..3 {
+            v.push(IRect::new(r.x, r.y + j * t, r.w, t));
+        }
     }
     if spec.contains('g') {
         let (tw, th) = (r.w / 3, r.h / 3);
-        for j in 0..3 { for i in 0..3 { v.push(IRect::new(r.x + i * tw, r.y + j * th, tw, th)); } }
+        for j in 0..3 {
+            for i in 0..3 {
+                v.push(IRect::new(r.x + i * tw, r.y + j * th, tw, th));
+            }
+        }
     }
-    if spec.contains('o') { v.remove(0); }
+    if spec.contains('o') {
+        v.remove(0);
+    }
     v
 }
 
@@ -56,9 +68,16 @@ fn main() {
     let a: Vec<String> = std::env::args().collect();
     let set = FeatureSet::parse(&a[1]).unwrap();
     // configs: beta:spec[:w] (w = drop worst)
-    let cfgs: Vec<(f64, String, bool)> = a[2].split(',').map(|s| { let p: Vec<&str> = s.split(':').collect(); (p[0].parse().unwrap(), p.get(1).unwrap_or(&"").to_string(), p.get(2).is_some()) }).collect();
+    let cfgs: Vec<(f64, String, bool)> = a[2]
+        .split(',')
+        .map(|s| {
+            let p: Vec<&str> = s.split(':').collect();
+            (p[0].parse().unwrap(), p.get(1).unwrap_or(&"").to_string(), p.get(2).is_some())
+        })
+        .collect();
     let fs = set.features();
-    let xi: Vec<usize> = fs.iter().enumerate().filter(|(_, f)| **f == Feature::X || **f == Feature::Y).map(|(i, _)| i).collect();
+    let xi: Vec<usize> =
+        fs.iter().enumerate().filter(|(_, f)| **f == Feature::X || **f == Feature::Y).map(|(i, _)| i).collect();
     let d = set.len();
     let mut tot = vec![0usize; cfgs.len()];
     let mut n_all = 0;
@@ -77,9 +96,12 @@ fn main() {
         let desc = |it: &IntegralTensor, r: &IRect, mu0: &[f64], b: f64, s: &mut Vec<f64>| -> SymMat {
             let mut c = SymMat::zeros(d);
             it.covariance(r, &mut c);
-            if b == 0.0 { return c; }
+            if b == 0.0 {
+                return c;
+            }
             it.window_sums(r, None, s);
-            let mu: Vec<f64> = (0..d).map(|i| if xi.contains(&i) { 0.0 } else { s[i] / r.area() as f64 - mu0[i] }).collect();
+            let mu: Vec<f64> =
+                (0..d).map(|i| if xi.contains(&i) { 0.0 } else { s[i] / r.area() as f64 - mu0[i] }).collect();
             embed(&c, &mu, b)
         };
         // per config, per part: model + part mean
@@ -101,8 +123,11 @@ fn main() {
             let gr = g.to_irect();
             let (ww, wh) = (gr.w.max(6), gr.h.max(6));
             let (cx, cy) = g.centre();
-            let region = IRect::new((cx - 1.5 * ww as f64) as i32, (cy - 1.5 * wh as f64) as i32, 3 * ww, 3 * wh).intersect(&f.bounds());
-            if region.w < ww || region.h < wh { continue; }
+            let region = IRect::new((cx - 1.5 * ww as f64) as i32, (cy - 1.5 * wh as f64) as i32, 3 * ww, 3 * wh)
+                .intersect(&f.bounds());
+            if region.w < ww || region.h < wh {
+                continue;
+            }
             compute_features_into(&f, region, set, &mut st);
             it.rebuild(&st);
             let mut best = vec![(f64::INFINITY, 0.0, 0.0); cfgs.len()];
@@ -111,12 +136,21 @@ fn main() {
                 let mut x = 0;
                 while x + ww <= region.w {
                     let r = IRect::new(x, y, ww, wh);
-                    let wc = (region.x as f64 + x as f64 + ww as f64 / 2.0, region.y as f64 + y as f64 + wh as f64 / 2.0);
+                    let wc =
+                        (region.x as f64 + x as f64 + ww as f64 / 2.0, region.y as f64 + y as f64 + wh as f64 / 2.0);
                     for (k, (b, spec, dw)) in cfgs.iter().enumerate() {
-                        let ds: Vec<f64> = parts(&r, spec).iter().zip(&models[k]).map(|(pr, (m, mu0))| m.distance(&desc(&it, pr, mu0, *b, &mut s))).collect();
+                        let ds: Vec<f64> = parts(&r, spec)
+                            .iter()
+                            .zip(&models[k])
+                            .map(|(pr, (m, mu0))| m.distance(&desc(&it, pr, mu0, *b, &mut s)))
+                            .collect();
                         let mut dist: f64 = ds.iter().sum();
-                        if *dw && ds.len() > 1 { dist -= ds.iter().cloned().fold(f64::MIN, f64::max); }
-                        if dist < best[k].0 { best[k] = (dist, wc.0, wc.1); }
+                        if *dw && ds.len() > 1 {
+                            dist -= ds.iter().cloned().fold(f64::MIN, f64::max);
+                        }
+                        if dist < best[k].0 {
+                            best[k] = (dist, wc.0, wc.1);
+                        }
                     }
                     x += 2;
                 }
@@ -125,16 +159,23 @@ fn main() {
             let gc = (g.x - 1.0 + g.w / 2.0, g.y - 1.0 + g.h / 2.0);
             for k in 0..cfgs.len() {
                 let e = ((best[k].1 - gc.0).powi(2) + (best[k].2 - gc.1).powi(2)).sqrt();
-                if e <= 20.0f64.min(0.5 * (g.w.min(g.h))).max(5.0) { hits[k] += 1; }
+                if e <= 20.0f64.min(0.5 * (g.w.min(g.h))).max(5.0) {
+                    hits[k] += 1;
+                }
             }
             n += 1;
         }
         print!("{:10}", seq.name);
-        for k in 0..cfgs.len() { print!(" {:.3}", hits[k] as f64 / n as f64); tot[k] += hits[k]; }
+        for k in 0..cfgs.len() {
+            print!(" {:.3}", hits[k] as f64 / n as f64);
+            tot[k] += hits[k];
+        }
         println!();
         n_all += n;
     }
     print!("ALL       ");
-    for k in 0..cfgs.len() { print!(" {:.3}", tot[k] as f64 / n_all as f64); }
+    for k in 0..cfgs.len() {
+        print!(" {:.3}", tot[k] as f64 / n_all as f64);
+    }
     println!("   ({})", a[2]);
 }

@@ -26,22 +26,32 @@ fn run() {
     let n = 400;
     let (mut bf, mut bi, mut bd) = (f64::MAX, f64::MAX, f64::MAX);
     for _rep in 0..8 {
-    let t = Instant::now();
-    for _ in 0..n { compute_features_into(&f, region, set, &mut st); }
-    let tf = t.elapsed().as_secs_f64() / n as f64;
-    let t = Instant::now();
-    for _ in 0..n { it.rebuild(&st); }
-    let ti = t.elapsed().as_secs_f64() / n as f64;
-    let mut c0 = covtrack::covariance::SymMat::zeros(set.len());
-    it.covariance(&wins[0].relative_to(&region), &mut c0);
-    let model = Model::new(Metric::Jbld, c0);
-    let mut sc = Scratch::default();
-    let t = Instant::now();
-    let mut acc = 0.0;
-    for _ in 0..n / 4 { for w in &wins { acc += model.distance_window(&it, &w.relative_to(&region), None, &mut sc); } }
-    let td = t.elapsed().as_secs_f64() / (n / 4) as f64;
-    bf = bf.min(tf); bi = bi.min(ti); bd = bd.min(td);
-    let _ = acc;
+        let t = Instant::now();
+        for _ in 0..n {
+            compute_features_into(&f, region, set, &mut st);
+        }
+        let tf = t.elapsed().as_secs_f64() / n as f64;
+        let t = Instant::now();
+        for _ in 0..n {
+            it.rebuild(&st);
+        }
+        let ti = t.elapsed().as_secs_f64() / n as f64;
+        let mut c0 = covtrack::covariance::SymMat::zeros(set.len());
+        it.covariance(&wins[0].relative_to(&region), &mut c0);
+        let model = Model::new(Metric::Jbld, c0);
+        let mut sc = Scratch::default();
+        let t = Instant::now();
+        let mut acc = 0.0;
+        for _ in 0..n / 4 {
+            for w in &wins {
+                acc += model.distance_window(&it, &w.relative_to(&region), None, &mut sc);
+            }
+        }
+        let td = t.elapsed().as_secs_f64() / (n / 4) as f64;
+        bf = bf.min(tf);
+        bi = bi.min(ti);
+        bd = bd.min(td);
+        let _ = acc;
     }
     let (tf, ti, td) = (bf, bi, bd);
     println!("features {:.1} us, integral {:.1} us, distances {:.1} us ({:.1} ns/window), total {:.1} us -> {:.0} fps single-thread ",

@@ -36,9 +36,14 @@ pub fn make_engine(b: Backend) -> Result<Box<dyn CovEngine>> {
         Backend::Cpu => Ok(Box::new(CpuEngine::new())),
         Backend::Gpu => Ok(Box::new(GpuEngine::new()?)),
         Backend::Auto => Ok(match GpuEngine::new() {
-            Ok(g) if crate::gpu::context::is_real_gpu(&g.context().info) => Box::new(AutoEngine { gpu: Some(g), cpu: CpuEngine::new() }),
+            Ok(g) if crate::gpu::context::is_real_gpu(&g.context().info) => {
+                Box::new(AutoEngine { gpu: Some(g), cpu: CpuEngine::new() })
+            }
             Ok(g) => {
-                eprintln!("note: --backend auto: only a CPU-type adapter ({}) was found; using the CPU engine", g.context().describe());
+                eprintln!(
+                    "note: --backend auto: only a CPU-type adapter ({}) was found; using the CPU engine",
+                    g.context().describe()
+                );
                 Box::new(CpuEngine::new())
             }
             Err(e) => {
@@ -90,7 +95,13 @@ impl CovEngine for AutoEngine {
         self.cpu.same_frame(on);
     }
 
-    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &crate::distance::Model) -> Result<Vec<f64>> {
+    fn score(
+        &mut self,
+        frame: &Frame,
+        set: FeatureSet,
+        batch: &WindowBatch,
+        model: &crate::distance::Model,
+    ) -> Result<Vec<f64>> {
         if self.gpu.is_some() {
             // the default method: GPU covariances (with fallback), CPU distances
             let covs = self.covariances(frame, set, std::slice::from_ref(batch))?.pop().unwrap();

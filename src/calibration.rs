@@ -62,7 +62,9 @@ impl ZoomTable {
         }
         for (z, k) in &rows {
             if !z.is_finite() || !(k.fx > 0.0 && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite()) {
-                return Err(Error::input(format!("zoom table row at zoom {z}: focal lengths must be positive and finite ({k:?})")));
+                return Err(Error::input(format!(
+                    "zoom table row at zoom {z}: focal lengths must be positive and finite ({k:?})"
+                )));
             }
         }
         rows.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -120,7 +122,8 @@ impl ZoomTable {
 
     pub fn load(p: &Path) -> Result<ZoomTable> {
         let s = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
-        let t: ZoomTable = serde_json::from_str(&s).map_err(|e| Error::file(p, Some(e.line()), format!("not a zoom table: {e}")))?;
+        let t: ZoomTable =
+            serde_json::from_str(&s).map_err(|e| Error::file(p, Some(e.line()), format!("not a zoom table: {e}")))?;
         ZoomTable::new(t.rows).map_err(|e| Error::file(p, None, e.to_string()))
     }
 }
@@ -234,11 +237,20 @@ pub fn self_calibrate_focal(cam: &mut dyn Camera, zooms: &[f64], prior: &ZoomTab
             min_ncc = min_ncc.min(ncc);
             // where the previous centre direction should appear, per unit focal length
             let unit = Intrinsics { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0 };
-            let (pan_c, tilt_c) = pixel_to_pan_tilt(&k, prev.1.pan, prev.1.tilt, patch.0 as f64 + (ps as f64 - 1.0) / 2.0, patch.1 as f64 + (ps as f64 - 1.0) / 2.0);
+            let (pan_c, tilt_c) = pixel_to_pan_tilt(
+                &k,
+                prev.1.pan,
+                prev.1.tilt,
+                patch.0 as f64 + (ps as f64 - 1.0) / 2.0,
+                patch.1 as f64 + (ps as f64 - 1.0) / 2.0,
+            );
             let u0 = pan_tilt_to_pixel(&unit, prev.1.pan, prev.1.tilt, pan_c, tilt_c).map(|p| p.0).unwrap_or(0.0);
             let u1 = pan_tilt_to_pixel(&unit, p1.pan, p1.tilt, pan_c, tilt_c).map(|p| p.0).unwrap_or(0.0);
             if (u1 - u0).abs() < 1e-6 {
-                return Err(Error::Camera(format!("zoom {z}: the camera did not pan (position {} -> {})", prev.1.pan, p1.pan)));
+                return Err(Error::Camera(format!(
+                    "zoom {z}: the camera did not pan (position {} -> {})",
+                    prev.1.pan, p1.pan
+                )));
             }
             fxs.push(dx / (u1 - u0));
             pans.push(p1.pan - prev.1.pan);
@@ -246,9 +258,17 @@ pub fn self_calibrate_focal(cam: &mut dyn Camera, zooms: &[f64], prior: &ZoomTab
             prev = (f1, p1);
         }
         if min_ncc < 0.6 {
-            return Err(Error::Camera(format!("zoom {z}: the patch was not found again after panning (NCC {min_ncc:.2}); too little texture?")));
+            return Err(Error::Camera(format!(
+                "zoom {z}: the patch was not found again after panning (NCC {min_ncc:.2}); too little texture?"
+            )));
         }
-        out.push(FocalEstimate { zoom: p0.zoom, fx: fxs.iter().sum::<f64>() / fxs.len() as f64, pans, shifts, min_ncc });
+        out.push(FocalEstimate {
+            zoom: p0.zoom,
+            fx: fxs.iter().sum::<f64>() / fxs.len() as f64,
+            pans,
+            shifts,
+            min_ncc,
+        });
     }
     Ok(out)
 }
@@ -257,7 +277,13 @@ pub fn self_calibrate_focal(cam: &mut dyn Camera, zooms: &[f64], prior: &ZoomTab
 /// the row; returns the sub-pixel shift (dx, dy) and the normalised cross-correlation.
 pub fn match_patch(a: &Frame, b: &Frame, patch: (i32, i32, i32), vert: i32) -> Result<(f64, f64, f64)> {
     let (px, py, s) = patch;
-    if px < 0 || py < 0 || px + s > a.width as i32 || py + s > a.height as i32 || a.width != b.width || a.height != b.height {
+    if px < 0
+        || py < 0
+        || px + s > a.width as i32
+        || py + s > a.height as i32
+        || a.width != b.width
+        || a.height != b.height
+    {
         return Err(Error::input("patch outside the frame or frames of different size"));
     }
     let g = |f: &Frame, x: i32, y: i32| f.intensity(x, y);
@@ -265,7 +291,8 @@ pub fn match_patch(a: &Frame, b: &Frame, patch: (i32, i32, i32), vert: i32) -> R
     let tm = tpl.iter().sum::<f64>() / tpl.len() as f64;
     let tn: Vec<f64> = tpl.iter().map(|v| v - tm).collect();
     let tss = tn.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-9);
-    let bi: Vec<f64> = (0..b.height as i32).flat_map(|y| (0..b.width as i32).map(move |x| (x, y))).map(|(x, y)| g(b, x, y)).collect();
+    let bi: Vec<f64> =
+        (0..b.height as i32).flat_map(|y| (0..b.width as i32).map(move |x| (x, y))).map(|(x, y)| g(b, x, y)).collect();
     let bw = b.width as i32;
     let ncc_at = |x: i32, y: i32| -> f64 {
         let mut sum = 0.0;
@@ -318,7 +345,8 @@ pub fn dlt(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Result<Matrix3x4<f
     if n < 6 {
         return Err(Error::input(format!("DLT needs at least 6 correspondences, got {n}")));
     }
-    if world.iter().any(|p| !p.iter().all(|v| v.is_finite())) || image.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
+    if world.iter().any(|p| !p.iter().all(|v| v.is_finite())) || image.iter().any(|p| !p.iter().all(|v| v.is_finite()))
+    {
         return Err(Error::input("DLT: non-finite coordinate"));
     }
     // normalisation
@@ -343,7 +371,24 @@ pub fn dlt(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Result<Matrix3x4<f
     let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).unwrap();
     let h = vt.row(imin);
     let pn = Matrix3x4::from_fn(|r, c| h[r * 4 + c]);
-    let tw = nalgebra::Matrix4::new(sw, 0.0, 0.0, -sw * cw.x, 0.0, sw, 0.0, -sw * cw.y, 0.0, 0.0, sw, -sw * cw.z, 0.0, 0.0, 0.0, 1.0);
+    let tw = nalgebra::Matrix4::new(
+        sw,
+        0.0,
+        0.0,
+        -sw * cw.x,
+        0.0,
+        sw,
+        0.0,
+        -sw * cw.y,
+        0.0,
+        0.0,
+        sw,
+        -sw * cw.z,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    );
     let ti_inv = Matrix3::new(1.0 / si, 0.0, ci.x, 0.0, 1.0 / si, ci.y, 0.0, 0.0, 1.0);
     let p = ti_inv * pn * tw;
     let m = p.fixed_view::<3, 3>(0, 0).into_owned();
@@ -392,7 +437,14 @@ impl PtzPose {
     pub fn from_projection(p: &Matrix3x4<f64>, pan: f64, tilt: f64) -> PtzPose {
         let (_k, r, c) = decompose(p);
         let r0 = rot(pan, tilt) * r;
-        PtzPose { r0: [[r0[(0, 0)], r0[(0, 1)], r0[(0, 2)]], [r0[(1, 0)], r0[(1, 1)], r0[(1, 2)]], [r0[(2, 0)], r0[(2, 1)], r0[(2, 2)]]], c: [c.x, c.y, c.z] }
+        PtzPose {
+            r0: [
+                [r0[(0, 0)], r0[(0, 1)], r0[(0, 2)]],
+                [r0[(1, 0)], r0[(1, 1)], r0[(1, 2)]],
+                [r0[(2, 0)], r0[(2, 1)], r0[(2, 2)]],
+            ],
+            c: [c.x, c.y, c.z],
+        }
     }
     pub fn r0(&self) -> Matrix3<f64> {
         Matrix3::from_fn(|r, c| self.r0[r][c])
@@ -424,7 +476,8 @@ impl PanTiltLut {
         if n < 3 {
             return Err(Error::input(format!("pan/tilt look-up table needs at least 3 records, has {n}")));
         }
-        let mut idx: Vec<(f64, usize)> = self.records.iter().enumerate().map(|(i, r)| ((Vector3::from(r.0) - x).norm(), i)).collect();
+        let mut idx: Vec<(f64, usize)> =
+            self.records.iter().enumerate().map(|(i, r)| ((Vector3::from(r.0) - x).norm(), i)).collect();
         idx.sort_by(|a, b| a.0.total_cmp(&b.0));
         if idx[0].0 < 1e-12 {
             let r = &self.records[idx[0].1];

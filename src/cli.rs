@@ -241,10 +241,7 @@ fn write_json<T: serde::Serialize>(p: &Path, v: &T) -> Result<()> {
 }
 
 fn print_summary(r: &TrackReport) {
-    println!(
-        "{}: {} frames, features {}, backend {} ({})",
-        r.sequence, r.frames, r.features, r.backend, r.device
-    );
+    println!("{}: {} frames, features {}, backend {} ({})", r.sequence, r.frames, r.features, r.backend, r.device);
     println!(
         "  tracking {:.1} frames/s, MCT {:.3} ms/frame, decode {:.3} s total",
         r.fps,
@@ -299,7 +296,11 @@ fn cmd_eval(gt: &Path, results: &Path) -> Result<()> {
     let g = parse_ground_truth(gt)?;
     let r = parse_ground_truth(results)?;
     if r.len() != g.len() {
-        return Err(Error::file(results, None, format!("{} result lines for {} ground-truth lines in {}", r.len(), g.len(), gt.display())));
+        return Err(Error::file(
+            results,
+            None,
+            format!("{} result lines for {} ground-truth lines in {}", r.len(), g.len(), gt.display()),
+        ));
     }
     let m = evaluate(&r, &g);
     println!("{}", serde_json::to_string_pretty(&m).unwrap());
@@ -322,8 +323,19 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
     let base = a.tracker.config()?;
     let (seq, init) = a.seq.open()?;
     let mut engine = make_engine(a.tracker.backend)?;
-    println!("bench {} ({} frames), step {} px, scales {:?}, backend {} ({})", seq.name, seq.len().unwrap_or(0), base.step, base.scales, engine.backend(), engine.device());
-    println!("{:<10} {:>3} {:>12} {:>10} {:>10} {:>7} {:>7}", "set", "d", "frames/s", "MCT ms", "cand/fr", "AUC", "P@20");
+    println!(
+        "bench {} ({} frames), step {} px, scales {:?}, backend {} ({})",
+        seq.name,
+        seq.len().unwrap_or(0),
+        base.step,
+        base.scales,
+        engine.backend(),
+        engine.device()
+    );
+    println!(
+        "{:<10} {:>3} {:>12} {:>10} {:>10} {:>7} {:>7}",
+        "set", "d", "frames/s", "MCT ms", "cand/fr", "AUC", "P@20"
+    );
     // decoded once: every set and repeat tracks the same frames from memory
     let decoded: Vec<crate::sequence::DecodedFrame> = seq.reader()?.collect::<Result<_>>()?;
     let mut rows = Vec::new();
@@ -331,7 +343,12 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         let cfg = TrackerConfig { features: set, ..base.clone() };
         let mut best: Option<TrackReport> = None;
         for _ in 0..a.repeat.max(1) {
-            let r = run_sequence(&seq, &cfg, engine.as_mut(), RunOptions { init, decoded: Some(&decoded), ..Default::default() })?;
+            let r = run_sequence(
+                &seq,
+                &cfg,
+                engine.as_mut(),
+                RunOptions { init, decoded: Some(&decoded), ..Default::default() },
+            )?;
             if best.as_ref().map_or(true, |b| r.fps > b.fps) {
                 best = Some(r);
             }
@@ -373,7 +390,8 @@ fn cmd_interp(a: &InterpArgs) -> Result<()> {
             if k == 0 {
                 return Err(Error::input("--every must be at least 1"));
             }
-            let mut s: Vec<Option<BBox>> = d.iter().enumerate().map(|(i, b)| if i % k == 0 { *b } else { None }).collect();
+            let mut s: Vec<Option<BBox>> =
+                d.iter().enumerate().map(|(i, b)| if i % k == 0 { *b } else { None }).collect();
             // the last frame is labelled too, so the tail is interpolated, not held
             if let (Some(l), Some(db)) = (s.last_mut(), d.last()) {
                 *l = *db;
@@ -386,7 +404,13 @@ fn cmd_interp(a: &InterpArgs) -> Result<()> {
     let out: Vec<Option<BBox>> = filled.iter().map(|b| Some(*b)).collect();
     write_boxes(&a.out, &out)?;
     let labelled = sparse.iter().filter(|b| b.is_some()).count();
-    println!("{} frames, {} labelled, {} interpolated -> {}", filled.len(), labelled, filled.len() - labelled, a.out.display());
+    println!(
+        "{} frames, {} labelled, {} interpolated -> {}",
+        filled.len(),
+        labelled,
+        filled.len() - labelled,
+        a.out.display()
+    );
     if let Some(d) = &dense {
         if d.len() != filled.len() {
             return Err(Error::input(format!("dense ground truth has {} lines, sparse {}", d.len(), filled.len())));

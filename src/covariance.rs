@@ -123,7 +123,11 @@ impl SymMat {
     /// affine-invariant metric stay invariant to feature offsets and scales. Needs `d < 16`.
     pub fn gaussian_embedding(&self, delta: &[f64]) -> SymMat {
         let d = self.d;
-        assert!(d < MAX_FEATURES && delta.len() == d, "Gaussian embedding of a {d}x{d} matrix with {} means", delta.len());
+        assert!(
+            d < MAX_FEATURES && delta.len() == d,
+            "Gaussian embedding of a {d}x{d} matrix with {} means",
+            delta.len()
+        );
         let e = d + 1;
         let mut g = SymMat::zeros(e);
         for i in 0..d {
@@ -320,7 +324,11 @@ mod tests {
                 // and it is the divergence the general code computes
                 let mut ca = vec![0.0; D * (D + 1) / 2];
                 packed_cov_from_sums::<D>(&sa[..D], &sa[D..], na, &mut ca);
-                let r = crate::distance::distance(crate::distance::Metric::Jbld, &SymMat::from_upper(D, &ca), &SymMat::from_upper(D, &mc));
+                let r = crate::distance::distance(
+                    crate::distance::Metric::Jbld,
+                    &SymMat::from_upper(D, &ca),
+                    &SymMat::from_upper(D, &mc),
+                );
                 assert!(da.is_finite() && (da - r).abs() <= 1e-9 * (1.0 + r), "D={D}: {da} vs {r}");
             }
         }
@@ -458,7 +466,12 @@ pub fn jbld_from_sums2<const D: usize>(n: [f64; 2], m: &[f64], ld_m: f64, sc: &m
 /// Lanes `l` and `l + 1` of `out`'s lower triangle: the candidate `c` and its mixture
 /// with the model `m` (both packed upper).
 #[inline(always)]
-fn fill_lanes<const D: usize, const L: usize, const N: usize>(c: &[f64], m: &[f64], l: usize, out: &mut [[[f64; L]; N]; N]) {
+fn fill_lanes<const D: usize, const L: usize, const N: usize>(
+    c: &[f64],
+    m: &[f64],
+    l: usize,
+    out: &mut [[[f64; L]; N]; N],
+) {
     let mut k = 0;
     for i in 0..D {
         for j in i..D {
@@ -481,7 +494,9 @@ fn jbld_finish<const D: usize, const L: usize>(f: &Ldl<D, L>, l: usize, c: &[f64
     }
     let t = D * (D + 1) / 2;
     let ldc = f.logdet(l).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).logdet_robust());
-    let ldmix = f.logdet(l + 1).unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust());
+    let ldmix = f
+        .logdet(l + 1)
+        .unwrap_or_else(|| SymMat::from_upper(D, &c[..t]).mean_with(&SymMat::from_upper(D, &m[..t])).logdet_robust());
     (ldmix - 0.5 * (ldc + ld_m)).max(0.0)
 }
 

@@ -7,7 +7,9 @@
 //!   `sqrt(sum ln^2 lambda_i(B^-1/2 A B^-1/2))`; the model's Cholesky inverse is cached.
 //! All are symmetric, zero on equal inputs and never NaN on regularised inputs.
 
-use crate::covariance::{jbld_from_sums, jbld_from_sums2, jbld_packed, jbld_packed2, jbld_packed4, packed_cov_from_sums, Scratch, SymMat};
+use crate::covariance::{
+    jbld_from_sums, jbld_from_sums2, jbld_packed, jbld_packed2, jbld_packed4, packed_cov_from_sums, Scratch, SymMat,
+};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
@@ -87,7 +89,9 @@ impl Model {
                     for i in 0..cov.d {
                         c2[(i, i)] += load;
                     }
-                    c2.cholesky().map(|ch| ch.l().try_inverse().unwrap()).unwrap_or_else(|| DMatrix::identity(cov.d, cov.d))
+                    c2.cholesky()
+                        .map(|ch| ch.l().try_inverse().unwrap())
+                        .unwrap_or_else(|| DMatrix::identity(cov.d, cov.d))
                 }
             }
         });
@@ -122,7 +126,15 @@ impl Model {
     pub fn distance_packed4(m: [&Model; 4], c: [&[f64]; 4], l8: &mut crate::covariance::Lanes8) -> [f64; 4] {
         let d = m[0].cov.d;
         if m.iter().all(|m| m.metric == Metric::Jbld && m.cov.d == d) {
-            crate::dispatch_d!(d, jbld_packed4(c, [&m[0].upper, &m[1].upper, &m[2].upper, &m[3].upper], [m[0].logdet, m[1].logdet, m[2].logdet, m[3].logdet], l8))
+            crate::dispatch_d!(
+                d,
+                jbld_packed4(
+                    c,
+                    [&m[0].upper, &m[1].upper, &m[2].upper, &m[3].upper],
+                    [m[0].logdet, m[1].logdet, m[2].logdet, m[3].logdet],
+                    l8
+                )
+            )
         } else {
             let [a, b] = Model::distance_packed2(m[0], m[1], c[0], c[1]);
             let [e, f] = Model::distance_packed2(m[2], m[3], c[2], c[3]);
@@ -133,7 +145,13 @@ impl Model {
     /// Distance from the model to window `r` of an integral tensor (the tracker's hot
     /// path): sums gathered into `sc`, JBLD with fixed-size LDL^T, no allocation.
     #[inline]
-    pub fn distance_window(&self, it: &crate::integral::IntegralTensor, r: &crate::geometry::IRect, sub: Option<&crate::integral::SubIndex>, sc: &mut Scratch) -> f64 {
+    pub fn distance_window(
+        &self,
+        it: &crate::integral::IntegralTensor,
+        r: &crate::geometry::IRect,
+        sub: Option<&crate::integral::SubIndex>,
+        sc: &mut Scratch,
+    ) -> f64 {
         it.window_sums(r, sub, &mut sc.sums);
         self.distance_from_sums(r.area() as f64, sc)
     }

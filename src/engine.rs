@@ -276,7 +276,10 @@ pub fn batch_moments(it: &IntegralTensor, set: FeatureSet, b: &WindowBatch, par:
         let h = b.windows.len() / 2;
         let ((da, db), (ma, mb)) = (data.split_at_mut(h * t), means.split_at_mut(h * d));
         let (wa, wb) = b.windows.split_at(h);
-        crate::duo::join(|| da.chunks_mut(t).zip(ma.chunks_mut(d)).zip(wa).for_each(work), || db.chunks_mut(t).zip(mb.chunks_mut(d)).zip(wb).for_each(work));
+        crate::duo::join(
+            || da.chunks_mut(t).zip(ma.chunks_mut(d)).zip(wa).for_each(work),
+            || db.chunks_mut(t).zip(mb.chunks_mut(d)).zip(wb).for_each(work),
+        );
     } else {
         data.par_chunks_mut(t).zip(means.par_chunks_mut(d)).zip(b.windows.par_iter()).for_each(work);
     }
@@ -303,7 +306,11 @@ fn moments_appended<const D: usize>(it: &IntegralTensor, sub: Option<&SubIndex>,
 /// [`moments_appended`] compiled for AVX2 (the same values; wider moves in line).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn moments_appended_avx2<const D: usize>(it: &IntegralTensor, sub: Option<&SubIndex>, b: &WindowBatch) -> PackedCovs {
+unsafe fn moments_appended_avx2<const D: usize>(
+    it: &IntegralTensor,
+    sub: Option<&SubIndex>,
+    b: &WindowBatch,
+) -> PackedCovs {
     moments_appended::<D>(it, sub, b)
 }
 
@@ -324,7 +331,15 @@ pub enum Sums<'a> {
 /// coordinates inside the region of `src`) to `model`, written to `out` in order;
 /// rayon over chunks when `par`. The one per-window loop of every CPU engine (so their
 /// distances are bit-identical).
-pub fn score_windows(src: Sums, windows: &[IRect], idx: Option<&[usize]>, si: Option<&SubIndex>, model: &Model, out: &mut [f64], par: bool) {
+pub fn score_windows(
+    src: Sums,
+    windows: &[IRect],
+    idx: Option<&[usize]>,
+    si: Option<&SubIndex>,
+    model: &Model,
+    out: &mut [f64],
+    par: bool,
+) {
     let work = |(k0, ds): (usize, &mut [f64])| {
         SCRATCH.with(|sc| {
             let sc = &mut *sc.borrow_mut();
@@ -452,7 +467,15 @@ impl CovEngine for CpuEngine {
             // no row built twice: the first band's windows read the second's tensor
             build(st1, it1, ra);
             build(st2, it2, rb);
-            score_windows(Sums::Split(SplitTensor { top: it1, bottom: it2 }), &batch.windows, Some(&ia), si, model, &mut oa, pa);
+            score_windows(
+                Sums::Split(SplitTensor { top: it1, bottom: it2 }),
+                &batch.windows,
+                Some(&ia),
+                si,
+                model,
+                &mut oa,
+                pa,
+            );
             score_windows(Sums::One(it2), &batch.windows, Some(&ib), si, model, &mut ob, pb);
         } else {
             // each thread builds and reads only its own tensors (reading the other
@@ -467,7 +490,15 @@ impl CovEngine for CpuEngine {
                 || {
                     build(st1, it1, ra);
                     build(st3, it3, rc);
-                    score_windows(Sums::Split(SplitTensor { top: it1, bottom: it3 }), &batch.windows, Some(&ia), si, model, &mut oa, pa);
+                    score_windows(
+                        Sums::Split(SplitTensor { top: it1, bottom: it3 }),
+                        &batch.windows,
+                        Some(&ia),
+                        si,
+                        model,
+                        &mut oa,
+                        pa,
+                    );
                 },
                 || {
                     build(st2, it2, rb);
@@ -529,7 +560,8 @@ mod tests {
         assert!(seen.iter().all(|&c| c == 1));
         assert!(ia.len().abs_diff(ib.len()) <= batch.windows.len() / 4, "{} vs {}", ia.len(), ib.len());
         // tiny frames are not split
-        let small = WindowBatch { region, windows: batch.windows[..3].to_vec(), sub: FeatureSet::parse("R,G,B").unwrap() };
+        let small =
+            WindowBatch { region, windows: batch.windows[..3].to_vec(), sub: FeatureSet::parse("R,G,B").unwrap() };
         assert!(bands(&small).is_none());
     }
 
@@ -537,17 +569,25 @@ mod tests {
     fn banded_scores_match_one_region_and_do_not_depend_on_threads() {
         let f = frame(200, 150, 2);
         let cfg = TrackerConfig::default();
-        for set in [FeatureSet::all(), FeatureSet::parse("R,G,B,X,Y").unwrap(), FeatureSet::parse("G,Iy,Dir").unwrap()] {
+        for set in [FeatureSet::all(), FeatureSet::parse("R,G,B,X,Y").unwrap(), FeatureSet::parse("G,Iy,Dir").unwrap()]
+        {
             let (region, windows, _) = candidate_windows(&f.bounds(), (90.0, 70.0), (24.0, 44.0), &cfg, set.len());
             let batch = WindowBatch { region, windows, sub: set };
             assert!(bands(&batch).is_some());
             let mut e = CpuEngine::new();
-            let m = e.covariances(&f, set, &[WindowBatch { region, windows: vec![batch.windows[7]], sub: set }]).unwrap()[0].get(0);
+            let m = e
+                .covariances(&f, set, &[WindowBatch { region, windows: vec![batch.windows[7]], sub: set }])
+                .unwrap()[0]
+                .get(0);
             let model = Model::new(Metric::Jbld, m);
             let banded = e.score(&f, set, &batch, &model).unwrap();
             let mut single = CpuEngine { single_thread: true, ..CpuEngine::new() };
             let alone = single.score(&f, set, &batch, &model).unwrap();
-            assert_eq!(banded.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), alone.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{set}");
+            assert_eq!(
+                banded.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                alone.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "{set}"
+            );
             // the same distances (to rounding) from one integral over the whole region
             let it = e.prepare(&f, region, set).clone();
             let mut sc = Scratch::default();

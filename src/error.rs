@@ -11,7 +11,11 @@ pub enum Error {
     #[error("{path}{}: {msg}", .line.map(|l| format!(":{l}")).unwrap_or_default())]
     File { path: PathBuf, line: Option<usize>, msg: String },
     #[error("I/O error on {path}: {source}")]
-    Io { path: PathBuf, #[source] source: std::io::Error },
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     /// The GPU could not be used (no adapter, device lost, validation error, ...).
     #[error("GPU: {0}")]
     Gpu(String),

@@ -97,17 +97,11 @@ impl Feature {
 
     /// Whether computing this feature needs the Sobel derivatives of intensity.
     pub fn needs_gradient(self) -> bool {
-        matches!(
-            self,
-            Feature::Ix | Feature::Iy | Feature::Ixx | Feature::Iyy | Feature::Mag | Feature::Dir
-        )
+        matches!(self, Feature::Ix | Feature::Iy | Feature::Ixx | Feature::Iyy | Feature::Mag | Feature::Dir)
     }
 
     pub fn from_name(s: &str) -> Option<Feature> {
-        Feature::ALL
-            .iter()
-            .copied()
-            .find(|f| f.name().eq_ignore_ascii_case(s.trim()))
+        Feature::ALL.iter().copied().find(|f| f.name().eq_ignore_ascii_case(s.trim()))
     }
 }
 
@@ -154,30 +148,19 @@ impl FeatureSet {
 
     /// Features in canonical order.
     pub fn features(self) -> Vec<Feature> {
-        Feature::ALL
-            .iter()
-            .copied()
-            .filter(|&f| self.contains(f))
-            .collect()
+        Feature::ALL.iter().copied().filter(|&f| self.contains(f)).collect()
     }
 
     /// Positions of `self`'s features inside the ordered feature list of `sup`
     /// (which must contain them): the rows/columns of the principal sub-matrix.
     pub fn indices_in(self, sup: FeatureSet) -> Vec<usize> {
         assert!(self.is_subset_of(sup), "{self} is not a subset of {sup}");
-        sup.features()
-            .iter()
-            .enumerate()
-            .filter(|(_, f)| self.contains(**f))
-            .map(|(i, _)| i)
-            .collect()
+        sup.features().iter().enumerate().filter(|(_, f)| self.contains(**f)).map(|(i, _)| i).collect()
     }
 
     /// Bit string in catalogue order, e.g. `11111000000` for R,G,B,X,Y.
     pub fn bit_string(self) -> String {
-        (0..Feature::ALL.len())
-            .map(|i| if self.0 & (1 << i) != 0 { '1' } else { '0' })
-            .collect()
+        (0..Feature::ALL.len()).map(|i| if self.0 & (1 << i) != 0 { '1' } else { '0' }).collect()
     }
 
     /// Parses `R,G,B,X,Y`, a bit string (`11111000000`), or `all`.
@@ -328,7 +311,14 @@ pub fn compute_features_from(frame: &Frame, region: IRect, y0: i32, set: Feature
 /// [`compute_features_from`]; with `two_threads`, a region of at least [`SPLIT_WORK`]
 /// is computed in two row halves at once ([`crate::duo::join`]; the same values, each
 /// pixel's arithmetic does not depend on who computes it).
-pub fn compute_features_with(frame: &Frame, region: IRect, y0: i32, set: FeatureSet, out: &mut FeatureStack, two_threads: bool) {
+pub fn compute_features_with(
+    frame: &Frame,
+    region: IRect,
+    y0: i32,
+    set: FeatureSet,
+    out: &mut FeatureStack,
+    two_threads: bool,
+) {
     assert!(frame.bounds().contains_rect(&region), "region {region:?} outside frame");
     let feats = set.features();
     let d = feats.len();
@@ -382,13 +372,22 @@ pub fn compute_features_with(frame: &Frame, region: IRect, y0: i32, set: Feature
     let split = !par && two_threads && work >= SPLIT_WORK && h >= 2;
     // `f` on each of the first `h` rows of `row` values of `data`: on every thread
     // (rayon), in two halves (one on the duo helper), or here
-    fn rows<F: Fn((usize, &mut [f64])) + Sync + Send>(data: &mut [f64], row: usize, h: usize, par: bool, split: bool, f: F) {
+    fn rows<F: Fn((usize, &mut [f64])) + Sync + Send>(
+        data: &mut [f64],
+        row: usize,
+        h: usize,
+        par: bool,
+        split: bool,
+        f: F,
+    ) {
         use rayon::prelude::*;
         let data = &mut data[..row * h];
         if par {
             data.par_chunks_mut(row).enumerate().for_each(f);
         } else if split {
-            crate::duo::split(data, row, |first, half| half.chunks_mut(row).enumerate().for_each(|(i, r)| f((first + i, r))));
+            crate::duo::split(data, row, |first, half| {
+                half.chunks_mut(row).enumerate().for_each(|(i, r)| f((first + i, r)))
+            });
         } else {
             data.chunks_mut(row).enumerate().for_each(f);
         }
@@ -407,7 +406,8 @@ pub fn compute_features_with(frame: &Frame, region: IRect, y0: i32, set: Feature
         let fy = region.y as usize + y;
         let rgb = &frame.rgb[(fy * frame.width as usize + region.x as usize) * 3..][..w * 3];
         let g = if need_grad { &grads[y * 4 * w..(y + 1) * 4 * w] } else { &[][..] };
-        let grad: [&[f64]; 4] = if need_grad { [&g[..w], &g[w..2 * w], &g[2 * w..3 * w], &g[3 * w..]] } else { [&[]; 4] };
+        let grad: [&[f64]; 4] =
+            if need_grad { [&g[..w], &g[w..2 * w], &g[2 * w..3 * w], &g[3 * w..]] } else { [&[]; 4] };
         for (k, feat) in feats.iter().enumerate() {
             let col = &mut row[k..];
             #[inline(always)]
@@ -459,7 +459,9 @@ fn prefetch_region(frame: &Frame, region: IRect) {
             let row = &frame.rgb[(y * fw + x0) * 3..(y * fw + x1) * 3];
             for i in (0..row.len()).step_by(64).chain(std::iter::once(row.len().saturating_sub(1))) {
                 // SAFETY: prefetching has no observable effect; the address is in bounds
-                unsafe { std::arch::x86_64::_mm_prefetch(row.as_ptr().add(i) as *const i8, std::arch::x86_64::_MM_HINT_T0) };
+                unsafe {
+                    std::arch::x86_64::_mm_prefetch(row.as_ptr().add(i) as *const i8, std::arch::x86_64::_MM_HINT_T0)
+                };
             }
         }
     }
@@ -472,14 +474,27 @@ fn prefetch_region(frame: &Frame, region: IRect) {
 /// within 2 ulp of it (tested). `atan2(0, 0) = 0`.
 #[inline]
 pub fn atan2_first_quadrant(y: f64, x: f64) -> f64 {
-    const P: [f64; 5] = [-8.750608600031904122785e-01, -1.615753718733365076637e+01, -7.500855792314704667340e+01, -1.228866684490136173410e+02, -6.485021904942025371773e+01];
-    const Q: [f64; 5] = [2.485846490142306297962e+01, 1.650270098316988542046e+02, 4.328810604912902668951e+02, 4.853903996359136964868e+02, 1.945506571482613964425e+02];
+    const P: [f64; 5] = [
+        -8.750608600031904122785e-01,
+        -1.615753718733365076637e+01,
+        -7.500855792314704667340e+01,
+        -1.228866684490136173410e+02,
+        -6.485021904942025371773e+01,
+    ];
+    const Q: [f64; 5] = [
+        2.485846490142306297962e+01,
+        1.650270098316988542046e+02,
+        4.328810604912902668951e+02,
+        4.853903996359136964868e+02,
+        1.945506571482613964425e+02,
+    ];
     const MOREBITS: f64 = 6.123233995736765886130e-17;
     const TAN3PIO8: f64 = 2.41421356237309504880;
     #[inline(always)]
     fn xatan(x: f64) -> f64 {
         let z = x * x;
-        let z = z * ((((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4]) / (((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4]);
+        let z = z * ((((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4])
+            / (((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4]);
         x * z + x
     }
     if y == 0.0 {
@@ -541,7 +556,9 @@ mod tests {
             check(y * 1e-6, x);
             check(y, x * 1e-6);
         }
-        for (y, x) in [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (0.66, 1.0), (2.41421356237309504880, 1.0), (0.125, 0.125)] {
+        for (y, x) in
+            [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (0.66, 1.0), (2.41421356237309504880, 1.0), (0.125, 0.125)]
+        {
             check(y, x);
         }
         eprintln!("fast atan2: worst error {worst:.2} ulp of libm");

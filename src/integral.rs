@@ -19,8 +19,8 @@
 //! ([`IntegralTensor::rebuild_planes`]: the optimiser's trackers, each taking its own
 //! features out of one frame's shared images); every way gives the same values.
 
-use crate::covariance::SymMat;
 use crate::covariance::packed_cov_from_sums;
+use crate::covariance::SymMat;
 use crate::features::{FeatureSet, FeatureStack, MAX_FEATURES};
 use crate::geometry::IRect;
 
@@ -159,7 +159,13 @@ impl IntegralTensor {
     /// as a stack's row `y`) instead of from a stack: the same values, without a copy
     /// of the whole region's features (the optimiser's trackers select their columns
     /// from shared images). One thread.
-    pub fn rebuild_rows(&mut self, region: IRect, set: FeatureSet, fill: &mut dyn FnMut(usize, &mut [f64]), lattice: Option<(&[usize], &[usize])>) {
+    pub fn rebuild_rows(
+        &mut self,
+        region: IRect,
+        set: FeatureSet,
+        fill: &mut dyn FnMut(usize, &mut [f64]),
+        lattice: Option<(&[usize], &[usize])>,
+    ) {
         let (w, h, d) = (region.w as usize, region.h as usize, set.len());
         let s = d + d * (d + 1) / 2;
         let mut row = std::mem::take(&mut self.rowbuf);
@@ -167,7 +173,16 @@ impl IntegralTensor {
         match lattice {
             Some((cols, rows)) => {
                 let len = self.begin_lattice(region, set, d, cols, rows);
-                dispatch_ds!(d, build_lattice_one(&mut Filled { fill, buf: &mut row }, cols, rows, &mut self.vacc, &mut self.data[..len]));
+                dispatch_ds!(
+                    d,
+                    build_lattice_one(
+                        &mut Filled { fill, buf: &mut row },
+                        cols,
+                        rows,
+                        &mut self.vacc,
+                        &mut self.data[..len]
+                    )
+                );
             }
             None if w * h * s < PAR_VALUES => {
                 let len = self.begin_full(region, set, d);
@@ -188,14 +203,23 @@ impl IntegralTensor {
     /// [`Self::rebuild_rows`] from features read in place from whole-image planes
     /// ([`PlaneRows`]): the same values, without writing each row's pixels out
     /// interleaved first (the kernels read each pixel's features from the planes).
-    pub fn rebuild_planes(&mut self, region: IRect, set: FeatureSet, src: &PlaneRows, lattice: Option<(&[usize], &[usize])>) {
+    pub fn rebuild_planes(
+        &mut self,
+        region: IRect,
+        set: FeatureSet,
+        src: &PlaneRows,
+        lattice: Option<(&[usize], &[usize])>,
+    ) {
         let (w, h, d) = (region.w as usize, region.h as usize, set.len());
         assert_eq!(src.cols.len(), d, "one plane per feature");
         let s = d + d * (d + 1) / 2;
         match lattice {
             Some((cols, rows)) => {
                 let len = self.begin_lattice(region, set, d, cols, rows);
-                dispatch_ds!(d, build_lattice_one(&mut PlaneSource::new(src, w), cols, rows, &mut self.vacc, &mut self.data[..len]));
+                dispatch_ds!(
+                    d,
+                    build_lattice_one(&mut PlaneSource::new(src, w), cols, rows, &mut self.vacc, &mut self.data[..len])
+                );
             }
             None if w * h * s < PAR_VALUES => {
                 let len = self.begin_full(region, set, d);
@@ -374,7 +398,13 @@ impl SplitTensor<'_> {
 /// [`IntegralTensor::window_moments`] for `D` features (`S` sums: a buffer of the size
 /// needed, not of the largest descriptor, to zero per window).
 #[inline(always)]
-fn moments_fixed<const D: usize, const S: usize>(it: &IntegralTensor, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64], mean: Option<&mut [f64]>) {
+fn moments_fixed<const D: usize, const S: usize>(
+    it: &IntegralTensor,
+    r: &IRect,
+    sub: Option<&SubIndex>,
+    out: &mut [f64],
+    mean: Option<&mut [f64]>,
+) {
     let mut sums = [0.0f64; S];
     let n = r.area() as f64;
     match sub {
@@ -506,7 +536,13 @@ impl PlaneRows<'_> {
     /// Local row `y`'s `D` feature rows of `w` pixels each: slices of the planes, and
     /// of `ramp` (X: `0..w`) or `yrow` (Y: refilled with the row's value).
     #[inline(always)]
-    fn rows<'b, const D: usize>(&'b self, y: usize, w: usize, ramp: &'b [f64], yrow: &'b mut Vec<f64>) -> [&'b [f64]; D] {
+    fn rows<'b, const D: usize>(
+        &'b self,
+        y: usize,
+        w: usize,
+        ramp: &'b [f64],
+        yrow: &'b mut Vec<f64>,
+    ) -> [&'b [f64]; D] {
         if self.cols.iter().any(|c| matches!(c, PlaneCol::Y)) {
             yrow.clear();
             yrow.resize(w, self.y_value(y));
@@ -622,7 +658,12 @@ fn fused_row<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[f64], h
 /// rounded, then added; Rust never fuses them), so the same bits, on wider vectors.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn fused_row_avx2<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[f64], here: &mut [f64], up: &[f64]) {
+unsafe fn fused_row_avx2<const D: usize, const S: usize>(
+    acc: &mut [f64; S],
+    feat: &[f64],
+    here: &mut [f64],
+    up: &[f64],
+) {
     fused_row::<D, S>(acc, feat, here, up)
 }
 
@@ -642,7 +683,12 @@ fn row_kernel<const D: usize, const S: usize>() -> RowKernel<S> {
 /// [`fused_row`] over `rows[k]` (feature `k` of each of the row's pixels) instead of
 /// interleaved pixels.
 #[inline(always)]
-fn fused_row_planes<const D: usize, const S: usize>(acc: &mut [f64; S], rows: &[&[f64]; D], here: &mut [f64], up: &[f64]) {
+fn fused_row_planes<const D: usize, const S: usize>(
+    acc: &mut [f64; S],
+    rows: &[&[f64]; D],
+    here: &mut [f64],
+    up: &[f64],
+) {
     let w = here.len() / S;
     assert!(rows.iter().all(|r| r.len() >= w));
     for (x, (hb, ub)) in here.chunks_exact_mut(S).zip(up.chunks_exact(S)).enumerate() {
@@ -655,7 +701,12 @@ fn fused_row_planes<const D: usize, const S: usize>(acc: &mut [f64; S], rows: &[
 /// [`fused_row_planes`] compiled for AVX2 (the same operations, so the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn fused_row_planes_avx2<const D: usize, const S: usize>(acc: &mut [f64; S], rows: &[&[f64]; D], here: &mut [f64], up: &[f64]) {
+unsafe fn fused_row_planes_avx2<const D: usize, const S: usize>(
+    acc: &mut [f64; S],
+    rows: &[&[f64]; D],
+    here: &mut [f64],
+    up: &[f64],
+) {
     fused_row_planes::<D, S>(acc, rows, here, up)
 }
 
@@ -706,7 +757,15 @@ fn fused_pixel<const D: usize, const S: usize>(acc: &mut [f64; S], f: &[f64; D],
 /// `two_threads`, the helper takes the lattice columns right of the middle pixel,
 /// continuing each row's running sums from where this thread's left half ended them
 /// (handed over row by row, as in [`build_fused_split`]): the same chains, the same bits.
-fn build_lattice<const D: usize, const S: usize>(feat: &[f64], w: usize, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64], two_threads: bool) {
+fn build_lattice<const D: usize, const S: usize>(
+    feat: &[f64],
+    w: usize,
+    cols: &[usize],
+    rows: &[usize],
+    vacc: &mut [f64],
+    data: &mut [f64],
+    two_threads: bool,
+) {
     let nc = cols.len();
     let c = w / 2;
     let split = cols.partition_point(|&x| x <= c);
@@ -716,7 +775,8 @@ fn build_lattice<const D: usize, const S: usize>(feat: &[f64], w: usize, cols: &
     let (last_col, last_row) = (cols[nc - 1], rows[rows.len() - 1]);
     let r0 = lattice_zero_row::<S>(nc, rows, data);
     // the lattice rows' blocks, cut at the split column
-    let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) = data[r0 * nc * S..rows.len() * nc * S].chunks_mut(nc * S).map(|r| r.split_at_mut(split * S)).unzip();
+    let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) =
+        data[r0 * nc * S..rows.len() * nc * S].chunks_mut(nc * S).map(|r| r.split_at_mut(split * S)).unzip();
     let (va, vb) = vacc.split_at_mut(split * S);
     let (ca, cb) = cols.split_at(split);
     let kernel = lattice_kernel::<D, S>();
@@ -763,7 +823,13 @@ fn lattice_zero_row<const S: usize>(nc: usize, rows: &[usize], data: &mut [f64])
 
 /// [`build_lattice`] on one thread, from any row source. Pixels right of the last
 /// lattice column and below the last lattice row never reach a lattice corner.
-fn build_lattice_one<const D: usize, const S: usize>(src: &mut impl Rows<D, S>, cols: &[usize], rows: &[usize], vacc: &mut [f64], data: &mut [f64]) {
+fn build_lattice_one<const D: usize, const S: usize>(
+    src: &mut impl Rows<D, S>,
+    cols: &[usize],
+    rows: &[usize],
+    vacc: &mut [f64],
+    data: &mut [f64],
+) {
     let nc = cols.len();
     if nc == 0 || rows.is_empty() {
         return;
@@ -785,7 +851,13 @@ fn build_lattice_one<const D: usize, const S: usize>(src: &mut impl Rows<D, S>, 
 /// (all past `x0`) to its block of the row above (`vacc`) as [`fused_pixel`] adds them,
 /// `acc + up`; the pixels after the last column are summed too (a hand-over).
 #[inline(always)]
-fn lattice_row<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[f64], x0: usize, cols: &[usize], vacc: &mut [f64]) {
+fn lattice_row<const D: usize, const S: usize>(
+    acc: &mut [f64; S],
+    feat: &[f64],
+    x0: usize,
+    cols: &[usize],
+    vacc: &mut [f64],
+) {
     let mut x = x0;
     for (&c, v) in cols.iter().zip(vacc.chunks_exact_mut(S)) {
         for f in feat[(x - x0) * D..(c - x0) * D].chunks_exact(D) {
@@ -807,7 +879,13 @@ type LatticeKernel<const S: usize> = fn(&mut [f64; S], &[f64], usize, &[usize], 
 /// [`lattice_row`] compiled for AVX2 (the same operations, so the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn lattice_row_avx2<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[f64], x0: usize, cols: &[usize], vacc: &mut [f64]) {
+unsafe fn lattice_row_avx2<const D: usize, const S: usize>(
+    acc: &mut [f64; S],
+    feat: &[f64],
+    x0: usize,
+    cols: &[usize],
+    vacc: &mut [f64],
+) {
     lattice_row::<D, S>(acc, feat, x0, cols, vacc)
 }
 
@@ -824,7 +902,12 @@ fn lattice_kernel<const D: usize, const S: usize>() -> LatticeKernel<S> {
 /// [`lattice_row`] from pixel 0 over `feat[k]` (feature `k` of each pixel up to the
 /// last lattice column) instead of interleaved pixels.
 #[inline(always)]
-fn lattice_row_planes<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[&[f64]; D], cols: &[usize], vacc: &mut [f64]) {
+fn lattice_row_planes<const D: usize, const S: usize>(
+    acc: &mut [f64; S],
+    feat: &[&[f64]; D],
+    cols: &[usize],
+    vacc: &mut [f64],
+) {
     let n = cols.last().map_or(0, |&c| c);
     assert!(feat.iter().all(|r| r.len() >= n));
     let mut x = 0;
@@ -845,7 +928,12 @@ fn lattice_row_planes<const D: usize, const S: usize>(acc: &mut [f64; S], feat: 
 /// [`lattice_row_planes`] compiled for AVX2 (the same operations, so the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn lattice_row_planes_avx2<const D: usize, const S: usize>(acc: &mut [f64; S], feat: &[&[f64]; D], cols: &[usize], vacc: &mut [f64]) {
+unsafe fn lattice_row_planes_avx2<const D: usize, const S: usize>(
+    acc: &mut [f64; S],
+    feat: &[&[f64]; D],
+    cols: &[usize],
+    vacc: &mut [f64],
+) {
     lattice_row_planes::<D, S>(acc, feat, cols, vacc)
 }
 
@@ -870,7 +958,8 @@ fn build_fused_split<const D: usize, const S: usize>(feat: &[f64], w: usize, h: 
     let row = (w + 1) * S;
     let c = w / 2;
     // corner columns 0..=c (pixels 0..c) on the left, c+1..=w (pixels c..w) on the right
-    let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) = data[..(h + 1) * row].chunks_mut(row).map(|r| r.split_at_mut((c + 1) * S)).unzip();
+    let (mut lefts, mut rights): (Vec<&mut [f64]>, Vec<&mut [f64]>) =
+        data[..(h + 1) * row].chunks_mut(row).map(|r| r.split_at_mut((c + 1) * S)).unzip();
     let ho = HandOver::<S>::new(h);
     let kernel = row_kernel::<D, S>();
     ho.join(
@@ -997,7 +1086,13 @@ mod tests {
             let split = SplitTensor { top: &top, bottom: &bottom };
             let sub = SubIndex::new(FeatureSet::parse("G,X,Y").unwrap(), set);
             let k = whole.stride;
-            for w in [IRect::new(6, 5, 9, 20), IRect::new(10, 16, 12, 2), IRect::new(5, 4, 30, 31), IRect::new(7, 5, 4, 3), IRect::new(9, 20, 5, 9)] {
+            for w in [
+                IRect::new(6, 5, 9, 20),
+                IRect::new(10, 16, 12, 2),
+                IRect::new(5, 4, 30, 31),
+                IRect::new(7, 5, 4, 3),
+                IRect::new(9, 20, 5, 9),
+            ] {
                 let (mut a, mut b) = (vec![0.0; k], vec![0.0; k]);
                 whole.window_sums(&w.relative_to(&region), None, &mut a);
                 split.window_sums(&w, None, &mut b);
@@ -1024,7 +1119,11 @@ mod tests {
         let (fw, fh) = (90u32, 70u32);
         let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
         let f = Frame::new(fw, fh, rgb);
-        for (set, region) in [(FeatureSet::all(), IRect::new(3, 2, 81, 64)), (FeatureSet::parse("R,Ix,Mag").unwrap(), IRect::new(0, 0, 90, 70)), (FeatureSet::parse("G,X,Y,Dir").unwrap(), IRect::new(10, 5, 7, 40))] {
+        for (set, region) in [
+            (FeatureSet::all(), IRect::new(3, 2, 81, 64)),
+            (FeatureSet::parse("R,Ix,Mag").unwrap(), IRect::new(0, 0, 90, 70)),
+            (FeatureSet::parse("G,X,Y,Dir").unwrap(), IRect::new(10, 5, 7, 40)),
+        ] {
             let mut st = FeatureStack { set, region, d: 0, data: Vec::new() };
             compute_features_into(&f, region, set, &mut st);
             let full = IntegralTensor::build(&st);
@@ -1047,15 +1146,24 @@ mod tests {
                     for &x in &cols {
                         for l in [&lat, &lat2] {
                             let (a, b) = (full.corner(x, y), l.corner(x, y));
-                            assert!(a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} corner ({x}, {y})");
+                            assert!(
+                                a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits()),
+                                "{set} corner ({x}, {y})"
+                            );
                         }
                     }
                 }
                 // windows on the lattice: the same covariances and means as from the full build
-                let win = IRect::new(cols[0] as i32, rows[0] as i32, (cols[cols.len() - 1] - cols[0]) as i32, (rows[rows.len() - 1] - rows[0]) as i32);
+                let win = IRect::new(
+                    cols[0] as i32,
+                    rows[0] as i32,
+                    (cols[cols.len() - 1] - cols[0]) as i32,
+                    (rows[rows.len() - 1] - rows[0]) as i32,
+                );
                 if win.area() > 0 {
                     let t = set.len() * (set.len() + 1) / 2;
-                    let (mut a, mut b, mut ma, mut mb) = (vec![0.0; t], vec![0.0; t], vec![0.0; set.len()], vec![0.0; set.len()]);
+                    let (mut a, mut b, mut ma, mut mb) =
+                        (vec![0.0; t], vec![0.0; t], vec![0.0; set.len()], vec![0.0; set.len()]);
                     full.window_moments(&win, None, &mut a, Some(&mut ma));
                     lat.window_moments(&win, None, &mut b, Some(&mut mb));
                     assert_eq!((a, ma), (b, mb), "{set} {win:?}");
@@ -1065,12 +1173,21 @@ mod tests {
             let row = |y: usize, r: &mut [f64]| r.copy_from_slice(&st.data[y * w * set.len()..(y + 1) * w * set.len()]);
             let mut byrows = IntegralTensor::default();
             byrows.rebuild_rows(region, set, &mut { row }, None);
-            assert!(full.data[..(w + 1) * (h + 1) * full.stride].iter().zip(&byrows.data).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} rows");
+            assert!(
+                full.data[..(w + 1) * (h + 1) * full.stride]
+                    .iter()
+                    .zip(&byrows.data)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{set} rows"
+            );
             let (cols, rows) = ((0..=w).step_by(4).collect::<Vec<_>>(), (0..=h).step_by(5).collect::<Vec<_>>());
             byrows.rebuild_rows(region, set, &mut { row }, Some((&cols, &rows)));
             for &y in &rows {
                 for &x in &cols {
-                    assert!(full.corner(x, y).iter().zip(byrows.corner(x, y)).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} rows lattice ({x}, {y})");
+                    assert!(
+                        full.corner(x, y).iter().zip(byrows.corner(x, y)).all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{set} rows lattice ({x}, {y})"
+                    );
                 }
             }
             // the tensor goes back to full builds
@@ -1079,7 +1196,10 @@ mod tests {
             t.rebuild_lattice(&st, &[], &[]);
             t.rebuild_lattice(&st, &[0, 1], &[0, 1]);
             t.rebuild(&st);
-            assert!(full.data[..(w + 1) * (h + 1) * full.stride].iter().zip(&t.data).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(full.data[..(w + 1) * (h + 1) * full.stride]
+                .iter()
+                .zip(&t.data)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
             assert_eq!(t.corner(w, h), full.corner(w, h));
         }
     }
@@ -1094,7 +1214,8 @@ mod tests {
         let union = FeatureSet::parse("R,G,B,Ix,Iy,Ixx,Iyy,Mag,Dir").unwrap();
         let mut st = FeatureStack { set: union, region: f.bounds(), d: 0, data: Vec::new() };
         compute_features_from(&f, f.bounds(), 0, union, &mut st);
-        let planes: Vec<Vec<f64>> = (0..st.d).map(|k| st.data.iter().skip(k).step_by(st.d).copied().collect()).collect();
+        let planes: Vec<Vec<f64>> =
+            (0..st.d).map(|k| st.data.iter().skip(k).step_by(st.d).copied().collect()).collect();
         let all = FeatureSet::all();
         // (set, region, the frame row Y counts from); the last is above PAR_VALUES
         for (set, region, y0) in [
@@ -1117,11 +1238,19 @@ mod tests {
                     _ => PlaneCol::Plane(&planes[union.features().iter().position(|u| *u == ft).unwrap()]),
                 })
                 .collect();
-            let src = PlaneRows { cols, start: (region.y * fw as i32 + region.x) as usize, stride: fw as usize, y_base: region.y - y0 };
+            let src = PlaneRows {
+                cols,
+                start: (region.y * fw as i32 + region.x) as usize,
+                stride: fw as usize,
+                y_base: region.y - y0,
+            };
             let mut got = IntegralTensor::default();
             got.rebuild_planes(region, set, &src, None);
             let len = (region.w as usize + 1) * (region.h as usize + 1) * want.stride;
-            assert!(want.data[..len].iter().zip(&got.data[..len]).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} {region:?}");
+            assert!(
+                want.data[..len].iter().zip(&got.data[..len]).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{set} {region:?}"
+            );
             let (w, h) = (region.w as usize, region.h as usize);
             let (lc, lr) = ((1..=w).step_by(6).collect::<Vec<_>>(), (0..=h).step_by(4).chain([h]).collect::<Vec<_>>());
             let mut lr = lr;
@@ -1129,7 +1258,10 @@ mod tests {
             got.rebuild_planes(region, set, &src, Some((&lc, &lr)));
             for &y in &lr {
                 for &x in &lc {
-                    assert!(want.corner(x, y).iter().zip(got.corner(x, y)).all(|(a, b)| a.to_bits() == b.to_bits()), "{set} {region:?} lattice ({x}, {y})");
+                    assert!(
+                        want.corner(x, y).iter().zip(got.corner(x, y)).all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{set} {region:?} lattice ({x}, {y})"
+                    );
                 }
             }
             // the interleaved rows the planes give are the region's own images
@@ -1162,7 +1294,11 @@ mod tests {
         let (fw, fh) = (90u32, 70u32);
         let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
         let f = Frame::new(fw, fh, rgb);
-        for (set, region) in [(FeatureSet::all(), IRect::new(3, 2, 81, 64)), (FeatureSet::parse("R,Ix,Mag").unwrap(), IRect::new(0, 0, 90, 70)), (FeatureSet::all(), IRect::new(10, 5, 3, 40))] {
+        for (set, region) in [
+            (FeatureSet::all(), IRect::new(3, 2, 81, 64)),
+            (FeatureSet::parse("R,Ix,Mag").unwrap(), IRect::new(0, 0, 90, 70)),
+            (FeatureSet::all(), IRect::new(10, 5, 3, 40)),
+        ] {
             let mut st = FeatureStack { set, region, d: 0, data: Vec::new() };
             compute_features_into(&f, region, set, &mut st);
             let one = IntegralTensor::build(&st);
@@ -1200,7 +1336,8 @@ mod tests {
     fn the_avx2_row_kernel_gives_the_baseline_bits() {
         fn check<const D: usize, const S: usize>() {
             let w = 29;
-            let feat: Vec<f64> = (0..w * D).map(|i| ((i * 7919) % 251) as f64 * 0.37 - 20.0 + 1.0 / (i + 3) as f64).collect();
+            let feat: Vec<f64> =
+                (0..w * D).map(|i| ((i * 7919) % 251) as f64 * 0.37 - 20.0 + 1.0 / (i + 3) as f64).collect();
             let up: Vec<f64> = (0..w * S).map(|i| (i as f64).sqrt() * 1e3 + 0.1).collect();
             let (mut acc_a, mut acc_b) = ([0.5f64; S], [0.5f64; S]);
             let (mut a, mut b) = (vec![0.0; w * S], vec![0.0; w * S]);

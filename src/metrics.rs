@@ -52,11 +52,19 @@ pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
         return Metrics::default();
     }
     let finite: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();
-    let mean_centre_error = if finite.is_empty() { f64::INFINITY } else { finite.iter().sum::<f64>() / finite.len() as f64 };
+    let mean_centre_error =
+        if finite.is_empty() { f64::INFINITY } else { finite.iter().sum::<f64>() / finite.len() as f64 };
     let precision_at_20 = errs.iter().filter(|&&e| e <= 20.0).count() as f64 / n as f64;
     let ths = success_thresholds();
-    let success_auc = ths.iter().map(|&t| ious.iter().filter(|&&v| v > t).count() as f64 / n as f64).sum::<f64>() / ths.len() as f64;
-    Metrics { frames: n, mean_centre_error, precision_at_20, success_auc, mean_iou: ious.iter().sum::<f64>() / n as f64 }
+    let success_auc =
+        ths.iter().map(|&t| ious.iter().filter(|&&v| v > t).count() as f64 / n as f64).sum::<f64>() / ths.len() as f64;
+    Metrics {
+        frames: n,
+        mean_centre_error,
+        precision_at_20,
+        success_auc,
+        mean_iou: ious.iter().sum::<f64>() / n as f64,
+    }
 }
 
 #[cfg(test)]

@@ -97,7 +97,12 @@ pub const PRELOAD_BLOCK: usize = 32;
 
 /// Tracks `seq` from its first frame. Errors in the set-up (no initial box, bad box)
 /// are returned as `Err`; a frame that fails mid-run ends the run with a partial report.
-pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEngine, mut opts: RunOptions) -> Result<TrackReport> {
+pub fn run_sequence(
+    seq: &Sequence,
+    cfg: &TrackerConfig,
+    engine: &mut dyn CovEngine,
+    mut opts: RunOptions,
+) -> Result<TrackReport> {
     let init = opts.init.or_else(|| seq.initial_box()).ok_or_else(|| {
         Error::input(format!(
             "{}: no initial box: give --init x,y,w,h (the sequence has no labelled first frame)",
@@ -105,13 +110,14 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
         ))
     })?;
     use std::borrow::Cow;
-    let mut reader: Box<dyn Iterator<Item = Result<Cow<'_, crate::sequence::DecodedFrame>>>> = if let Some(d) = opts.decoded.take() {
-        Box::new(d.iter().map(|f| Ok(Cow::Borrowed(f))))
-    } else if opts.preload {
-        Box::new(seq.block_reader(PRELOAD_BLOCK)?.map(|r| r.map(Cow::Owned)))
-    } else {
-        Box::new(seq.reader()?.map(|r| r.map(Cow::Owned)))
-    };
+    let mut reader: Box<dyn Iterator<Item = Result<Cow<'_, crate::sequence::DecodedFrame>>>> =
+        if let Some(d) = opts.decoded.take() {
+            Box::new(d.iter().map(|f| Ok(Cow::Borrowed(f))))
+        } else if opts.preload {
+            Box::new(seq.block_reader(PRELOAD_BLOCK)?.map(|r| r.map(Cow::Owned)))
+        } else {
+            Box::new(seq.reader()?.map(|r| r.map(Cow::Owned)))
+        };
     let first = reader.next().ok_or_else(|| Error::file(&seq.path, None, "sequence has no frames"))??;
     let t = std::time::Instant::now();
     let mut tracker = Tracker::new(cfg.clone(), engine, &first.frame, init)
@@ -131,7 +137,11 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
     if let Some(cb) = opts.on_frame.as_mut() {
         cb(0, &first.frame, &tracker.bbox)?;
     }
-    let bar = if opts.progress { crate::progress_bar(seq.len().map(|n| n as u64), "tracking") } else { indicatif::ProgressBar::hidden() };
+    let bar = if opts.progress {
+        crate::progress_bar(seq.len().map(|n| n as u64), "tracking")
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     bar.inc(1);
     let mut error = None;
     for item in reader {
@@ -195,7 +205,11 @@ pub fn run_sequence(seq: &Sequence, cfg: &TrackerConfig, engine: &mut dyn CovEng
         peak_rss_mb: peak_rss_mb(),
         lost_frames: tracked.iter().filter(|r| r.state == TrackState::Lost).count(),
         recoveries: tracked.iter().filter(|r| r.state == TrackState::Recovered).count(),
-        mean_confidence: if tracked.is_empty() { 1.0 } else { tracked.iter().map(|r| r.confidence).sum::<f64>() / tracked.len() as f64 },
+        mean_confidence: if tracked.is_empty() {
+            1.0
+        } else {
+            tracked.iter().map(|r| r.confidence).sum::<f64>() / tracked.len() as f64
+        },
         per_frame,
     })
 }

@@ -56,7 +56,13 @@ impl Sequence {
         }
         let img_dir = if path.join("img").is_dir() { path.join("img") } else { path.to_path_buf() };
         let frames = list_frames(&img_dir)?;
-        let mut seq = Sequence { name, path: path.to_path_buf(), source: FrameSource::Images(frames), ground_truth: None, gt_path: None };
+        let mut seq = Sequence {
+            name,
+            path: path.to_path_buf(),
+            source: FrameSource::Images(frames),
+            ground_truth: None,
+            gt_path: None,
+        };
         let gt = path.join("groundtruth_rect.txt");
         if gt.is_file() {
             let boxes = parse_ground_truth(&gt)?;
@@ -135,7 +141,9 @@ impl Sequence {
     pub fn frame(&self, i: usize) -> Result<Frame> {
         match &self.source {
             FrameSource::Images(v) => {
-                let p = v.get(i).ok_or_else(|| Error::input(format!("frame {} out of range ({} frames)", i + 1, v.len())))?;
+                let p = v
+                    .get(i)
+                    .ok_or_else(|| Error::input(format!("frame {} out of range ({} frames)", i + 1, v.len())))?;
                 load_image(p)
             }
             FrameSource::Video { .. } => {
@@ -207,9 +215,14 @@ pub fn parse_ground_truth_str(text: &str, p: &Path) -> Result<Vec<Option<BBox>>>
         if t.is_empty() {
             return Err(Error::file(p, Some(ln + 1), "empty line"));
         }
-        let vals: Vec<&str> = t.split(|c: char| c == ',' || c == '\t' || c == ' ' || c == ';').filter(|s| !s.is_empty()).collect();
+        let vals: Vec<&str> =
+            t.split(|c: char| c == ',' || c == '\t' || c == ' ' || c == ';').filter(|s| !s.is_empty()).collect();
         if vals.len() != 4 {
-            return Err(Error::file(p, Some(ln + 1), format!("expected 4 values x,y,w,h, found {} in '{t}'", vals.len())));
+            return Err(Error::file(
+                p,
+                Some(ln + 1),
+                format!("expected 4 values x,y,w,h, found {} in '{t}'", vals.len()),
+            ));
         }
         let mut v = [0.0; 4];
         for (k, s) in vals.iter().enumerate() {
@@ -279,12 +292,26 @@ fn ffmpeg_missing(path: &Path, what: &str, e: std::io::Error) -> Error {
 
 fn probe_video(path: &Path) -> Result<(u32, u32, Option<usize>)> {
     let out = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0", "-count_packets", "-show_entries", "stream=width,height,nb_read_packets", "-of", "csv=p=0"])
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-count_packets",
+            "-show_entries",
+            "stream=width,height,nb_read_packets",
+            "-of",
+            "csv=p=0",
+        ])
         .arg(path)
         .output()
         .map_err(|e| ffmpeg_missing(path, "ffprobe", e))?;
     if !out.status.success() {
-        return Err(Error::file(path, None, format!("ffprobe failed: {}", String::from_utf8_lossy(&out.stderr).trim())));
+        return Err(Error::file(
+            path,
+            None,
+            format!("ffprobe failed: {}", String::from_utf8_lossy(&out.stderr).trim()),
+        ));
     }
     let s = String::from_utf8_lossy(&out.stdout);
     let vals: Vec<&str> = s.trim().split(',').collect();
@@ -316,7 +343,11 @@ impl FrameReader {
             FrameSource::Images(paths) => std::thread::spawn(move || {
                 for (i, p) in paths.iter().enumerate() {
                     let t = Instant::now();
-                    let r = load_image(p).map(|frame| DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() });
+                    let r = load_image(p).map(|frame| DecodedFrame {
+                        index: i,
+                        frame,
+                        decode_seconds: t.elapsed().as_secs_f64(),
+                    });
                     let stop = r.is_err();
                     if tx.send(r).is_err() || stop {
                         return;
@@ -358,18 +389,29 @@ impl FrameReader {
                                     if let Some(mut e) = child.stderr.take() {
                                         let _ = e.read_to_string(&mut err);
                                     }
-                                    let _ = tx.send(Err(Error::file(&path, None, format!("ffmpeg failed at frame {}: {}", i + 1, err.trim()))));
+                                    let _ = tx.send(Err(Error::file(
+                                        &path,
+                                        None,
+                                        format!("ffmpeg failed at frame {}: {}", i + 1, err.trim()),
+                                    )));
                                 }
                             }
                             return;
                         }
                         if got < n {
-                            let _ = tx.send(Err(Error::file(&path, None, format!("truncated frame {} ({got} of {n} bytes)", i + 1))));
+                            let _ = tx.send(Err(Error::file(
+                                &path,
+                                None,
+                                format!("truncated frame {} ({got} of {n} bytes)", i + 1),
+                            )));
                             let _ = child.kill();
                             return;
                         }
                         let frame = Frame::new(width, height, buf);
-                        if tx.send(Ok(DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() })).is_err() {
+                        if tx
+                            .send(Ok(DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() }))
+                            .is_err()
+                        {
                             let _ = child.kill();
                             return;
                         }
@@ -408,7 +450,11 @@ impl BlockReader {
                     .into_par_iter()
                     .map(|i| {
                         let t = Instant::now();
-                        load_image(&paths[i]).map(|frame| DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() })
+                        load_image(&paths[i]).map(|frame| DecodedFrame {
+                            index: i,
+                            frame,
+                            decode_seconds: t.elapsed().as_secs_f64(),
+                        })
                     })
                     .collect()
             }
@@ -452,7 +498,8 @@ mod tests {
     #[test]
     fn ground_truth_separators_and_unlabelled() {
         let p = Path::new("gt.txt");
-        let g = parse_ground_truth_str("1,2,3,4\n5\t6\t7\t8\n9 10 11 12\n0,0,0,0\nNaN,NaN,NaN,NaN\n1.5,2.5,3,4\n", p).unwrap();
+        let g = parse_ground_truth_str("1,2,3,4\n5\t6\t7\t8\n9 10 11 12\n0,0,0,0\nNaN,NaN,NaN,NaN\n1.5,2.5,3,4\n", p)
+            .unwrap();
         assert_eq!(g.len(), 6);
         assert_eq!(g[1], Some(BBox::new(5.0, 6.0, 7.0, 8.0)));
         assert_eq!(g[2], Some(BBox::new(9.0, 10.0, 11.0, 12.0)));

@@ -57,17 +57,34 @@ fn dlt_recovers_k_r_c_with_noise() {
     let fx_err = (k[(0, 0)] - 820.0).abs() / 820.0;
     let c_err = (c - s.c).norm();
     let r_err = angle_between(&r, &s.r);
-    eprintln!("DLT: fx error {:.3}%, centre error {:.3} m, rotation error {:.3} deg, K = {:.1?}", fx_err * 100.0, c_err, r_err, k.as_slice());
+    eprintln!(
+        "DLT: fx error {:.3}%, centre error {:.3} m, rotation error {:.3} deg, K = {:.1?}",
+        fx_err * 100.0,
+        c_err,
+        r_err,
+        k.as_slice()
+    );
     // stated recovered errors with 0.5 px noise, 100 points in a deep volume
     assert!(fx_err < 0.01, "fx {}", k[(0, 0)]);
-    assert!((k[(1, 1)] - 815.0).abs() / 815.0 < 0.01 && (k[(0, 2)] - 322.0).abs() < 10.0 && (k[(1, 2)] - 238.0).abs() < 10.0, "{k}");
+    assert!(
+        (k[(1, 1)] - 815.0).abs() / 815.0 < 0.01
+            && (k[(0, 2)] - 322.0).abs() < 10.0
+            && (k[(1, 2)] - 238.0).abs() < 10.0,
+        "{k}"
+    );
     assert!(c_err < 0.1, "centre {c}"); // camera 10 m from the points
     assert!(r_err < 1.0, "rotation error {r_err}");
     // reprojection of the noisy points: close to the noise level
-    let rms = (w.iter().zip(&im).map(|(x, u)| {
-        let q = p * x.push(1.0);
-        (Vector2::new(q.x / q.z, q.y / q.z) - u).norm_squared()
-    }).sum::<f64>() / w.len() as f64).sqrt();
+    let rms = (w
+        .iter()
+        .zip(&im)
+        .map(|(x, u)| {
+            let q = p * x.push(1.0);
+            (Vector2::new(q.x / q.z, q.y / q.z) - u).norm_squared()
+        })
+        .sum::<f64>()
+        / w.len() as f64)
+        .sqrt();
     assert!(rms < 1.0, "reprojection rms {rms}");
     // world point -> pan/tilt from the recovered pose vs the true pose
     let pose = PtzPose::from_projection(&p, 8.0, -6.0);
@@ -92,7 +109,8 @@ fn dlt_rejects_bad_input() {
     assert!(dlt(&w6, &i).unwrap_err().to_string().contains("6 world points but 5"));
     // a noise-free exact camera is recovered to numerical precision
     let s = synth(0.0, 0.0);
-    let w: Vec<Vector3<f64>> = (0..8).map(|i| Vector3::new((i % 2) as f64, ((i / 2) % 2) as f64, (i / 4) as f64 + 0.3 * i as f64)).collect();
+    let w: Vec<Vector3<f64>> =
+        (0..8).map(|i| Vector3::new((i % 2) as f64, ((i / 2) % 2) as f64, (i / 4) as f64 + 0.3 * i as f64)).collect();
     let im: Vec<Vector2<f64>> = w.iter().map(|x| project(&s, x)).collect();
     let (k, _, c) = decompose(&dlt(&w, &im).unwrap());
     assert!((k[(0, 0)] - 820.0).abs() < 1e-6 && (c - s.c).norm() < 1e-8, "{k} {c}");

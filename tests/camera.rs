@@ -24,7 +24,9 @@ fn texture(w: u32, h: u32) -> Frame {
     for y in 0..h {
         for x in 0..w {
             let (xf, yf) = (x as f64, y as f64);
-            let a = 127.0 + 60.0 * (xf / 7.3).sin() * (yf / 11.1).cos() + 50.0 * ((xf * 0.013 + yf * 0.021).sin() * 3.0).sin();
+            let a = 127.0
+                + 60.0 * (xf / 7.3).sin() * (yf / 11.1).cos()
+                + 50.0 * ((xf * 0.013 + yf * 0.021).sin() * 3.0).sin();
             let b = 127.0 + 90.0 * ((xf + 2.0 * yf) / 17.0).sin();
             let c = if ((x / 9) + (y / 13)) % 2 == 0 { 200.0 } else { 60.0 };
             rgb.extend_from_slice(&[a.clamp(0.0, 255.0) as u8, b.clamp(0.0, 255.0) as u8, c as u8]);
@@ -34,14 +36,23 @@ fn texture(w: u32, h: u32) -> Frame {
 }
 
 fn still_cfg(faults: Faults) -> SimConfig {
-    let mut c = SimConfig::new(World::Still { frame: Arc::new(texture(320, 240)), target: Some(BBox::new(150.0, 100.0, 20.0, 40.0)) });
+    let mut c = SimConfig::new(World::Still {
+        frame: Arc::new(texture(320, 240)),
+        target: Some(BBox::new(150.0, 100.0, 20.0, 40.0)),
+    });
     c.faults = faults;
     c.clock = Clock::Step;
     c
 }
 
 fn quick() -> VapixConfig {
-    VapixConfig { connect_timeout: Duration::from_millis(500), read_timeout: Duration::from_millis(800), request_timeout: Duration::from_millis(1500), retries: 1, ..VapixConfig::default() }
+    VapixConfig {
+        connect_timeout: Duration::from_millis(500),
+        read_timeout: Duration::from_millis(800),
+        request_timeout: Duration::from_millis(1500),
+        retries: 1,
+        ..VapixConfig::default()
+    }
 }
 
 fn creds(pw: &str) -> Option<Credentials> {
@@ -64,11 +75,17 @@ fn vapix_client_against_simulator_with_digest_auth() {
     let mid = cam.position().unwrap();
     assert!((mid.pan - p0.pan).abs() < 9.0, "moved {} deg in one frame", mid.pan - p0.pan);
     let (_, p) = settle(&mut cam, 200).unwrap();
-    assert!((p.pan - (p0.pan + 10.0)).abs() < 1e-3 && (p.tilt + 5.0).abs() < 1e-3 && (p.zoom - 3000.0).abs() < 1.0, "{p:?}");
+    assert!(
+        (p.pan - (p0.pan + 10.0)).abs() < 1e-3 && (p.tilt + 5.0).abs() < 1e-3 && (p.zoom - 3000.0).abs() < 1.0,
+        "{p:?}"
+    );
     // relative
     cam.relative(-4.0, 2.0, -1000.0).unwrap();
     let (_, p) = settle(&mut cam, 200).unwrap();
-    assert!((p.pan - (p0.pan + 6.0)).abs() < 1e-3 && (p.tilt + 3.0).abs() < 1e-3 && (p.zoom - 2000.0).abs() < 1.0, "{p:?}");
+    assert!(
+        (p.pan - (p0.pan + 6.0)).abs() < 1e-3 && (p.tilt + 3.0).abs() < 1e-3 && (p.zoom - 2000.0).abs() < 1.0,
+        "{p:?}"
+    );
     // continuous: moves while on, stops on stop
     cam.continuous(50, 0).unwrap();
     for _ in 0..10 {
@@ -99,7 +116,10 @@ fn vapix_client_against_simulator_with_digest_auth() {
     cam.center(240.0, 60.0, 320, 240).unwrap();
     let (f1, _) = settle(&mut cam, 200).unwrap();
     let (dx, dy, ncc) = covtrack::calibration::match_patch(&f0, &f1, (230, 50, 20), 120).unwrap();
-    assert!(ncc > 0.8 && (240.0 + dx - 159.5).abs() < 3.0 && (60.0 + dy - 119.5).abs() < 3.0, "centre moved pixel by ({dx},{dy}), ncc {ncc}");
+    assert!(
+        ncc > 0.8 && (240.0 + dx - 159.5).abs() < 3.0 && (60.0 + dy - 119.5).abs() < 3.0,
+        "centre moved pixel by ({dx},{dy}), ncc {ncc}"
+    );
     // areazoom doubles the magnification
     let before = cam.position().unwrap();
     cam.area_zoom(160.0, 120.0, 200.0, 320, 240).unwrap();
@@ -199,7 +219,13 @@ fn seq_cfg(path: &std::path::Path, faults: Faults, seed: u64) -> SimConfig {
     c
 }
 
-fn follow_run(path: &std::path::Path, strategy: Strategy, faults: Faults, frames: Option<usize>, zoom: Option<f64>) -> covtrack::camera::follow::FollowReport {
+fn follow_run(
+    path: &std::path::Path,
+    strategy: Strategy,
+    faults: Faults,
+    frames: Option<usize>,
+    zoom: Option<f64>,
+) -> covtrack::camera::follow::FollowReport {
     let cfg = seq_cfg(path, faults, 7);
     let (w, h) = cfg.out_size();
     let table = ZoomTable::from_zoom_law(cfg.hfov1, w, h, cfg.max_mag, 11);
@@ -218,14 +244,20 @@ fn follow_run(path: &std::path::Path, strategy: Strategy, faults: Faults, frames
 fn follow_crossing_with_default_faults() {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/Crossing");
     let servo = follow_run(&p, Strategy::Servo, Faults::default_faults(), None, Some(0.5));
-    eprintln!("Crossing servo: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..servo.clone() }).unwrap());
+    eprintln!(
+        "Crossing servo: {}",
+        serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..servo.clone() }).unwrap()
+    );
     assert!(servo.frames >= 100, "{} frames", servo.frames); // the rest went by while zooming in
     assert!(servo.stopped.contains("end of the simulated world"), "{}", servo.stopped);
     assert!(servo.in_view_fraction.unwrap() >= 0.95, "servo in view {:?}", servo.in_view_fraction);
     assert!(servo.mean_centring_error_rel.unwrap() < 0.25, "{:?}", servo.mean_centring_error_rel);
     assert!(servo.commands > 0);
     let limits = follow_run(&p, Strategy::Limits, Faults::default_faults(), None, Some(0.5));
-    eprintln!("Crossing limits: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..limits.clone() }).unwrap());
+    eprintln!(
+        "Crossing limits: {}",
+        serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..limits.clone() }).unwrap()
+    );
     assert!(limits.frames >= 100);
     assert!(limits.in_view_fraction.unwrap() >= 0.5, "limits in view {:?}", limits.in_view_fraction);
     // same inputs + seed => same result
@@ -240,14 +272,20 @@ fn follow_crossing_with_default_faults() {
 fn follow_woman_servo_keeps_target_in_view() {
     let Some(p) = common::dataset("Woman") else { return };
     let servo = follow_run(&p, Strategy::Servo, Faults::default_faults(), None, Some(0.5));
-    eprintln!("Woman servo: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..servo.clone() }).unwrap());
+    eprintln!(
+        "Woman servo: {}",
+        serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..servo.clone() }).unwrap()
+    );
     assert!(servo.frames >= 580, "{} frames", servo.frames);
     // The target is >= 95%: the loop's tracker (improved mode, one scale, the
     // loop rescaling the box on zoom) measured 0.963; the reference tracker 0.874 and
     // the improved one with its own scale search 0.69.
     assert!(servo.in_view_fraction.unwrap() >= 0.95, "servo in view {:?}", servo.in_view_fraction);
     let limits = follow_run(&p, Strategy::Limits, Faults::default_faults(), None, Some(0.5));
-    eprintln!("Woman limits: {}", serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..limits.clone() }).unwrap());
+    eprintln!(
+        "Woman limits: {}",
+        serde_json::to_string(&covtrack::camera::follow::FollowReport { per_frame: vec![], ..limits.clone() }).unwrap()
+    );
     assert!(limits.frames >= 580 && limits.in_view_fraction.is_some());
 }
 
@@ -260,7 +298,12 @@ fn follow_survives_hanging_requests_and_stops_on_stalled_stream() {
     let cfg = seq_cfg(&p, f, 3);
     let table = ZoomTable::from_zoom_law(60.0, 360, 240, 10.0, 11);
     let h = sim::start(cfg, "127.0.0.1:0").unwrap();
-    let vc = VapixConfig { read_timeout: Duration::from_millis(200), request_timeout: Duration::from_millis(400), retries: 0, ..quick() };
+    let vc = VapixConfig {
+        read_timeout: Duration::from_millis(200),
+        request_timeout: Duration::from_millis(400),
+        retries: 0,
+        ..quick()
+    };
     let mut cam = VapixCamera::new(&h.url(), vc.clone()).unwrap();
     let mut fc = FollowConfig::new(Strategy::Servo, table.clone());
     fc.frames = Some(25);
@@ -281,7 +324,11 @@ fn follow_survives_hanging_requests_and_stops_on_stalled_stream() {
         }
     };
     assert_eq!(r.frames, 25);
-    assert!(r.camera_errors > 0 && r.last_error.as_deref().unwrap_or("").contains("not answering"), "{:?}", r.last_error);
+    assert!(
+        r.camera_errors > 0 && r.last_error.as_deref().unwrap_or("").contains("not answering"),
+        "{:?}",
+        r.last_error
+    );
     assert!(t.elapsed() < Duration::from_secs(40));
     // a stream that stalls after 5 frames: clean stop with a summary
     let mut f = Faults::none();
@@ -318,7 +365,7 @@ fn focal_self_calibration_against_simulator() {
 
 #[test]
 fn master_strict_aims_at_world_points() {
-    use covtrack::calibration::{PtzPose};
+    use covtrack::calibration::PtzPose;
     let h = sim::start(still_cfg(Faults::none()), "127.0.0.1:0").unwrap();
     let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
     // camera at the origin, base frame = world frame
@@ -330,7 +377,8 @@ fn master_strict_aims_at_world_points() {
     assert!((s.aims[0].0 - 45.0).abs() < 1e-9 && s.aims[0].1.abs() < 1e-9);
     assert!(s.aims[1].0.abs() < 1e-9 && (s.aims[1].1 - 45.0).abs() < 1e-9);
     let (_, p) = settle(&mut cam, 300).unwrap();
-    assert_eq!(p, PtzPosition { pan: 0.0, tilt: 45.0_f64.min(30.0), zoom: 1.0 }); // clamped at MaxTilt
+    assert_eq!(p, PtzPosition { pan: 0.0, tilt: 45.0_f64.min(30.0), zoom: 1.0 });
+    // clamped at MaxTilt
 }
 
 #[test]
@@ -338,7 +386,16 @@ fn cli_sim_follow_and_presets() {
     use std::io::BufRead;
     let dir = common::tmpdir("camcli");
     let mut sim = std::process::Command::new(common::bin())
-        .args(["camera-sim", "--world", concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing"), "--listen", "127.0.0.1:0", "--clock", "step", "--auth"])
+        .args([
+            "camera-sim",
+            "--world",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing"),
+            "--listen",
+            "127.0.0.1:0",
+            "--clock",
+            "step",
+            "--auth",
+        ])
         .env("COVTRACK_CAMERA_USER", "operator")
         .env("COVTRACK_CAMERA_PASSWORD", PASSWORD)
         .stdout(std::process::Stdio::piped())
@@ -356,7 +413,15 @@ fn cli_sim_follow_and_presets() {
         .output()
         .unwrap();
     let bad = std::process::Command::new(common::bin())
-        .args(["follow", "--camera", &url.replace("http://", "http://operator:Wr0ngPassw0rd@"), "--init", "sim", "--frames", "5"])
+        .args([
+            "follow",
+            "--camera",
+            &url.replace("http://", "http://operator:Wr0ngPassw0rd@"),
+            "--init",
+            "sim",
+            "--frames",
+            "5",
+        ])
         .output()
         .unwrap();
     let _ = sim.kill();
@@ -373,7 +438,17 @@ fn cli_sim_follow_and_presets() {
     // presets
     let png = dir.join("presets.png");
     let out = std::process::Command::new(common::bin())
-        .args(["presets-plan", "--pan=-170,170", "--tilt=-90,0", "--zooms", "1,2,4,8", "--overlap", "0.2", "--png", png.to_str().unwrap()])
+        .args([
+            "presets-plan",
+            "--pan=-170,170",
+            "--tilt=-90,0",
+            "--zooms",
+            "1,2,4,8",
+            "--overlap",
+            "0.2",
+            "--png",
+            png.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     let so = String::from_utf8_lossy(&out.stdout);
@@ -392,7 +467,7 @@ fn master_hybrid_hands_over_to_the_tracker() {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/Crossing");
     let mut cfg = seq_cfg(&p, Faults::default_faults(), 11);
     let gt0 = BBox::new(205.0, 151.0, 17.0, 50.0); // Crossing frame 1
-    // the world is the image plane of a camera at the origin: its ray is the world point
+                                                   // the world is the image plane of a camera at the origin: its ray is the world point
     let wk = Intrinsics::from_hfov(cfg.world_hfov, 360, 240);
     let (cx, cy) = gt0.centre();
     let ray = wk.ray(cx - 1.0, cy - 1.0);

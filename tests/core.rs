@@ -66,7 +66,8 @@ fn track_cli_writes_boxes_report_and_overlay() {
     assert!(r["metrics"]["precision_at_20"].as_f64().unwrap() > 0.5, "tracker lost the target in 30 frames");
     assert_eq!(std::fs::read_dir(&ov).unwrap().count(), 30);
     // eval of the written boxes against the ground truth agrees with the report
-    let (ok, stdout, stderr) = run(&["eval", "--gt", seq.join("groundtruth_rect.txt").to_str().unwrap(), "--results", out.to_str().unwrap()]);
+    let (ok, stdout, stderr) =
+        run(&["eval", "--gt", seq.join("groundtruth_rect.txt").to_str().unwrap(), "--results", out.to_str().unwrap()]);
     assert!(ok, "{stderr}");
     let m: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let auc_eval = m["success_auc"].as_f64().unwrap();
@@ -85,7 +86,9 @@ fn parallel_equals_single_thread_and_is_deterministic() {
     let b = run_sequence(&seq, &cfg, &mut single, RunOptions::default()).unwrap();
     let c = run_sequence(&seq, &cfg, &mut par, RunOptions { preload: true, ..Default::default() }).unwrap();
     assert_eq!(a.frames, 120);
-    let boxes = |r: &covtrack::runner::TrackReport| r.per_frame.iter().map(|f| (f.bbox.x, f.bbox.y, f.bbox.w, f.bbox.h, f.distance.to_bits())).collect::<Vec<_>>();
+    let boxes = |r: &covtrack::runner::TrackReport| {
+        r.per_frame.iter().map(|f| (f.bbox.x, f.bbox.y, f.bbox.w, f.bbox.h, f.distance.to_bits())).collect::<Vec<_>>()
+    };
     assert_eq!(boxes(&a), boxes(&b));
     assert_eq!(boxes(&a), boxes(&c));
 }
@@ -93,7 +96,9 @@ fn parallel_equals_single_thread_and_is_deterministic() {
 #[test]
 fn predictors_and_distances_all_track() {
     let seq = crossing_copy("variants", 25);
-    for extra in [["--predict", "poly2"], ["--distance", "logeuclid"], ["--distance", "airm"], ["--features", "R,G,B,X,Y"]] {
+    for extra in
+        [["--predict", "poly2"], ["--distance", "logeuclid"], ["--distance", "airm"], ["--features", "R,G,B,X,Y"]]
+    {
         let (ok, stdout, stderr) = run(&["track", seq.to_str().unwrap(), extra[0], extra[1]]);
         assert!(ok, "{extra:?}: {stderr}");
         assert!(stdout.contains("25 frames"), "{stdout}");
@@ -126,7 +131,8 @@ fn corrupt_frame_stops_with_partial_report() {
     let dir = common::tmpdir("corrupt-out");
     let out = dir.join("b.txt");
     let json = dir.join("r.json");
-    let (ok, _, stderr) = run(&["track", seq.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    let (ok, _, stderr) =
+        run(&["track", seq.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json", json.to_str().unwrap()]);
     assert!(!ok, "a corrupt frame must fail the run");
     assert!(stderr.contains("0007.jpg"), "error must name the frame: {stderr}");
     // nothing already computed is lost: the 6 good frames are written, marked incomplete
@@ -135,7 +141,13 @@ fn corrupt_frame_stops_with_partial_report() {
     assert_eq!(r["complete"], false);
     assert!(r["error"].as_str().unwrap().contains("0007.jpg"));
     // the same with frames decoded in blocks (a block of 32 holds the bad frame)
-    let r = run_sequence(&Sequence::open(&seq).unwrap(), &TrackerConfig::default(), &mut CpuEngine::new(), RunOptions { preload: true, ..Default::default() }).unwrap();
+    let r = run_sequence(
+        &Sequence::open(&seq).unwrap(),
+        &TrackerConfig::default(),
+        &mut CpuEngine::new(),
+        RunOptions { preload: true, ..Default::default() },
+    )
+    .unwrap();
     assert_eq!((r.frames, r.complete), (6, false));
     assert!(r.error.as_deref().unwrap_or("").contains("0007.jpg"), "{:?}", r.error);
 }
@@ -149,7 +161,10 @@ fn bad_ground_truth_is_named_with_line() {
     std::fs::write(&gt, lines[..8].join("\n")).unwrap();
     let (ok, _, stderr) = run(&["track", seq.to_str().unwrap()]);
     assert!(!ok);
-    assert!(stderr.contains("groundtruth_rect.txt") && stderr.contains("8 ground-truth lines for 10 frames"), "{stderr}");
+    assert!(
+        stderr.contains("groundtruth_rect.txt") && stderr.contains("8 ground-truth lines for 10 frames"),
+        "{stderr}"
+    );
 
     let mut bad: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
     bad[3] = "12,abc,4,5".into();
@@ -221,7 +236,8 @@ fn interpolation_reports_error_against_dense() {
     let dir = common::tmpdir("interp");
     let out = dir.join("filled.txt");
     let gt = crossing().join("groundtruth_rect.txt");
-    let (ok, stdout, e) = run(&["annotate-interpolate", "--dense", gt.to_str().unwrap(), "--every", "5", "--out", out.to_str().unwrap()]);
+    let (ok, stdout, e) =
+        run(&["annotate-interpolate", "--dense", gt.to_str().unwrap(), "--every", "5", "--out", out.to_str().unwrap()]);
     assert!(ok, "{e}");
     assert_eq!(std::fs::read_to_string(&out).unwrap().lines().count(), 120);
     let j: serde_json::Value = serde_json::from_str(&stdout[stdout.find('{').unwrap()..]).unwrap();

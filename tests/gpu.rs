@@ -205,8 +205,13 @@ fn batches_of_sub_descriptors_and_regions() {
     let set = FeatureSet::parse("R,G,X,Y,Iy,Ixx,Mag,Dir").unwrap();
     let r1 = IRect::new(10, 10, 40, 30);
     let r2 = IRect::new(45, 35, 50, 40);
-    let mk = |region: IRect, sub: &str| WindowBatch { region, windows: windows_of(region, &[(6, 5), (20, 12)]), sub: FeatureSet::parse(sub).unwrap() };
-    let batches = vec![mk(r1, "R,G,X,Y,Iy,Ixx,Mag,Dir"), mk(r1, "G,Dir"), mk(r2, "X,Iy,Mag"), mk(r2, "R"), mk(r1, "Y,Ixx")];
+    let mk = |region: IRect, sub: &str| WindowBatch {
+        region,
+        windows: windows_of(region, &[(6, 5), (20, 12)]),
+        sub: FeatureSet::parse(sub).unwrap(),
+    };
+    let batches =
+        vec![mk(r1, "R,G,X,Y,Iy,Ixx,Mag,Dir"), mk(r1, "G,Dir"), mk(r2, "X,Iy,Mag"), mk(r2, "R"), mk(r1, "Y,Ixx")];
     let gc = g.covariances(&frame, set, &batches).unwrap();
     let cc = cpu.covariances(&frame, set, &batches).unwrap();
     assert_eq!(gc.len(), batches.len());
@@ -244,7 +249,11 @@ fn overlapping_regions_share_one_set_of_sums_with_the_same_values() {
     let mut batches = Vec::new();
     for (i, r) in regions.iter().enumerate() {
         for sub in [subs[i], subs[3]] {
-            batches.push(WindowBatch { region: *r, windows: windows_of(*r, &[(7, 6), (16, 11)]), sub: FeatureSet::parse(sub).unwrap() });
+            batches.push(WindowBatch {
+                region: *r,
+                windows: windows_of(*r, &[(7, 6), (16, 11)]),
+                sub: FeatureSet::parse(sub).unwrap(),
+            });
         }
     }
     let planned = g.planned_regions(&frame, set, &batches).unwrap();
@@ -270,7 +279,8 @@ fn bad_requests_are_clear_errors() {
     let frame = noise_frame(60, 40, 1);
     let set = FeatureSet::parse("R,G,B").unwrap();
     let region = IRect::new(5, 5, 30, 20);
-    let call = |g: &mut GpuEngine, b: WindowBatch, s: FeatureSet| g.covariances(&frame, s, &[b]).unwrap_err().to_string();
+    let call =
+        |g: &mut GpuEngine, b: WindowBatch, s: FeatureSet| g.covariances(&frame, s, &[b]).unwrap_err().to_string();
     let e = call(&mut g, WindowBatch { region, windows: vec![IRect::new(30, 5, 10, 10)], sub: set }, set);
     assert!(e.contains("window 0") && e.contains("not inside the region"), "{e}");
     let e = call(&mut g, WindowBatch { region, windows: vec![], sub: FeatureSet::parse("X").unwrap() }, set);
@@ -336,7 +346,11 @@ fn tracking_parity_crossing_cli() {
     let mut outs = Vec::new();
     for be in ["cpu", "gpu"] {
         let out = dir.join(format!("{be}.txt"));
-        let o = std::process::Command::new(common::bin()).args(["track", seq, "--backend", be, "--out"]).arg(&out).output().unwrap();
+        let o = std::process::Command::new(common::bin())
+            .args(["track", seq, "--backend", be, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
         assert!(o.status.success(), "track --backend {be}: {}", String::from_utf8_lossy(&o.stderr));
         if be == "gpu" {
             let so = String::from_utf8_lossy(&o.stdout);
@@ -369,7 +383,8 @@ fn coalesced_equals_alone(path: &Path, frames: usize) {
     let Some(mut g) = gpu() else { return };
     let seq = load_sequence(path, Some(frames)).unwrap();
     let cfg = TrackerConfig::default();
-    let sets: Vec<FeatureSet> = ["R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag,Dir", "all"].iter().map(|s| FeatureSet::parse(s).unwrap()).collect();
+    let sets: Vec<FeatureSet> =
+        ["R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag,Dir", "all"].iter().map(|s| FeatureSet::parse(s).unwrap()).collect();
     let alone: Vec<_> = sets.iter().map(|s| track_independent(&seq, &cfg, *s, &mut g).unwrap()).collect();
     // one group (all trackers' calls of a round at once) and two (called in turn)
     for groups in [1, 2] {
@@ -379,7 +394,10 @@ fn coalesced_equals_alone(path: &Path, frames: usize) {
             assert_eq!(t.boxes, alone.boxes, "{}: features {s}, {groups} groups", seq.name);
             assert_eq!(t.work.to_bits(), alone.work.to_bits(), "{}: features {s}", seq.name);
         }
-        eprintln!("{}, {groups} groups: {} GPU calls answered {} tracker requests", seq.name, stats.calls, stats.requests);
+        eprintln!(
+            "{}, {groups} groups: {} GPU calls answered {} tracker requests",
+            seq.name, stats.calls, stats.requests
+        );
         // most rounds answer every tracker of the group (4 or 2) at once
         let ok = if groups == 1 { stats.requests >= 3 * stats.calls } else { stats.requests > stats.calls };
         assert!(ok, "{groups} groups: {stats:?}");
@@ -400,9 +418,29 @@ fn optimize_on_the_gpu_pass_equals_independent_gpu_scoring() {
     let Some((dir, seq)) = cli_on_crossing("gpu-optimize") else { return };
     let run = |out: &str, extra: &[&str]| {
         let out = dir.join(out);
-        let fixed = [seq, "--frames", "8", "--generations", "1", "--population", "6", "--elite", "2", "--backend", "gpu", "--cost", "counted", "--no-plots", "--out", out.to_str().unwrap()];
+        let fixed = [
+            seq,
+            "--frames",
+            "8",
+            "--generations",
+            "1",
+            "--population",
+            "6",
+            "--elite",
+            "2",
+            "--backend",
+            "gpu",
+            "--cost",
+            "counted",
+            "--no-plots",
+            "--out",
+            out.to_str().unwrap(),
+        ];
         common::optimize(fixed.iter().chain(extra));
-        (std::fs::read(out.join("gen_000.csv")).unwrap(), common::summary(&out)["timing"]["gpu_calls"].as_u64().unwrap())
+        (
+            std::fs::read(out.join("gen_000.csv")).unwrap(),
+            common::summary(&out)["timing"]["gpu_calls"].as_u64().unwrap(),
+        )
     };
     let (pass, calls) = run("pass", &[]);
     let (alone, none) = run("alone", &["--independent"]);

@@ -8,9 +8,7 @@ use covtrack::optimiser::chromosome::{
     all_descriptors, AccuracyKind, CostMode, MctSource, Objectives, Record, MIN_GENES,
 };
 use covtrack::optimiser::npga::NpgaParams;
-use covtrack::optimiser::scoring::{
-    load_sequence, track_independent, track_population, Cache, Scorer, Study,
-};
+use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population, Cache, Scorer, Study};
 use covtrack::optimiser::{checkpoint, exhaustive, run_ga, table, Algorithm, GaOptions, Settings};
 use covtrack::tracker::TrackerConfig;
 use std::path::{Path, PathBuf};
@@ -20,20 +18,13 @@ fn crossing() -> PathBuf {
 }
 
 fn counted() -> Objectives {
-    Objectives {
-        accuracy: AccuracyKind::Iou,
-        cost: CostMode::Counted,
-    }
+    Objectives { accuracy: AccuracyKind::Iou, cost: CostMode::Counted }
 }
 
 fn study_settings(alg: Algorithm, n: usize, gens: usize, frames: usize, seed: u64) -> Settings {
     let mut s = Settings::for_table(
         alg,
-        NpgaParams {
-            population: n,
-            elite: 2,
-            ..Default::default()
-        },
+        NpgaParams { population: n, elite: 2, ..Default::default() },
         gens,
         seed,
         counted(),
@@ -46,10 +37,7 @@ fn study_settings(alg: Algorithm, n: usize, gens: usize, frames: usize, seed: u6
 }
 
 fn sets(names: &[&str]) -> Vec<FeatureSet> {
-    names
-        .iter()
-        .map(|n| FeatureSet::parse(n).unwrap())
-        .collect()
+    names.iter().map(|n| FeatureSet::parse(n).unwrap()).collect()
 }
 
 #[test]
@@ -110,37 +98,23 @@ fn same_seed_same_result_and_resume_equals_uninterrupted() {
     let run = |o: GaOptions| timed(o).0;
     let (a, ta) = timed(GaOptions::default());
     let b = run(GaOptions::default());
-    assert_eq!(
-        table::to_csv(&a.cache.records()),
-        table::to_csv(&b.cache.records())
-    );
+    assert_eq!(table::to_csv(&a.cache.records()), table::to_csv(&b.cache.records()));
     assert_eq!(a.population, b.population);
     assert_eq!(a.generations, 3);
     // interrupted after generation 0, then resumed
     let dir = common::tmpdir("opt-resume");
-    let _ = run(GaOptions {
-        out: Some(&dir),
-        stop_after: Some(0),
-        ..Default::default()
-    });
+    let _ = run(GaOptions { out: Some(&dir), stop_after: Some(0), ..Default::default() });
     let (cp, cache) = checkpoint::load(&dir).unwrap();
     assert_eq!(cp.generation, 0);
     assert!(!cp.finished);
     assert!(dir.join("gen_000.csv").is_file());
     let first = cp.timing.expect("the checkpoint records the timing");
     assert!(first.chromosome_frames > 0 && first.chromosome_frames < ta.chromosome_frames, "{first:?} vs {ta:?}");
-    let (r, tr) = timed(GaOptions {
-        out: Some(&dir),
-        resume: Some((cp, cache)),
-        ..Default::default()
-    });
+    let (r, tr) = timed(GaOptions { out: Some(&dir), resume: Some((cp, cache)), ..Default::default() });
     // the resumed run counts on from its checkpoint: the uninterrupted run's counts
     assert_eq!(tr.chromosome_frames, ta.chromosome_frames);
     assert!(tr.track_s >= first.track_s);
-    assert_eq!(
-        table::to_csv(&r.cache.records()),
-        table::to_csv(&a.cache.records())
-    );
+    assert_eq!(table::to_csv(&r.cache.records()), table::to_csv(&a.cache.records()));
     assert_eq!(r.population, a.population);
     assert_eq!(r.history, a.history);
     let (cp, _) = checkpoint::load(&dir).unwrap();
@@ -151,11 +125,7 @@ fn same_seed_same_result_and_resume_equals_uninterrupted() {
 /// A deterministic synthetic scorer: cost grows with d, accuracy from a hash of the bits.
 struct Synthetic;
 impl Scorer for Synthetic {
-    fn score(
-        &mut self,
-        sets: &[FeatureSet],
-        progress: &mut dyn FnMut(u64),
-    ) -> covtrack::Result<Vec<Record>> {
+    fn score(&mut self, sets: &[FeatureSet], progress: &mut dyn FnMut(u64)) -> covtrack::Result<Vec<Record>> {
         progress(sets.len() as u64);
         Ok(sets
             .iter()
@@ -179,25 +149,11 @@ impl Scorer for Synthetic {
 
 #[test]
 fn shards_merge_to_the_one_run_table() {
-    let s = Settings::for_table(
-        Algorithm::Exhaustive,
-        NpgaParams::default(),
-        1,
-        0,
-        counted(),
-        Path::new("x"),
-    );
+    let s = Settings::for_table(Algorithm::Exhaustive, NpgaParams::default(), 1, 0, counted(), Path::new("x"));
     let whole = common::tmpdir("opt-whole");
-    let one = exhaustive::run(
-        &s,
-        exhaustive::Shard::whole(),
-        &mut Synthetic,
-        Cache::default(),
-        Some(&whole),
-        100,
-        false,
-    )
-    .unwrap();
+    let one =
+        exhaustive::run(&s, exhaustive::Shard::whole(), &mut Synthetic, Cache::default(), Some(&whole), 100, false)
+            .unwrap();
     assert_eq!(one.len(), 1981);
     let mut dirs = Vec::new();
     for i in 0..3 {
@@ -216,40 +172,31 @@ fn shards_merge_to_the_one_run_table() {
         dirs.push(d);
     }
     // a missing shard is refused
-    assert!(exhaustive::merge(&dirs[..2])
-        .unwrap_err()
-        .to_string()
-        .contains("missing"));
+    assert!(exhaustive::merge(&dirs[..2]).unwrap_err().to_string().contains("missing"));
     let (_, merged) = exhaustive::merge(&dirs).unwrap();
     assert_eq!(table::to_csv(&merged), table::to_csv(&one));
-    assert_eq!(
-        table::to_csv(&merged),
-        std::fs::read_to_string(whole.join("objectives.csv")).unwrap()
-    );
+    assert_eq!(table::to_csv(&merged), std::fs::read_to_string(whole.join("objectives.csv")).unwrap());
     assert!(exhaustive::Shard::parse("3/3").is_err());
 }
 
 #[test]
 fn table_round_trip_and_errors() {
-    let recs = Synthetic
-        .score(&all_descriptors(MIN_GENES)[..50], &mut |_| {})
-        .unwrap();
+    let recs = Synthetic.score(&all_descriptors(MIN_GENES)[..50], &mut |_| {}).unwrap();
     let csv = table::to_csv(&recs);
     let back = table::parse(&csv, Path::new("t.csv")).unwrap();
     // NaN != NaN: compare the text form
     assert_eq!(table::to_csv(&back), csv);
     assert_eq!(back.len(), 50);
     let bad = csv.replacen(",0.5,", ",zero,", 1);
-    let e = table::parse(&bad, Path::new("t.csv"))
-        .unwrap_err()
-        .to_string();
+    let e = table::parse(&bad, Path::new("t.csv")).unwrap_err().to_string();
     assert!(e.contains("t.csv:2") && e.contains("zero"), "{e}");
-    let e = table::parse("nope\n", Path::new("t.csv"))
-        .unwrap_err()
-        .to_string();
+    let e = table::parse("nope\n", Path::new("t.csv")).unwrap_err().to_string();
     assert!(e.contains("t.csv:1"), "{e}");
     // tables written before the mct_src column: a number was measured, NaN none
-    let old = format!("{}\n11100000000,R+G+B,3,1.5,10,1,1,0.5,0,1\n11010000000,R+G+X,3,NaN,10,1,1,0.5,0,1\n", table::HEADER_V1);
+    let old = format!(
+        "{}\n11100000000,R+G+B,3,1.5,10,1,1,0.5,0,1\n11010000000,R+G+X,3,NaN,10,1,1,0.5,0,1\n",
+        table::HEADER_V1
+    );
     let v1 = table::parse(&old, Path::new("old.csv")).unwrap();
     assert_eq!((v1[0].mct_src, v1[1].mct_src), (MctSource::Measured, MctSource::None));
     let e = table::parse(&csv.replacen(",none", ",guessed", 1), Path::new("t.csv")).unwrap_err().to_string();
@@ -261,7 +208,18 @@ fn table_round_trip_and_errors() {
 fn small_study(n: usize, gens: usize, extra: &[&str]) -> std::process::Output {
     let (n, gens) = (n.to_string(), gens.to_string());
     std::process::Command::new(common::bin())
-        .args(["optimize", crossing().to_str().unwrap(), "--frames", "6", "--population", &n, "--elite", "2", "--generations", &gens])
+        .args([
+            "optimize",
+            crossing().to_str().unwrap(),
+            "--frames",
+            "6",
+            "--population",
+            &n,
+            "--elite",
+            "2",
+            "--generations",
+            &gens,
+        ])
         .args(extra)
         .output()
         .unwrap()
@@ -273,12 +231,31 @@ fn small_study(n: usize, gens: usize, extra: &[&str]) -> std::process::Output {
 #[test]
 fn cli_calibrated_cost_measures_some_and_the_whole_front() {
     let dir = common::tmpdir("opt-calibrated");
-    let out = small_study(8, 3, &["--cost", "calibrated", "--mct-first", "5", "--mct-every", "3", "--mct-samples", "2", "--mct-repeats", "1", "--no-plots", "--out", dir.to_str().unwrap()]);
+    let out = small_study(
+        8,
+        3,
+        &[
+            "--cost",
+            "calibrated",
+            "--mct-first",
+            "5",
+            "--mct-every",
+            "3",
+            "--mct-samples",
+            "2",
+            "--mct-repeats",
+            "1",
+            "--no-plots",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+    );
     let so = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{so}\n{}", String::from_utf8_lossy(&out.stderr));
     assert!(so.contains("MCT cost model: measured"), "{so}");
     let cache = table::read(&dir.join("cache.csv")).unwrap();
-    let front: Vec<String> = std::fs::read_to_string(dir.join("front.csv")).unwrap().lines().skip(1).map(|l| l.to_string()).collect();
+    let front: Vec<String> =
+        std::fs::read_to_string(dir.join("front.csv")).unwrap().lines().skip(1).map(|l| l.to_string()).collect();
     assert!(!front.is_empty());
     for l in &front {
         assert!(l.ends_with(",measured"), "front member not measured: {l}");
@@ -324,17 +301,11 @@ fn cli_calibrated_cost_measures_some_and_the_whole_front() {
 fn comparison_on_a_table() {
     let dir = common::tmpdir("opt-compare");
     let tpath = dir.join("objectives.csv");
-    let recs = Synthetic
-        .score(&all_descriptors(MIN_GENES), &mut |_| {})
-        .unwrap();
+    let recs = Synthetic.score(&all_descriptors(MIN_GENES), &mut |_| {}).unwrap();
     table::write(&tpath, &recs).unwrap();
     let s = Settings::for_table(
         Algorithm::Npga,
-        NpgaParams {
-            population: 30,
-            elite: 8,
-            ..Default::default()
-        },
+        NpgaParams { population: 30, elite: 8, ..Default::default() },
         20,
         0,
         counted(),
@@ -344,42 +315,24 @@ fn comparison_on_a_table() {
     assert!(nfront >= 1 && exact_hv > 0.0);
     assert_eq!(rows.len(), 8);
     for r in &rows {
-        assert!(
-            r.hypervolume_fraction > 0.0 && r.hypervolume_fraction <= 1.0 + 1e-12,
-            "{r:?}"
-        );
+        assert!(r.hypervolume_fraction > 0.0 && r.hypervolume_fraction <= 1.0 + 1e-12, "{r:?}");
         assert!(r.evaluations <= 30 * 40);
         if let Some(k) = r.evaluations_to_full_front {
             assert!(k <= r.evaluations && r.front_found == nfront);
         }
     }
     // the exhaustive search over the same table is the exact front: HV fraction 1
-    let all_found = Synthetic
-        .score(&all_descriptors(MIN_GENES), &mut |_| {})
-        .unwrap();
+    let all_found = Synthetic.score(&all_descriptors(MIN_GENES), &mut |_| {}).unwrap();
     let rp = covtrack::optimiser::table_reference(&all_found, &counted());
-    assert!(
-        (covtrack::optimiser::front_hypervolume(&all_found, &counted(), rp) - exact_hv).abs()
-            < 1e-9 * exact_hv
-    );
+    assert!((covtrack::optimiser::front_hypervolume(&all_found, &counted(), rp) - exact_hv).abs() < 1e-9 * exact_hv);
 }
 
 #[test]
 fn study_objectives_are_means_over_sequences() {
     let seq = || load_sequence(&crossing(), Some(6)).unwrap();
     let ss = sets(&["R,G,B", "X,Y,Ix,Iy"]);
-    let mut one = Study::new(
-        vec![seq()],
-        TrackerConfig::default(),
-        covtrack::backend::Backend::Cpu,
-        false,
-    );
-    let mut two = Study::new(
-        vec![seq(), seq()],
-        TrackerConfig::default(),
-        covtrack::backend::Backend::Cpu,
-        false,
-    );
+    let mut one = Study::new(vec![seq()], TrackerConfig::default(), covtrack::backend::Backend::Cpu, false);
+    let mut two = Study::new(vec![seq(), seq()], TrackerConfig::default(), covtrack::backend::Backend::Cpu, false);
     let a = one.score(&ss, &mut |_| {}).unwrap();
     let b = two.score(&ss, &mut |_| {}).unwrap();
     for (x, y) in a.iter().zip(&b) {
@@ -391,17 +344,14 @@ fn study_objectives_are_means_over_sequences() {
 #[test]
 fn cli_optimize_writes_reports() {
     let dir = common::tmpdir("opt-cli");
-    let out = small_study(6, 2, &["--cost", "counted", "--out", dir.to_str().unwrap(), "--eval", crossing().to_str().unwrap()]);
+    let out = small_study(
+        6,
+        2,
+        &["--cost", "counted", "--out", dir.to_str().unwrap(), "--eval", crossing().to_str().unwrap()],
+    );
     let so = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{so}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        so.contains("Pareto front") && so.contains("pick (knee)") && so.contains("evaluation set"),
-        "{so}"
-    );
+    assert!(out.status.success(), "{so}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(so.contains("Pareto front") && so.contains("pick (knee)") && so.contains("evaluation set"), "{so}");
     for f in [
         "gen_000.csv",
         "gen_001.csv",
@@ -435,7 +385,18 @@ fn cli_exhaustive_shards_merge_to_the_one_run_table() {
     let base = common::tmpdir("opt-cli-exh");
     let run = |extra: &[&str], out: &Path| {
         let seq = crossing();
-        let fixed = [seq.to_str().unwrap(), "--algorithm", "exhaustive", "--frames", "2", "--cost", "counted", "--no-plots", "--out", out.to_str().unwrap()];
+        let fixed = [
+            seq.to_str().unwrap(),
+            "--algorithm",
+            "exhaustive",
+            "--frames",
+            "2",
+            "--cost",
+            "counted",
+            "--no-plots",
+            "--out",
+            out.to_str().unwrap(),
+        ];
         let o = common::optimize(fixed.iter().chain(extra));
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
@@ -457,7 +418,10 @@ fn cli_exhaustive_shards_merge_to_the_one_run_table() {
     let merged = std::fs::read_to_string(base.join("merged/objectives.csv")).unwrap();
     assert_eq!(one.lines().count(), 1982);
     assert_eq!(merged, one);
-    assert_eq!(std::fs::read_to_string(base.join("merged/front.csv")).unwrap(), std::fs::read_to_string(base.join("one/front.csv")).unwrap());
+    assert_eq!(
+        std::fs::read_to_string(base.join("merged/front.csv")).unwrap(),
+        std::fs::read_to_string(base.join("one/front.csv")).unwrap()
+    );
 }
 
 /// An exhaustive run resumed from its checkpoint keeps its records and its timing: the
@@ -467,7 +431,10 @@ fn resumed_exhaustive_run_keeps_its_timing() {
     let dir = common::tmpdir("opt-exh-resume");
     let run = |extra: &[&str]| {
         common::optimize(["--algorithm", "exhaustive", "--cost", "counted", "--no-plots"].iter().chain(extra));
-        (std::fs::read(dir.join("objectives.csv")).unwrap(), common::summary(&dir)["timing"]["chromosome_frames"].as_u64().unwrap())
+        (
+            std::fs::read(dir.join("objectives.csv")).unwrap(),
+            common::summary(&dir)["timing"]["chromosome_frames"].as_u64().unwrap(),
+        )
     };
     let d = dir.to_str().unwrap();
     let (first, tracked) = run(&[crossing().to_str().unwrap(), "--frames", "4", "--pass-size", "700", "--out", d]);

@@ -38,7 +38,16 @@ fn cli_mode_original_reproduces_the_regression_file() {
     let out = dir.join("boxes.txt");
     let json = dir.join("report.json");
     let st = std::process::Command::new(common::bin())
-        .args(["track", crossing().to_str().unwrap(), "--mode", "original", "--out", out.to_str().unwrap(), "--json", json.to_str().unwrap()])
+        .args([
+            "track",
+            crossing().to_str().unwrap(),
+            "--mode",
+            "original",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
@@ -67,9 +76,22 @@ fn improved_mode_beats_original_on_crossing() {
     assert_eq!(cfg.mode, Mode::Improved);
     let imp = run_sequence(&seq, &cfg, &mut e, RunOptions::default()).unwrap();
     let (mo, mi) = (orig.metrics.unwrap(), imp.metrics.unwrap());
-    eprintln!("Crossing AUC original {:.3} improved {:.3}; P@20 {:.3} -> {:.3}", mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20);
-    assert!(mi.success_auc >= mo.success_auc + MARGIN_AUC, "improved AUC {} vs original {}", mi.success_auc, mo.success_auc);
-    assert!(mi.precision_at_20 >= mo.precision_at_20 + MARGIN_P20, "improved P@20 {} vs original {}", mi.precision_at_20, mo.precision_at_20);
+    eprintln!(
+        "Crossing AUC original {:.3} improved {:.3}; P@20 {:.3} -> {:.3}",
+        mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20
+    );
+    assert!(
+        mi.success_auc >= mo.success_auc + MARGIN_AUC,
+        "improved AUC {} vs original {}",
+        mi.success_auc,
+        mo.success_auc
+    );
+    assert!(
+        mi.precision_at_20 >= mo.precision_at_20 + MARGIN_P20,
+        "improved P@20 {} vs original {}",
+        mi.precision_at_20,
+        mo.precision_at_20
+    );
     // deterministic: same inputs, same boxes
     let again = run_sequence(&seq, &cfg, &mut e, RunOptions::default()).unwrap();
     let a: Vec<BBox> = imp.per_frame.iter().map(|f| f.bbox).collect();
@@ -90,7 +112,10 @@ fn improved_mode_beats_original_on_couple() {
     let mut e = CpuEngine::new();
     let mo = run_sequence(&seq, &TrackerConfig::original(), &mut e, RunOptions::default()).unwrap().metrics.unwrap();
     let mi = run_sequence(&seq, &TrackerConfig::default(), &mut e, RunOptions::default()).unwrap().metrics.unwrap();
-    eprintln!("Couple AUC original {:.3} improved {:.3}; P@20 {:.3} -> {:.3}", mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20);
+    eprintln!(
+        "Couple AUC original {:.3} improved {:.3}; P@20 {:.3} -> {:.3}",
+        mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20
+    );
     assert!(mi.success_auc >= mo.success_auc + 0.15, "improved {} vs original {}", mi.success_auc, mo.success_auc);
     assert!(mi.precision_at_20 >= 0.6, "improved P@20 {}", mi.precision_at_20);
 }
@@ -109,9 +134,17 @@ fn template_term_earns_its_place_on_tiger1() {
     off.improved.set_gene("template_weight", 0.0).unwrap();
     let mi = run_sequence(&seq, &on, &mut e, RunOptions::default()).unwrap().metrics.unwrap();
     let mo = run_sequence(&seq, &off, &mut e, RunOptions::default()).unwrap().metrics.unwrap();
-    eprintln!("Tiger1 AUC template off {:.3} on {:.3}; P@20 {:.3} -> {:.3}", mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20);
+    eprintln!(
+        "Tiger1 AUC template off {:.3} on {:.3}; P@20 {:.3} -> {:.3}",
+        mo.success_auc, mi.success_auc, mo.precision_at_20, mi.precision_at_20
+    );
     assert!(mi.success_auc >= mo.success_auc + 0.2, "template on {} vs off {}", mi.success_auc, mo.success_auc);
-    assert!(mi.precision_at_20 >= mo.precision_at_20 + 0.3, "template on P@20 {} vs off {}", mi.precision_at_20, mo.precision_at_20);
+    assert!(
+        mi.precision_at_20 >= mo.precision_at_20 + 0.3,
+        "template on P@20 {} vs off {}",
+        mi.precision_at_20,
+        mo.precision_at_20
+    );
 }
 
 /// A 160x120 frame: smooth gradient background, a textured target (checker of two
@@ -131,7 +164,10 @@ fn synth(pos: (i32, i32), occ: Option<(i32, i32, i32, i32)>, seed: u32) -> Frame
                 }
             }
             // deterministic sensor noise, +-6 grey levels
-            let n = ((x as u32).wrapping_mul(73_856_093) ^ (y as u32).wrapping_mul(19_349_663) ^ seed.wrapping_mul(83_492_791)) % 13;
+            let n = ((x as u32).wrapping_mul(73_856_093)
+                ^ (y as u32).wrapping_mul(19_349_663)
+                ^ seed.wrapping_mul(83_492_791))
+                % 13;
             for c in px.iter_mut() {
                 *c = (*c as i32 + n as i32 - 6).clamp(0, 255) as u8;
             }
@@ -238,7 +274,13 @@ fn model_update_follows_gradual_appearance_change() {
     // itself a large change, which the covariance alone barely saw.)
     eprintln!("distances fixed {:.2?}\nupdated {:.2?}", dists[0], dists[1]);
     for t in 1..24 {
-        assert!(dists[1][t] <= dists[0][t] * 1.001, "frame {}: updated model {} farther than fixed {}", t + 1, dists[1][t], dists[0][t]);
+        assert!(
+            dists[1][t] <= dists[0][t] * 1.001,
+            "frame {}: updated model {} farther than fixed {}",
+            t + 1,
+            dists[1][t],
+            dists[0][t]
+        );
     }
     assert!(dists[1][11] < 0.8 * dists[0][11], "frame 12: updated {} vs fixed {}", dists[1][11], dists[0][11]);
 }
@@ -251,7 +293,10 @@ fn bad_settings_give_clear_errors() {
     cfg.improved.scale_ratio = 0.5;
     let err = Tracker::new(cfg, &mut e, &f, BBox::new(41.0, 41.0, 24.0, 32.0)).err().unwrap().to_string();
     assert!(err.contains("scale_ratio") && err.contains("0.5"), "{err}");
-    let st = std::process::Command::new(common::bin()).args(["track", crossing().to_str().unwrap(), "--set", "top_k=abc"]).output().unwrap();
+    let st = std::process::Command::new(common::bin())
+        .args(["track", crossing().to_str().unwrap(), "--set", "top_k=abc"])
+        .output()
+        .unwrap();
     assert!(!st.status.success());
     assert!(String::from_utf8_lossy(&st.stderr).contains("top_k=abc"));
 }

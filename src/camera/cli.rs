@@ -189,7 +189,13 @@ pub struct PresetsArgs {
 fn floats(s: &str, n: usize, what: &str) -> Result<Vec<f64>> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|p| p.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| Error::input(format!("{what}: bad number '{p}' in '{s}'"))))
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| Error::input(format!("{what}: bad number '{p}' in '{s}'")))
+        })
         .collect::<Result<_>>()?;
     if n > 0 && v.len() != n {
         return Err(Error::input(format!("{what}: '{s}' must have {n} comma-separated values")));
@@ -204,7 +210,9 @@ fn range(s: &str, what: &str) -> Result<(f64, f64)> {
 
 fn prob(p: Option<f64>, what: &str, dflt: f64) -> Result<f64> {
     match p {
-        Some(v) if !(0.0..=1.0).contains(&v) => Err(Error::input(format!("{what} {v} must be a probability in [0, 1]"))),
+        Some(v) if !(0.0..=1.0).contains(&v) => {
+            Err(Error::input(format!("{what} {v} must be a probability in [0, 1]")))
+        }
         Some(v) => Ok(v),
         None => Ok(dflt),
     }
@@ -255,7 +263,9 @@ pub fn sim_config(a: &SimArgs) -> Result<SimConfig> {
         c.start = Some(PtzPosition { pan: v[0], tilt: v[1], zoom: v[2] });
     }
     if a.auth {
-        let cr = Credentials::from_env().ok_or_else(|| Error::input("--auth needs COVTRACK_CAMERA_USER (and COVTRACK_CAMERA_PASSWORD) in the environment"))?;
+        let cr = Credentials::from_env().ok_or_else(|| {
+            Error::input("--auth needs COVTRACK_CAMERA_USER (and COVTRACK_CAMERA_PASSWORD) in the environment")
+        })?;
         c.auth = Some((cr.user, cr.password));
         c.basic_auth = a.basic;
     }
@@ -306,7 +316,8 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
         Some(p) => ZoomTable::load(p)?,
         None => {
             // the frame size comes from a first snapshot
-            let s = super::Camera::snapshot(&mut cam).map_err(|e| Error::Camera(format!("{} ({})", e, redact_url(&a.camera))))?;
+            let s = super::Camera::snapshot(&mut cam)
+                .map_err(|e| Error::Camera(format!("{} ({})", e, redact_url(&a.camera))))?;
             ZoomTable::from_zoom_law(a.hfov, s.frame.width, s.frame.height, a.max_mag, 11)
         }
     };
@@ -326,7 +337,10 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
             (Some(p), None) => Mapper::Pose(PtzPose::load(p)?),
             (None, Some(l)) => {
                 let s = std::fs::read_to_string(l).map_err(|e| Error::io(l, e))?;
-                Mapper::Lut(serde_json::from_str::<PanTiltLut>(&s).map_err(|e| Error::file(l, Some(e.line()), format!("not a look-up table: {e}")))?)
+                Mapper::Lut(
+                    serde_json::from_str::<PanTiltLut>(&s)
+                        .map_err(|e| Error::file(l, Some(e.line()), format!("not a look-up table: {e}")))?,
+                )
             }
             _ => return Err(Error::input("--master needs exactly one of --pose FILE or --lut FILE")),
         };
@@ -340,12 +354,16 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
         match a.master_mode.as_str() {
             "strict" => {
                 let s = run_strict(&mut cam, &mapper, input, &name, a.frames)?;
-                println!("master (strict): {} points, {} commands, {} bad lines, {} camera errors", s.messages, s.commands, s.bad_lines, s.camera_errors);
+                println!(
+                    "master (strict): {} points, {} commands, {} bad lines, {} camera errors",
+                    s.messages, s.commands, s.bad_lines, s.camera_errors
+                );
                 if let Some(e) = &s.last_error {
                     println!("  last error: {e}");
                 }
                 if let Some(p) = &a.json {
-                    std::fs::write(p, serde_json::to_string_pretty(&s).unwrap_or_default()).map_err(|e| Error::io(p, e))?;
+                    std::fs::write(p, serde_json::to_string_pretty(&s).unwrap_or_default())
+                        .map_err(|e| Error::io(p, e))?;
                 }
                 return Ok(());
             }
@@ -377,7 +395,15 @@ fn write_report(a: &FollowArgs, r: &FollowReport) -> Result<()> {
 }
 
 fn cmd_presets(a: &PresetsArgs) -> Result<()> {
-    let input = PlanInput { pan: range(&a.pan, "--pan")?, tilt: range(&a.tilt, "--tilt")?, hfov1: a.hfov, vfov1: a.vfov, mags: floats(&a.zooms, 0, "--zooms")?, overlap: a.overlap, limit: a.limit };
+    let input = PlanInput {
+        pan: range(&a.pan, "--pan")?,
+        tilt: range(&a.tilt, "--tilt")?,
+        hfov1: a.hfov,
+        vfov1: a.vfov,
+        mags: floats(&a.zooms, 0, "--zooms")?,
+        overlap: a.overlap,
+        limit: a.limit,
+    };
     let p = plan(&input)?;
     println!("{:>6} {:>8} {:>8} {:>6} {:>6} {:>8}", "zoom", "hfov", "vfov", "pan", "tilt", "presets");
     for l in &p.levels {

@@ -253,13 +253,19 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                             let s = k.fx / p.fx;
                             let (w, h) = ((p.size.0 * s).max(4.0), (p.size.1 * s).max(4.0));
                             let b = BBox::from_centre(x + 1.0, y + 1.0, w, h);
-                            if b.x >= 1.0 && b.y >= 1.0 && b.x + b.w <= frame.width as f64 && b.y + b.h <= frame.height as f64 {
+                            if b.x >= 1.0
+                                && b.y >= 1.0
+                                && b.x + b.w <= frame.width as f64
+                                && b.y + b.h <= frame.height as f64
+                            {
                                 // a box that does not fit leaves the track as it was
                                 let _ = timed(&mut tm.track, || t.reseat(frame, b));
                             }
                         }
                         seat_fx = k.fx;
-                        let moved = (q.pan - p.last.pan).abs() > 1e-3 || (q.tilt - p.last.tilt).abs() > 1e-3 || (q.zoom - p.last.zoom).abs() > 0.5;
+                        let moved = (q.pan - p.last.pan).abs() > 1e-3
+                            || (q.tilt - p.last.tilt).abs() > 1e-3
+                            || (q.zoom - p.last.zoom).abs() > 0.5;
                         p.still = if moved { 0 } else { p.still + 1 };
                         p.last = q;
                         if p.still >= 2 {
@@ -311,7 +317,11 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                 sum_t += (bx - gx).hypot(by - gy);
             }
         }
-        per_frame.push(FollowFrame { bbox, truth: snap.truth.and_then(|t| t.target), world_frame: snap.truth.map(|t| t.frame) });
+        per_frame.push(FollowFrame {
+            bbox,
+            truth: snap.truth.and_then(|t| t.target),
+            world_frame: snap.truth.map(|t| t.frame),
+        });
         // control
         let (cx, cy) = bbox.centre();
         let (cx, cy) = (cx - 1.0, cy - 1.0);
@@ -339,7 +349,8 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                     Some(z) => {
                         let e = (z / (bbox.h / fh).max(1e-3)).ln();
                         let fx = k.fx;
-                        let capped = fx_goal.is_some_and(|g| (e > 0.0 && fx > g * ZOOM_BAND) || (e < 0.0 && fx < g / ZOOM_BAND));
+                        let capped =
+                            fx_goal.is_some_and(|g| (e > 0.0 && fx > g * ZOOM_BAND) || (e < 0.0 && fx < g / ZOOM_BAND));
                         if e.abs() < 0.08 || capped {
                             0
                         } else {
@@ -395,7 +406,8 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                         }
                     }
                     if outside || rz.abs() >= 1.0 {
-                        let (rp, rt) = if outside { pixel_to_relative(&k, pos.pan, pos.tilt, cx, cy) } else { (0.0, 0.0) };
+                        let (rp, rt) =
+                            if outside { pixel_to_relative(&k, pos.pan, pos.tilt, cx, cy) } else { (0.0, 0.0) };
                         match timed(&mut tm.cam, || cam.relative(rp, rt, rz)) {
                             Ok(()) => {
                                 let dir = crate::calibration::pixel_to_pan_tilt(&k, pos.pan, pos.tilt, cx, cy);

@@ -31,7 +31,8 @@ pub fn parse_line(line: &str, lineno: usize, source: &str) -> Result<Option<Mast
     if l.is_empty() || l.starts_with('#') {
         return Ok(None);
     }
-    let m: MasterMsg = serde_json::from_str(l).map_err(|e| Error::file(source, Some(lineno), format!("not a master point {{\"x\",\"y\",\"z\"}}: {e}")))?;
+    let m: MasterMsg = serde_json::from_str(l)
+        .map_err(|e| Error::file(source, Some(lineno), format!("not a master point {{\"x\",\"y\",\"z\"}}: {e}")))?;
     if ![m.x, m.y, m.z].iter().all(|v| v.is_finite()) {
         return Err(Error::file(source, Some(lineno), "non-finite coordinate"));
     }
@@ -67,7 +68,13 @@ pub struct MasterSummary {
 
 /// Strict master/slave: every point becomes an absolute move. Bad lines are counted
 /// (first error kept) and skipped; camera errors are counted and the loop goes on.
-pub fn run_strict(cam: &mut dyn Camera, mapper: &Mapper, input: impl BufRead, source: &str, max: Option<usize>) -> Result<MasterSummary> {
+pub fn run_strict(
+    cam: &mut dyn Camera,
+    mapper: &Mapper,
+    input: impl BufRead,
+    source: &str,
+    max: Option<usize>,
+) -> Result<MasterSummary> {
     let mut s = MasterSummary::default();
     for (i, line) in input.lines().enumerate() {
         if max.is_some_and(|m| s.messages >= m) {
@@ -97,7 +104,14 @@ pub fn run_strict(cam: &mut dyn Camera, mapper: &Mapper, input: impl BufRead, so
 
 /// Hybrid: aim at the first point, let the camera settle, start the tracker on a box of
 /// `w x h` (from the message, else `default_size`) at the image centre, then follow.
-pub fn run_hybrid(cam: &mut dyn Camera, mapper: &Mapper, input: impl BufRead, source: &str, default_size: (f64, f64), cfg: &FollowConfig) -> Result<(MasterMsg, FollowReport)> {
+pub fn run_hybrid(
+    cam: &mut dyn Camera,
+    mapper: &Mapper,
+    input: impl BufRead,
+    source: &str,
+    default_size: (f64, f64),
+    cfg: &FollowConfig,
+) -> Result<(MasterMsg, FollowReport)> {
     let mut first = None;
     for (i, line) in input.lines().enumerate() {
         let line = line.map_err(|e| Error::io(source, e))?;

@@ -174,7 +174,9 @@ pub fn parse_presets(body: &str) -> Result<BTreeMap<u32, String>> {
     let mut out = BTreeMap::new();
     for (k, v) in m {
         if let Some(n) = k.to_ascii_lowercase().strip_prefix("presetposno") {
-            let n: u32 = n.parse().map_err(|_| Error::Camera(format!("query=presetposall: bad preset key '{}'", clip(&k, 40))))?;
+            let n: u32 = n
+                .parse()
+                .map_err(|_| Error::Camera(format!("query=presetposall: bad preset key '{}'", clip(&k, 40))))?;
             out.insert(n, v);
         }
     }

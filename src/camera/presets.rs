@@ -63,7 +63,10 @@ fn cover(a: f64, b: f64, f: f64, o: f64) -> Vec<f64> {
 
 pub fn plan(p: &PlanInput) -> Result<Plan> {
     if !(p.pan.1 > p.pan.0 && p.tilt.1 > p.tilt.0) {
-        return Err(Error::input(format!("pan range {:?} and tilt range {:?} must be (min, max) with min < max", p.pan, p.tilt)));
+        return Err(Error::input(format!(
+            "pan range {:?} and tilt range {:?} must be (min, max) with min < max",
+            p.pan, p.tilt
+        )));
     }
     if !(p.hfov1 > 0.0 && p.hfov1 < 180.0 && p.vfov1 > 0.0 && p.vfov1 < 180.0) {
         return Err(Error::input(format!("fields of view {} x {} must be in (0, 180) degrees", p.hfov1, p.vfov1)));
@@ -98,32 +101,36 @@ pub fn draw_png(p: &PlanInput, plan: &Plan, out: &Path) -> Result<()> {
     let mut buf = vec![0u8; (pw * n * ph * 3) as usize];
     let err = |e: String| Error::file(out, None, format!("drawing the preset layout: {e}"));
     {
-    let root = BitMapBackend::with_buffer(&mut buf, (pw * n, ph)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let panels = root.split_evenly((1, n as usize));
-    let margin = 12.0;
-    for (lvl, area) in plan.levels.iter().zip(panels) {
-        let (w, h) = (pw as f64 - 2.0 * margin, ph as f64 - 2.0 * margin);
-        let px0 = p.pan.0 - lvl.hfov;
-        let px1 = p.pan.1 + lvl.hfov;
-        let ty0 = p.tilt.0 - lvl.vfov;
-        let ty1 = p.tilt.1 + lvl.vfov;
-        let map = |pan: f64, tilt: f64| -> (i32, i32) {
-            ((margin + (pan - px0) / (px1 - px0) * w) as i32, (margin + (ty1 - tilt) / (ty1 - ty0) * h) as i32)
-        };
-        for (i, &(c_p, c_t)) in lvl.centres.iter().enumerate() {
-            let a = map(c_p - lvl.hfov / 2.0, c_t + lvl.vfov / 2.0);
-            let b = map(c_p + lvl.hfov / 2.0, c_t - lvl.vfov / 2.0);
-            let col = Palette99::pick(i).mix(0.25);
-            area.draw(&Rectangle::new([a, b], col.filled())).map_err(|e| err(e.to_string()))?;
-            area.draw(&Rectangle::new([a, b], BLUE.mix(0.6).stroke_width(1))).map_err(|e| err(e.to_string()))?;
+        let root = BitMapBackend::with_buffer(&mut buf, (pw * n, ph)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let panels = root.split_evenly((1, n as usize));
+        let margin = 12.0;
+        for (lvl, area) in plan.levels.iter().zip(panels) {
+            let (w, h) = (pw as f64 - 2.0 * margin, ph as f64 - 2.0 * margin);
+            let px0 = p.pan.0 - lvl.hfov;
+            let px1 = p.pan.1 + lvl.hfov;
+            let ty0 = p.tilt.0 - lvl.vfov;
+            let ty1 = p.tilt.1 + lvl.vfov;
+            let map = |pan: f64, tilt: f64| -> (i32, i32) {
+                ((margin + (pan - px0) / (px1 - px0) * w) as i32, (margin + (ty1 - tilt) / (ty1 - ty0) * h) as i32)
+            };
+            for (i, &(c_p, c_t)) in lvl.centres.iter().enumerate() {
+                let a = map(c_p - lvl.hfov / 2.0, c_t + lvl.vfov / 2.0);
+                let b = map(c_p + lvl.hfov / 2.0, c_t - lvl.vfov / 2.0);
+                let col = Palette99::pick(i).mix(0.25);
+                area.draw(&Rectangle::new([a, b], col.filled())).map_err(|e| err(e.to_string()))?;
+                area.draw(&Rectangle::new([a, b], BLUE.mix(0.6).stroke_width(1))).map_err(|e| err(e.to_string()))?;
+            }
+            let a = map(p.pan.0, p.tilt.1);
+            let b = map(p.pan.1, p.tilt.0);
+            area.draw(&Rectangle::new([a, b], BLACK.stroke_width(2))).map_err(|e| err(e.to_string()))?;
+            area.draw(&Rectangle::new(
+                [(0, 0), (pw as i32 - 1, ph as i32 - 1)],
+                RGBColor(200, 200, 200).stroke_width(1),
+            ))
+            .map_err(|e| err(e.to_string()))?;
         }
-        let a = map(p.pan.0, p.tilt.1);
-        let b = map(p.pan.1, p.tilt.0);
-        area.draw(&Rectangle::new([a, b], BLACK.stroke_width(2))).map_err(|e| err(e.to_string()))?;
-        area.draw(&Rectangle::new([(0, 0), (pw as i32 - 1, ph as i32 - 1)], RGBColor(200, 200, 200).stroke_width(1))).map_err(|e| err(e.to_string()))?;
-    }
-    root.present().map_err(|e| err(e.to_string()))?;
+        root.present().map_err(|e| err(e.to_string()))?;
     }
     image::save_buffer(out, &buf, pw * n, ph, image::ExtendedColorType::Rgb8).map_err(|e| err(e.to_string()))?;
     Ok(())

@@ -52,14 +52,38 @@ pub struct Faults {
 
 impl Faults {
     pub fn none() -> Faults {
-        Faults { offset_deg: 0.0, stop_delay: (0.0, 0.0), zoom_error: 0.0, latency_ms: (0.0, 0.0), drop_prob: 0.0, hang_prob: 0.0, truncate_prob: 0.0, garble_position: false, stream_stall_after: None }
+        Faults {
+            offset_deg: 0.0,
+            stop_delay: (0.0, 0.0),
+            zoom_error: 0.0,
+            latency_ms: (0.0, 0.0),
+            drop_prob: 0.0,
+            hang_prob: 0.0,
+            truncate_prob: 0.0,
+            garble_position: false,
+            stream_stall_after: None,
+        }
     }
     /// The default fault setting: modest errors of the kinds the original work measured.
     pub fn default_faults() -> Faults {
-        Faults { offset_deg: 0.2, stop_delay: (0.05, 0.25), zoom_error: 40.0, latency_ms: (1.0, 6.0), drop_prob: 0.02, ..Faults::none() }
+        Faults {
+            offset_deg: 0.2,
+            stop_delay: (0.05, 0.25),
+            zoom_error: 40.0,
+            latency_ms: (1.0, 6.0),
+            drop_prob: 0.02,
+            ..Faults::none()
+        }
     }
     pub fn heavy() -> Faults {
-        Faults { offset_deg: 0.6, stop_delay: (0.1, 0.5), zoom_error: 150.0, latency_ms: (5.0, 20.0), drop_prob: 0.08, ..Faults::none() }
+        Faults {
+            offset_deg: 0.6,
+            stop_delay: (0.1, 0.5),
+            zoom_error: 150.0,
+            latency_ms: (5.0, 20.0),
+            drop_prob: 0.08,
+            ..Faults::none()
+        }
     }
     pub fn by_name(s: &str) -> Result<Faults> {
         match s {
@@ -176,7 +200,14 @@ impl SimConfig {
             auth: None,
             basic_auth: false,
             start: None,
-            limits: PtzLimits { min_pan: -170.0, max_pan: 170.0, min_tilt: -90.0, max_tilt: 30.0, min_zoom: 1.0, max_zoom: 9999.0 },
+            limits: PtzLimits {
+                min_pan: -170.0,
+                max_pan: 170.0,
+                min_tilt: -90.0,
+                max_tilt: 30.0,
+                min_zoom: 1.0,
+                max_zoom: 9999.0,
+            },
             max_presets: 256,
             jpeg_quality: 90,
         }
@@ -262,7 +293,23 @@ impl State {
                 None => PtzPosition { pan: 0.0, tilt: 0.0, zoom: 1.0 },
             }
         });
-        State { cfg, pos: start, motion: Motion::Idle, zmotion: ZMotion::Idle, stop_at: None, zstop_at: None, t: 0.0, ticks: 0, started: Instant::now(), rng, presets: BTreeMap::new(), cache: None, nonce, commands: 0, dropped: 0 }
+        State {
+            cfg,
+            pos: start,
+            motion: Motion::Idle,
+            zmotion: ZMotion::Idle,
+            stop_at: None,
+            zstop_at: None,
+            t: 0.0,
+            ticks: 0,
+            started: Instant::now(),
+            rng,
+            presets: BTreeMap::new(),
+            cache: None,
+            nonce,
+            commands: 0,
+            dropped: 0,
+        }
     }
 
     /// Advances the head to time `t`.
@@ -372,7 +419,8 @@ impl State {
     }
 
     fn goto(&mut self, pan: f64, tilt: f64) {
-        let (ep, et) = (gauss(&mut self.rng, self.cfg.faults.offset_deg), gauss(&mut self.rng, self.cfg.faults.offset_deg));
+        let (ep, et) =
+            (gauss(&mut self.rng, self.cfg.faults.offset_deg), gauss(&mut self.rng, self.cfg.faults.offset_deg));
         let (p, t) = self.clamp_target(pan + ep, tilt + et);
         self.motion = Motion::To { pan: p, tilt: t };
         self.stop_at = None;
@@ -417,7 +465,12 @@ impl State {
         }
         let target = self.cfg.world.target(i).and_then(|bb| {
             let rt = r.transpose();
-            let corners = [(bb.x - 1.0, bb.y - 1.0), (bb.x + bb.w - 2.0, bb.y - 1.0), (bb.x - 1.0, bb.y + bb.h - 2.0), (bb.x + bb.w - 2.0, bb.y + bb.h - 2.0)];
+            let corners = [
+                (bb.x - 1.0, bb.y - 1.0),
+                (bb.x + bb.w - 2.0, bb.y - 1.0),
+                (bb.x - 1.0, bb.y + bb.h - 2.0),
+                (bb.x + bb.w - 2.0, bb.y + bb.h - 2.0),
+            ];
             let mut xs = Vec::new();
             let mut ys = Vec::new();
             for (u, v) in corners {
@@ -425,8 +478,14 @@ impl State {
                 xs.push(p.0);
                 ys.push(p.1);
             }
-            let (x0, x1) = (xs.iter().cloned().fold(f64::INFINITY, f64::min), xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max));
-            let (y0, y1) = (ys.iter().cloned().fold(f64::INFINITY, f64::min), ys.iter().cloned().fold(f64::NEG_INFINITY, f64::max));
+            let (x0, x1) = (
+                xs.iter().cloned().fold(f64::INFINITY, f64::min),
+                xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+            );
+            let (y0, y1) = (
+                ys.iter().cloned().fold(f64::INFINITY, f64::min),
+                ys.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+            );
             Some(BBox::new(x0 + 1.0, y0 + 1.0, x1 - x0 + 1.0, y1 - y0 + 1.0))
         });
         Ok((Frame::new(w, h, rgb), target))
@@ -435,7 +494,10 @@ impl State {
     fn truth_headers(&self, i: usize, target: Option<BBox>) -> Vec<(String, String)> {
         let mut v = vec![
             ("X-Sim-Frame".to_string(), i.to_string()),
-            ("X-Sim-Last".to_string(), if i + 1 >= self.cfg.world.len() && self.cfg.world.len() > 1 { "1".into() } else { "0".into() }),
+            (
+                "X-Sim-Last".to_string(),
+                if i + 1 >= self.cfg.world.len() && self.cfg.world.len() > 1 { "1".into() } else { "0".into() },
+            ),
             ("X-Sim-Position".to_string(), format!("{:.5},{:.5},{:.3}", self.pos.pan, self.pos.tilt, self.pos.zoom)),
         ];
         if let Some(b) = target {
@@ -529,10 +591,18 @@ impl Drop for SimHandle {
 
 /// Starts the simulator on `listen` (port 0 = ephemeral).
 pub fn start(cfg: SimConfig, listen: &str) -> Result<SimHandle> {
-    if !(cfg.fps > 0.0) || !(cfg.hfov1 > 0.0 && cfg.hfov1 < 179.0) || !(cfg.world_hfov > 0.0 && cfg.world_hfov < 179.0) || !(cfg.max_mag >= 1.0) || !(cfg.max_speed > 0.0) {
-        return Err(Error::input("simulator: fps, FOVs (0..179), max magnification (>= 1) and speed (> 0) must be valid"));
+    if !(cfg.fps > 0.0)
+        || !(cfg.hfov1 > 0.0 && cfg.hfov1 < 179.0)
+        || !(cfg.world_hfov > 0.0 && cfg.world_hfov < 179.0)
+        || !(cfg.max_mag >= 1.0)
+        || !(cfg.max_speed > 0.0)
+    {
+        return Err(Error::input(
+            "simulator: fps, FOVs (0..179), max magnification (>= 1) and speed (> 0) must be valid",
+        ));
     }
-    let server = tiny_http::Server::http(listen).map_err(|e| Error::input(format!("cannot listen on {listen}: {e}")))?;
+    let server =
+        tiny_http::Server::http(listen).map_err(|e| Error::input(format!("cannot listen on {listen}: {e}")))?;
     let addr = server.server_addr().to_ip().ok_or_else(|| Error::input(format!("{listen} is not an IP address")))?;
     let server = Arc::new(server);
     let state = Arc::new(Mutex::new(State::new(cfg)));
@@ -562,10 +632,17 @@ fn lock(st: &Arc<Mutex<State>>) -> std::sync::MutexGuard<'_, State> {
     st.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn authorised(req: &tiny_http::Request, s: &State) -> std::result::Result<(), tiny_http::Response<std::io::Cursor<Vec<u8>>>> {
+fn authorised(
+    req: &tiny_http::Request,
+    s: &State,
+) -> std::result::Result<(), tiny_http::Response<std::io::Cursor<Vec<u8>>>> {
     let Some((user, pass)) = s.cfg.auth.clone() else { return Ok(()) };
     let realm = "AXIS_SIM";
-    let challenge = if s.cfg.basic_auth { format!("Basic realm=\"{realm}\"") } else { format!("Digest realm=\"{realm}\", nonce=\"{}\", qop=\"auth\", algorithm=MD5", s.nonce) };
+    let challenge = if s.cfg.basic_auth {
+        format!("Basic realm=\"{realm}\"")
+    } else {
+        format!("Digest realm=\"{realm}\", nonce=\"{}\", qop=\"auth\", algorithm=MD5", s.nonce)
+    };
     let deny = || Err(text(401, "Unauthorized").with_header(header("WWW-Authenticate", &challenge)));
     let Some(h) = req.headers().iter().find(|h| h.field.equiv("Authorization")) else { return deny() };
     let v = h.value.as_str();
@@ -585,7 +662,17 @@ fn authorised(req: &tiny_http::Request, s: &State) -> std::result::Result<(), ti
         return deny();
     }
     let qop = p.get("qop").map(String::as_str);
-    let expect = super::vapix::digest_response(&user, realm, &pass, req.method().as_str(), req.url(), &s.nonce, get("nc"), get("cnonce"), qop);
+    let expect = super::vapix::digest_response(
+        &user,
+        realm,
+        &pass,
+        req.method().as_str(),
+        req.url(),
+        &s.nonce,
+        get("nc"),
+        get("cnonce"),
+        qop,
+    );
     if get("response") == expect {
         Ok(())
     } else {
@@ -605,7 +692,8 @@ fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<AtomicBool>)
         let lat = uniform(&mut s.rng, f.latency_ms);
         let hang = f.hang_prob > 0.0 && s.rng.gen_bool(f.hang_prob.min(1.0));
         let url = req.url().to_string();
-        let (path, query) = url.split_once('?').map(|(a, b)| (a.to_string(), b.to_string())).unwrap_or((url.clone(), String::new()));
+        let (path, query) =
+            url.split_once('?').map(|(a, b)| (a.to_string(), b.to_string())).unwrap_or((url.clone(), String::new()));
         if let Err(resp) = authorised(&req, &s) {
             drop(s);
             let _ = req.respond(resp);
@@ -644,15 +732,28 @@ fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<AtomicBool>)
         "/axis-cgi/jpg/image.cgi" => {
             let r = {
                 let mut s = lock(&st);
-                let trunc = s.cfg.faults.truncate_prob > 0.0 && { let p = s.cfg.faults.truncate_prob.min(1.0); s.rng.gen_bool(p) };
+                let trunc = s.cfg.faults.truncate_prob > 0.0 && {
+                    let p = s.cfg.faults.truncate_prob.min(1.0);
+                    s.rng.gen_bool(p)
+                };
                 s.image().map(|x| (x, trunc))
             };
             match r {
                 Ok(((jpeg, hs), trunc)) => {
                     let n = jpeg.len();
                     // a truncated reply: half the bytes, then the connection breaks
-                    let body: Box<dyn Read + Send> = if trunc { Box::new(std::io::Cursor::new(jpeg[..n / 2].to_vec()).chain(Broken)) } else { Box::new(std::io::Cursor::new(jpeg)) };
-                    let mut resp = tiny_http::Response::new(tiny_http::StatusCode(200), vec![header("Content-Type", "image/jpeg")], body, Some(n), None);
+                    let body: Box<dyn Read + Send> = if trunc {
+                        Box::new(std::io::Cursor::new(jpeg[..n / 2].to_vec()).chain(Broken))
+                    } else {
+                        Box::new(std::io::Cursor::new(jpeg))
+                    };
+                    let mut resp = tiny_http::Response::new(
+                        tiny_http::StatusCode(200),
+                        vec![header("Content-Type", "image/jpeg")],
+                        body,
+                        Some(n),
+                        None,
+                    );
                     for (k, v) in hs {
                         resp.add_header(header(&k, &v));
                     }
@@ -668,8 +769,25 @@ fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<AtomicBool>)
                 let s = lock(&st);
                 (s.cfg.faults.stream_stall_after, s.cfg.clock == Clock::Real, s.cfg.fps)
             };
-            let reader = MjpegReader { st: st.clone(), stop: stop.clone(), buf: Vec::new(), pos: 0, sent: 0, stall, real, period: 1.0 / fps, last: None, ended: false };
-            let resp = tiny_http::Response::new(tiny_http::StatusCode(200), vec![header("Content-Type", "multipart/x-mixed-replace; boundary=simboundary")], reader, None, None);
+            let reader = MjpegReader {
+                st: st.clone(),
+                stop: stop.clone(),
+                buf: Vec::new(),
+                pos: 0,
+                sent: 0,
+                stall,
+                real,
+                period: 1.0 / fps,
+                last: None,
+                ended: false,
+            };
+            let resp = tiny_http::Response::new(
+                tiny_http::StatusCode(200),
+                vec![header("Content-Type", "multipart/x-mixed-replace; boundary=simboundary")],
+                reader,
+                None,
+                None,
+            );
             let _ = req.respond(resp);
         }
         _ => {
@@ -707,7 +825,10 @@ fn ptz(st: &Arc<Mutex<State>>, params: &[(String, String)]) -> std::result::Resu
                 if s.cfg.faults.garble_position {
                     Ok(Some("pan=1x.5\ntilt=\u{1}\n".into()))
                 } else {
-                    Ok(Some(format!("pan={:.4}\ntilt={:.4}\nzoom={:.0}\niris=1000\nfocus=5000\nautofocus=on\n", s.pos.pan, s.pos.tilt, s.pos.zoom)))
+                    Ok(Some(format!(
+                        "pan={:.4}\ntilt={:.4}\nzoom={:.0}\niris=1000\nfocus=5000\nautofocus=on\n",
+                        s.pos.pan, s.pos.tilt, s.pos.zoom
+                    )))
                 }
             }
             "limits" => {
@@ -724,7 +845,25 @@ fn ptz(st: &Arc<Mutex<State>>, params: &[(String, String)]) -> std::result::Resu
             other => Err((400, format!("unknown query '{other}'"))),
         };
     }
-    const KNOWN: [&str; 17] = ["camera", "pan", "tilt", "zoom", "rpan", "rtilt", "rzoom", "continuouspantiltmove", "continuouszoommove", "move", "center", "areazoom", "imagewidth", "imageheight", "gotoserverpresetname", "setserverpresetname", "removeserverpresetname"];
+    const KNOWN: [&str; 17] = [
+        "camera",
+        "pan",
+        "tilt",
+        "zoom",
+        "rpan",
+        "rtilt",
+        "rzoom",
+        "continuouspantiltmove",
+        "continuouszoommove",
+        "move",
+        "center",
+        "areazoom",
+        "imagewidth",
+        "imageheight",
+        "gotoserverpresetname",
+        "setserverpresetname",
+        "removeserverpresetname",
+    ];
     if let Some((k, _)) = params.iter().find(|(k, _)| !KNOWN.contains(&k.as_str())) {
         return Err((400, format!("unknown parameter '{k}'")));
     }
@@ -896,7 +1035,8 @@ impl Read for MjpegReader {
                 let last = h.iter().any(|(k, v)| k == "X-Sim-Last" && v == "1") && !self.real;
                 (j, h, last)
             };
-            let mut part = format!("--simboundary\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n", jpeg.len()).into_bytes();
+            let mut part =
+                format!("--simboundary\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n", jpeg.len()).into_bytes();
             for (k, v) in hs {
                 part.extend_from_slice(format!("{k}: {v}\r\n").as_bytes());
             }

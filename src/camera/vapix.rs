@@ -6,7 +6,9 @@
 //! config or `COVTRACK_CAMERA_USER` / `COVTRACK_CAMERA_PASSWORD`; they never appear in
 //! `Debug` output, errors or reports.
 
-use super::{parse_limits, parse_position, parse_presets, Camera, FrameStream, PtzLimits, PtzPosition, SimTruth, Snapshot};
+use super::{
+    parse_limits, parse_position, parse_presets, Camera, FrameStream, PtzLimits, PtzPosition, SimTruth, Snapshot,
+};
 use crate::error::{Error, Result};
 use crate::features::Frame;
 use crate::geometry::BBox;
@@ -172,7 +174,17 @@ fn hex_md5(s: &str) -> String {
 }
 
 /// RFC 2617/7616 digest response (MD5; with qop=auth when `qop` is given).
-pub fn digest_response(user: &str, realm: &str, password: &str, method: &str, uri: &str, nonce: &str, nc: &str, cnonce: &str, qop: Option<&str>) -> String {
+pub fn digest_response(
+    user: &str,
+    realm: &str,
+    password: &str,
+    method: &str,
+    uri: &str,
+    nonce: &str,
+    nc: &str,
+    cnonce: &str,
+    qop: Option<&str>,
+) -> String {
     let ha1 = hex_md5(&format!("{user}:{realm}:{password}"));
     let ha2 = hex_md5(&format!("{method}:{uri}"));
     match qop {
@@ -203,7 +215,10 @@ pub struct VapixCamera {
 
 impl std::fmt::Debug for VapixCamera {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("VapixCamera").field("base", &self.base).field("credentials", &self.cfg.credentials.as_ref().map(|_| "<redacted>")).finish()
+        f.debug_struct("VapixCamera")
+            .field("base", &self.base)
+            .field("credentials", &self.cfg.credentials.as_ref().map(|_| "<redacted>"))
+            .finish()
     }
 }
 
@@ -228,9 +243,23 @@ impl VapixCamera {
             .timeout_write(cfg.read_timeout)
             .timeout(cfg.request_timeout)
             .build();
-        let stream_agent = ureq::AgentBuilder::new().timeout_connect(cfg.connect_timeout).timeout_read(cfg.read_timeout).build();
-        let seed = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(1);
-        Ok(VapixCamera { base, cfg, agent, stream_agent, challenge: None, nc: 0, cnonce_seed: seed, commands: 0, last_size: None })
+        let stream_agent =
+            ureq::AgentBuilder::new().timeout_connect(cfg.connect_timeout).timeout_read(cfg.read_timeout).build();
+        let seed = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(1);
+        Ok(VapixCamera {
+            base,
+            cfg,
+            agent,
+            stream_agent,
+            challenge: None,
+            nc: 0,
+            cnonce_seed: seed,
+            commands: 0,
+            last_size: None,
+        })
     }
 
     /// The base URL, without credentials.
@@ -284,7 +313,12 @@ impl VapixCamera {
                 };
                 let qop_auth = p.get("qop").map(|q| q.split(',').any(|x| x.trim() == "auth")).unwrap_or(false);
                 let stale = p.get("stale").map(|s| s.eq_ignore_ascii_case("true")).unwrap_or(false);
-                self.challenge = Some(Challenge::Digest { realm: realm.clone(), nonce: nonce.clone(), opaque: p.get("opaque").cloned(), qop_auth });
+                self.challenge = Some(Challenge::Digest {
+                    realm: realm.clone(),
+                    nonce: nonce.clone(),
+                    opaque: p.get("opaque").cloned(),
+                    qop_auth,
+                });
                 self.nc = 0;
                 return Ok(!stale_before || stale);
             } else if scheme.eq_ignore_ascii_case("basic") {
@@ -321,7 +355,10 @@ impl VapixCamera {
                     }
                     auth_rounds += 1;
                     if auth_rounds > 2 || !self.take_challenge(&hs, &what)? {
-                        return Err(Error::Camera(format!("{what}: 401 Unauthorized: credentials refused by {}", self.base)));
+                        return Err(Error::Camera(format!(
+                            "{what}: 401 Unauthorized: credentials refused by {}",
+                            self.base
+                        )));
                     }
                     attempt -= 1; // an auth round is not a retry
                 }
@@ -334,7 +371,10 @@ impl VapixCamera {
                         c => format!("HTTP {c}"),
                     };
                     let detail = super::clip(body.trim(), 100);
-                    let e = Error::Camera(format!("{what}: {msg}{}", if detail.is_empty() { String::new() } else { format!(" ('{detail}')") }));
+                    let e = Error::Camera(format!(
+                        "{what}: {msg}{}",
+                        if detail.is_empty() { String::new() } else { format!(" ('{detail}')") }
+                    ));
                     if code >= 500 && attempt < tries {
                         std::thread::sleep(Duration::from_millis(50 * attempt as u64));
                         continue;
@@ -426,7 +466,10 @@ fn read_reply(resp: ureq::Response, binary: bool, what: &str) -> Result<Reply> {
     if binary {
         if !ctype.starts_with("image/") {
             let t = String::from_utf8_lossy(&buf);
-            return Err(Error::Camera(format!("{what}: expected an image, got '{ctype}' ('{}')", super::clip(t.trim(), 80))));
+            return Err(Error::Camera(format!(
+                "{what}: expected an image, got '{ctype}' ('{}')",
+                super::clip(t.trim(), 80)
+            )));
         }
         return Ok(Reply::Bytes(buf, truth));
     }
@@ -459,7 +502,10 @@ pub fn decode_jpeg(bytes: &[u8], what: &str) -> Result<Frame> {
     // decoders tolerate truncation (they fill the rest); a complete JPEG ends with EOI
     let end = bytes.iter().rposition(|&b| b != 0).map(|i| i + 1).unwrap_or(0);
     if end < 4 || bytes[..2] != [0xFF, 0xD8] || bytes[end - 2..end] != [0xFF, 0xD9] {
-        return Err(Error::Camera(format!("{what}: truncated or garbled JPEG ({} bytes, no start/end-of-image marker)", bytes.len())));
+        return Err(Error::Camera(format!(
+            "{what}: truncated or garbled JPEG ({} bytes, no start/end-of-image marker)",
+            bytes.len()
+        )));
     }
     let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Jpeg)
         .map_err(|e| Error::Camera(format!("{what}: garbled JPEG ({} bytes): {e}", bytes.len())))?
@@ -519,7 +565,8 @@ impl Camera for VapixCamera {
         self.ptz("continuouspantiltmove=0,0&continuouszoommove=0", true)
     }
     fn move_dir(&mut self, dir: &str) -> Result<()> {
-        const OK: [&str; 10] = ["home", "up", "down", "left", "right", "upleft", "upright", "downleft", "downright", "stop"];
+        const OK: [&str; 10] =
+            ["home", "up", "down", "left", "right", "upleft", "upright", "downleft", "downright", "stop"];
         if !OK.contains(&dir) {
             return Err(Error::input(format!("move='{dir}' is not one of {}", OK.join(","))));
         }
@@ -529,7 +576,15 @@ impl Camera for VapixCamera {
         self.ptz(&format!("center={},{}&imagewidth={w}&imageheight={h}", x.round() as i64, y.round() as i64), false)
     }
     fn area_zoom(&mut self, x: f64, y: f64, z: f64, w: u32, h: u32) -> Result<()> {
-        self.ptz(&format!("areazoom={},{},{}&imagewidth={w}&imageheight={h}", x.round() as i64, y.round() as i64, z.round().max(1.0) as i64), false)
+        self.ptz(
+            &format!(
+                "areazoom={},{},{}&imagewidth={w}&imageheight={h}",
+                x.round() as i64,
+                y.round() as i64,
+                z.round().max(1.0) as i64
+            ),
+            false,
+        )
     }
     fn preset_set(&mut self, name: &str) -> Result<()> {
         check_preset_name(name)?;
@@ -580,7 +635,11 @@ impl Camera for VapixCamera {
                         .cloned()
                         .ok_or_else(|| Error::Camera(format!("{what}: multipart stream without boundary")))?;
                     let reader = BufReader::new(resp.into_reader());
-                    return Ok(Box::new(MjpegStream { reader, boundary: format!("--{}", boundary.trim_start_matches("--")), done: false }));
+                    return Ok(Box::new(MjpegStream {
+                        reader,
+                        boundary: format!("--{}", boundary.trim_start_matches("--")),
+                        done: false,
+                    }));
                 }
                 Err(ureq::Error::Status(401, resp)) if self.cfg.credentials.is_some() => {
                     let hs: Vec<String> = resp.all("WWW-Authenticate").iter().map(|s| s.to_string()).collect();
@@ -589,7 +648,9 @@ impl Camera for VapixCamera {
                     }
                 }
                 Err(ureq::Error::Status(c, _)) => return Err(Error::Camera(format!("{what}: HTTP {c}"))),
-                Err(ureq::Error::Transport(t)) => return Err(Error::Camera(format!("{what}: {} unreachable ({})", self.base, t.kind()))),
+                Err(ureq::Error::Transport(t)) => {
+                    return Err(Error::Camera(format!("{what}: {} unreachable ({})", self.base, t.kind())))
+                }
             }
         }
         Err(Error::Camera(format!("{what}: 401 Unauthorized: credentials refused")))
@@ -601,7 +662,10 @@ impl Camera for VapixCamera {
 
 fn check_preset_name(n: &str) -> Result<()> {
     if n.is_empty() || n.len() > 31 || !n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-        return Err(Error::input(format!("preset name '{}' must be 1-31 characters of A-Z a-z 0-9 _ -", super::clip(n, 40))));
+        return Err(Error::input(format!(
+            "preset name '{}' must be 1-31 characters of A-Z a-z 0-9 _ -",
+            super::clip(n, 40)
+        )));
     }
     Ok(())
 }
@@ -620,7 +684,10 @@ impl<R: BufRead> MjpegStream<R> {
         // find the boundary line
         loop {
             line.clear();
-            let n = self.reader.read_line(&mut line).map_err(|e| Error::Camera(format!("{what}: stream stalled or broken ({e})")))?;
+            let n = self
+                .reader
+                .read_line(&mut line)
+                .map_err(|e| Error::Camera(format!("{what}: stream stalled or broken ({e})")))?;
             if n == 0 {
                 return Ok(None);
             }
@@ -636,7 +703,10 @@ impl<R: BufRead> MjpegStream<R> {
         let mut headers = BTreeMap::new();
         loop {
             line.clear();
-            let n = self.reader.read_line(&mut line).map_err(|e| Error::Camera(format!("{what}: stream stalled in part headers ({e})")))?;
+            let n = self
+                .reader
+                .read_line(&mut line)
+                .map_err(|e| Error::Camera(format!("{what}: stream stalled in part headers ({e})")))?;
             if n == 0 {
                 return Err(Error::Camera(format!("{what}: stream ended inside part headers")));
             }
@@ -656,7 +726,9 @@ impl<R: BufRead> MjpegStream<R> {
             return Err(Error::Camera(format!("{what}: part of {len} bytes is too large")));
         }
         let mut buf = vec![0u8; len];
-        self.reader.read_exact(&mut buf).map_err(|e| Error::Camera(format!("{what}: stream stalled or cut inside a frame ({e})")))?;
+        self.reader
+            .read_exact(&mut buf)
+            .map_err(|e| Error::Camera(format!("{what}: stream stalled or cut inside a frame ({e})")))?;
         let frame = decode_jpeg(&buf, what)?;
         let truth = (|| {
             let frame = headers.get("x-sim-frame")?.parse().ok()?;
@@ -668,7 +740,12 @@ impl<R: BufRead> MjpegStream<R> {
                 let v: Vec<f64> = t.split(',').filter_map(|v| v.trim().parse().ok()).collect();
                 (v.len() == 4).then(|| BBox::new(v[0], v[1], v[2], v[3]))
             });
-            Some(SimTruth { frame, last: headers.get("x-sim-last").map(|v| v == "1").unwrap_or(false), position: PtzPosition { pan: p[0], tilt: p[1], zoom: p[2] }, target })
+            Some(SimTruth {
+                frame,
+                last: headers.get("x-sim-last").map(|v| v == "1").unwrap_or(false),
+                position: PtzPosition { pan: p[0], tilt: p[1], zoom: p[2] },
+                target,
+            })
         })();
         Ok(Some(Snapshot { frame, truth }))
     }
@@ -701,7 +778,17 @@ mod tests {
     #[test]
     fn rfc2617_example() {
         // RFC 2617 section 3.5
-        let r = digest_response("Mufasa", "testrealm@host.com", "Circle Of Life", "GET", "/dir/index.html", "dcd98b7102dd2f0e8b11d0f600bfb0c093", "00000001", "0a4f113b", Some("auth"));
+        let r = digest_response(
+            "Mufasa",
+            "testrealm@host.com",
+            "Circle Of Life",
+            "GET",
+            "/dir/index.html",
+            "dcd98b7102dd2f0e8b11d0f600bfb0c093",
+            "00000001",
+            "0a4f113b",
+            Some("auth"),
+        );
         assert_eq!(r, "6629fae49393a05397450978507c4ef1");
         let p = parse_auth_params(r#"realm="testrealm@host.com", qop="auth,auth-int", nonce="abc", opaque="5ccc""#);
         assert_eq!(p["realm"], "testrealm@host.com");

@@ -101,7 +101,13 @@ pub fn run(a: &GpuBenchArgs) -> Result<()> {
     let sides = a
         .regions
         .split(',')
-        .map(|s| s.trim().parse::<i32>().ok().filter(|v| *v >= 4).ok_or_else(|| Error::input(format!("bad region side '{s}' in --regions (>= 4)"))))
+        .map(|s| {
+            s.trim()
+                .parse::<i32>()
+                .ok()
+                .filter(|v| *v >= 4)
+                .ok_or_else(|| Error::input(format!("bad region side '{s}' in --regions (>= 4)")))
+        })
         .collect::<Result<Vec<_>>>()?;
     let mut sets = FeatureSet::table1();
     if let Some(want) = &a.sets {
@@ -116,7 +122,21 @@ pub fn run(a: &GpuBenchArgs) -> Result<()> {
     println!("gpu-bench: {} on a {fw}x{fh} frame, step {}, scales 0.95,1,1.05", eng.device(), a.step);
     println!(
         "{:<9} {:>2} {:>8} {:>7} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8} {:>10} {:>8} {:>8} {:>6}",
-        "set", "d", "region", "windows", "upl ms", "feat ms", "integ ms", "win ms", "read ms", "e2e ms", "fr/s", "windows/s", "int GB/s", "cpy GB/s", "frac"
+        "set",
+        "d",
+        "region",
+        "windows",
+        "upl ms",
+        "feat ms",
+        "integ ms",
+        "win ms",
+        "read ms",
+        "e2e ms",
+        "fr/s",
+        "windows/s",
+        "int GB/s",
+        "cpy GB/s",
+        "frac"
     );
     let mut rows = Vec::new();
     for &side in &sides {

@@ -47,7 +47,11 @@ pub fn describe(info: &wgpu::AdapterInfo) -> String {
     }
     s.push(')');
     if info.backend == wgpu::Backend::Gl {
-        s.push_str(if gl_requested() { " [GL, as WGPU_BACKEND asks]" } else { " [GL fallback: no Vulkan adapter found]" });
+        s.push_str(if gl_requested() {
+            " [GL, as WGPU_BACKEND asks]"
+        } else {
+            " [GL fallback: no Vulkan adapter found]"
+        });
     }
     s
 }
@@ -163,10 +167,12 @@ async fn pick_adapter(instance: &wgpu::Instance, backends: wgpu::Backends) -> Re
         let want_l = want.to_lowercase();
         let all = instance.enumerate_adapters(backends).await;
         let names: Vec<String> = all.iter().map(|a| a.get_info().name).collect();
-        return all
-            .into_iter()
-            .find(|a| a.get_info().name.to_lowercase().contains(&want_l))
-            .ok_or_else(|| Error::Gpu(format!("WGPU_ADAPTER_NAME='{want}' matches no adapter (found: {})", if names.is_empty() { "none".into() } else { names.join(", ") })));
+        return all.into_iter().find(|a| a.get_info().name.to_lowercase().contains(&want_l)).ok_or_else(|| {
+            Error::Gpu(format!(
+                "WGPU_ADAPTER_NAME='{want}' matches no adapter (found: {})",
+                if names.is_empty() { "none".into() } else { names.join(", ") }
+            ))
+        });
     }
     instance
         .request_adapter(&wgpu::RequestAdapterOptions {

@@ -7,7 +7,7 @@ use super::context::GpuContext;
 use super::feature_scale;
 use crate::engine::{CovEngine, PackedCovs, RawCovs, WindowBatch};
 use crate::error::{Error, Result};
-use crate::features::{Frame, FeatureSet, MAX_FEATURES};
+use crate::features::{FeatureSet, Frame, MAX_FEATURES};
 use crate::geometry::IRect;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -99,7 +99,14 @@ impl GpuEngine {
     /// An engine on the shared device (created on first use).
     pub fn new() -> Result<GpuEngine> {
         let ctx = GpuContext::shared()?;
-        Ok(GpuEngine { ctx, bufs: Buffers::default(), mem_cap: None, last_times: StageTimes::default(), profile: false, bind_groups: None })
+        Ok(GpuEngine {
+            ctx,
+            bufs: Buffers::default(),
+            mem_cap: None,
+            last_times: StageTimes::default(),
+            profile: false,
+            bind_groups: None,
+        })
     }
 
     pub fn context(&self) -> &Arc<GpuContext> {
@@ -132,8 +139,14 @@ impl GpuEngine {
         if d > MAX_FEATURES {
             return Err(Error::input(format!("GPU engine: {d} features exceed MAX_FEATURES={MAX_FEATURES}")));
         }
-        if frame.rgb.len() != frame.width as usize * frame.height as usize * 3 || frame.width == 0 || frame.height == 0 {
-            return Err(Error::input(format!("GPU engine: frame {}x{} with {} bytes of RGB", frame.width, frame.height, frame.rgb.len())));
+        if frame.rgb.len() != frame.width as usize * frame.height as usize * 3 || frame.width == 0 || frame.height == 0
+        {
+            return Err(Error::input(format!(
+                "GPU engine: frame {}x{} with {} bytes of RGB",
+                frame.width,
+                frame.height,
+                frame.rgb.len()
+            )));
         }
         let s = d + d * (d + 1) / 2;
         let bounds = frame.bounds();
@@ -142,7 +155,10 @@ impl GpuEngine {
         let mut nwin: usize = 0;
         for (bi, b) in batches.iter().enumerate() {
             if b.sub.is_empty() || !b.sub.is_subset_of(set) {
-                return Err(Error::input(format!("batch {bi}: features {{{}}} are not a non-empty subset of {{{set}}}", b.sub)));
+                return Err(Error::input(format!(
+                    "batch {bi}: features {{{}}} are not a non-empty subset of {{{set}}}",
+                    b.sub
+                )));
             }
             let r = b.region;
             if r.w <= 0 || r.h <= 0 || !bounds.contains_rect(&r) {
@@ -160,7 +176,10 @@ impl GpuEngine {
                 }
                 let n = w.w as i64 * w.h as i64;
                 if n < 2 {
-                    return Err(Error::input(format!("batch {bi}, window {wi}: {}x{} has fewer than 2 pixels (no covariance)", w.w, w.h)));
+                    return Err(Error::input(format!(
+                        "batch {bi}, window {wi}: {}x{} has fewer than 2 pixels (no covariance)",
+                        w.w, w.h
+                    )));
                 }
                 if n > MAX_WINDOW_PIXELS {
                     return Err(Error::Gpu(format!(
@@ -195,7 +214,10 @@ impl GpuEngine {
             }
         }
         if regions.len() > WG_LIMIT as usize {
-            return Err(Error::Gpu(format!("{} distinct regions in one call exceed the dispatch limit {WG_LIMIT}", regions.len())));
+            return Err(Error::Gpu(format!(
+                "{} distinct regions in one call exceed the dispatch limit {WG_LIMIT}",
+                regions.len()
+            )));
         }
         // region records, bordered RGB input
         let mut region_recs = Vec::with_capacity(regions.len() * REGION_STRIDE);
@@ -203,7 +225,16 @@ impl GpuEngine {
         let (mut max_w, mut max_h) = (0u32, 0u32);
         for r in &regions {
             let (w, h) = (r.w as u64, r.h as u64);
-            region_recs.extend_from_slice(&[w as u32, h as u32, in_words as u32, feat_words as u32, integ_words as u32, 0, 0, 0]);
+            region_recs.extend_from_slice(&[
+                w as u32,
+                h as u32,
+                in_words as u32,
+                feat_words as u32,
+                integ_words as u32,
+                0,
+                0,
+                0,
+            ]);
             in_words += (w + 2) * (h + 2);
             feat_words += d as u64 * w * h;
             integ_words += s as u64 * (w + 1) * (h + 1);
@@ -290,7 +321,16 @@ impl GpuEngine {
             // window positions in the region the sums are built over
             let r = regions[batch_region[bi]];
             for (li, w) in b.windows.iter().enumerate() {
-                window_recs.extend_from_slice(&[(w.x - r.x) as u32, (w.y - r.y) as u32, w.w as u32, w.h as u32, bi as u32, li as u32, 0, 0]);
+                window_recs.extend_from_slice(&[
+                    (w.x - r.x) as u32,
+                    (w.y - r.y) as u32,
+                    w.w as u32,
+                    w.h as u32,
+                    bi as u32,
+                    li as u32,
+                    0,
+                    0,
+                ]);
             }
             outs.push((idx.len(), out_base, b.windows.len()));
             out_base += t * b.windows.len();
@@ -322,8 +362,14 @@ impl GpuEngine {
         }
         // grow geometrically, within the device limit
         let cap = need.next_power_of_two().min(self.ctx.limits.max_buffer_size.max(need)).max(need);
-        let cap = if usage.contains(wgpu::BufferUsages::STORAGE) { cap.min(self.ctx.max_binding().max(need)) } else { cap };
-        let buf = self.ctx.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: cap, usage, mapped_at_creation: false });
+        let cap =
+            if usage.contains(wgpu::BufferUsages::STORAGE) { cap.min(self.ctx.max_binding().max(need)) } else { cap };
+        let buf = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: cap,
+            usage,
+            mapped_at_creation: false,
+        });
         *slot = Some(Buf { buf, cap });
         true
     }
@@ -388,13 +434,21 @@ impl GpuEngine {
         self.bufs = bufs;
         let mut times = StageTimes::default();
         let t0 = Instant::now();
-        for (buf, data) in [(&info, &plan.info), (&regions, &plan.region_recs), (&batches, &plan.batch_recs), (&windows, &plan.window_recs), (&rgb, &plan.rgb)] {
+        for (buf, data) in [
+            (&info, &plan.info),
+            (&regions, &plan.region_recs),
+            (&batches, &plan.batch_recs),
+            (&windows, &plan.window_recs),
+            (&rgb, &plan.rgb),
+        ] {
             if !data.is_empty() {
                 queue.write_buffer(buf, 0, bytemuck::cast_slice(data));
             }
         }
         let wait = |what: &str| -> Result<()> {
-            dev.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| Error::Gpu(format!("waiting for {what}: {e}")))
+            dev.poll(wgpu::PollType::wait_indefinitely())
+                .map(|_| ())
+                .map_err(|e| Error::Gpu(format!("waiting for {what}: {e}")))
         };
         if self.profile {
             queue.submit([]);
@@ -403,8 +457,11 @@ impl GpuEngine {
         }
         let bg = |pi: usize, bufs: &[&wgpu::Buffer]| -> wgpu::BindGroup {
             let layout = ctx.pipelines[pi].get_bind_group_layout(0);
-            let entries: Vec<wgpu::BindGroupEntry> =
-                bufs.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() }).collect();
+            let entries: Vec<wgpu::BindGroupEntry> = bufs
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
+                .collect();
             dev.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries })
         };
         // bind groups live as long as the buffers they name
@@ -418,7 +475,11 @@ impl GpuEngine {
         }
         let [bg_feat, bg_cols, bg_rows, bg_win] = self.bind_groups.clone().unwrap();
         let groups = (plan.nwin as u64).div_ceil(64);
-        let (gx, gy) = if groups <= WG_LIMIT as u64 { (groups as u32, 1) } else { (WG_LIMIT, groups.div_ceil(WG_LIMIT as u64) as u32) };
+        let (gx, gy) = if groups <= WG_LIMIT as u64 {
+            (groups as u32, 1)
+        } else {
+            (WG_LIMIT, groups.div_ceil(WG_LIMIT as u64) as u32)
+        };
         let s = plan.s as u32;
         // stages: (pipeline, bind group, workgroups)
         let stages: [(usize, &wgpu::BindGroup, (u32, u32, u32)); 4] = [
@@ -427,11 +488,18 @@ impl GpuEngine {
             (2, &bg_rows, ((plan.max_h + 1).div_ceil(64), s, plan.nreg)),
             (3, &bg_win, (gx, gy, 1)),
         ];
-        let last = if what == Readback::Covs && plan.nwin > 0 { 4 } else if what == Readback::Features { 1 } else { 3 };
+        let last = if what == Readback::Covs && plan.nwin > 0 {
+            4
+        } else if what == Readback::Features {
+            1
+        } else {
+            3
+        };
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("covtrack frame") });
         for (si, (pi, group, (x, y, z))) in stages.iter().enumerate().take(last) {
             if x * y * z > 0 {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+                let mut pass =
+                    enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
                 pass.set_pipeline(&ctx.pipelines[*pi]);
                 pass.set_bind_group(0, Some(*group), &[]);
                 pass.dispatch_workgroups(*x, *y, *z);
@@ -506,7 +574,10 @@ impl GpuEngine {
         let b = WindowBatch { region, windows: vec![], sub: set };
         let plan = self.plan(frame, set, std::slice::from_ref(&b))?;
         let w = self.execute(&plan, Readback::Integral)?;
-        Ok(w[..2 * plan.integ_words as usize].chunks_exact(2).map(|p| (p[0] as u64 | (p[1] as u64) << 32) as i64).collect())
+        Ok(w[..2 * plan.integ_words as usize]
+            .chunks_exact(2)
+            .map(|p| (p[0] as u64 | (p[1] as u64) << 32) as i64)
+            .collect())
     }
 
     /// Bytes the integral pass must move at least (features read once, sums written by
@@ -526,7 +597,14 @@ impl GpuEngine {
             return Err(Error::Gpu(format!("copy of {bytes} bytes exceeds the device's max buffer size")));
         }
         let dev = &self.ctx.device;
-        let mk = |u| dev.create_buffer(&wgpu::BufferDescriptor { label: Some("copy bench"), size: bytes, usage: u, mapped_at_creation: false });
+        let mk = |u| {
+            dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("copy bench"),
+                size: bytes,
+                usage: u,
+                mapped_at_creation: false,
+            })
+        };
         let a = mk(U::COPY_SRC | U::COPY_DST);
         let b = mk(U::COPY_SRC | U::COPY_DST);
         let mut best = Duration::MAX;

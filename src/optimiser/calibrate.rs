@@ -176,7 +176,8 @@ impl Calibration {
         let floor = self.floor();
         let rel = (0..self.points.len())
             .filter_map(|i| {
-                let (xs, ys): (Vec<Vec<f64>>, Vec<f64>) = self.points.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| (p.1.clone(), p.2)).unzip();
+                let (xs, ys): (Vec<Vec<f64>>, Vec<f64>) =
+                    self.points.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| (p.1.clone(), p.2)).unzip();
                 let c = fit(&xs, &ys)?;
                 let (_, x, y) = &self.points[i];
                 Some((dot(&c, x).max(floor) - y).abs() / y)
@@ -213,7 +214,17 @@ impl Calibration {
 
     /// One line for the console.
     pub fn summary_line(&self) -> String {
-        let f = |s: Option<ErrorStats>| s.map_or("n/a".to_string(), |s| format!("median {:.1}%, p90 {:.1}%, max {:.1}% (n {})", 100.0 * s.median, 100.0 * s.p90, 100.0 * s.max, s.n));
+        let f = |s: Option<ErrorStats>| {
+            s.map_or("n/a".to_string(), |s| {
+                format!(
+                    "median {:.1}%, p90 {:.1}%, max {:.1}% (n {})",
+                    100.0 * s.median,
+                    100.0 * s.p90,
+                    100.0 * s.max,
+                    s.n
+                )
+            })
+        };
         format!(
             "MCT cost model: measured {} of {} genotypes; prospective error {}; leave-one-out {}",
             self.points.len(),
@@ -229,7 +240,17 @@ mod tests {
     use super::*;
 
     fn rec(bits: &str, work: f64, mct: f64, src: MctSource) -> Record {
-        Record { set: FeatureSet::parse(bits).unwrap(), mct_ms: mct, mct_src: src, work, cle: 0.0, p20: 0.0, auc: 0.0, collapsed: false, final_area_ratio: 1.0 }
+        Record {
+            set: FeatureSet::parse(bits).unwrap(),
+            mct_ms: mct,
+            mct_src: src,
+            work,
+            cle: 0.0,
+            p20: 0.0,
+            auc: 0.0,
+            collapsed: false,
+            final_area_ratio: 1.0,
+        }
     }
 
     /// A cost that is exactly the model's form is recovered, and so predicted.
@@ -237,7 +258,11 @@ mod tests {
     fn an_additive_cost_is_recovered_and_predicted() {
         let n = FeatureSet::catalogue_len();
         let per: Vec<f64> = (0..n).map(|i| 0.01 * (i as f64 + 1.0)).collect();
-        let truth = |s: FeatureSet, w: f64| 0.2 + (0..n).filter(|i| (s.0 >> i) & 1 == 1).map(|i| per[i]).sum::<f64>() + 0.003 * (s.len() * s.len()) as f64 + 0.5 * w / 1e6;
+        let truth = |s: FeatureSet, w: f64| {
+            0.2 + (0..n).filter(|i| (s.0 >> i) & 1 == 1).map(|i| per[i]).sum::<f64>()
+                + 0.003 * (s.len() * s.len()) as f64
+                + 0.5 * w / 1e6
+        };
         let mut cal = Calibration::new(CalibrationParams { first: 4, every: 3 });
         let sets = super::super::chromosome::all_descriptors(3);
         // genotypes spread over the catalogue (in bit order the first ones lack the last features)
@@ -267,7 +292,11 @@ mod tests {
     #[test]
     fn restore_takes_measurements_only_and_predictions_have_a_floor() {
         let mut cal = Calibration::new(CalibrationParams::default());
-        cal.restore(&[rec("11100000000", 1e5, 1.0, MctSource::Measured), rec("11010000000", 1e5, 7.0, MctSource::Model), rec("11001000000", 2e5, 2.0, MctSource::Measured)]);
+        cal.restore(&[
+            rec("11100000000", 1e5, 1.0, MctSource::Measured),
+            rec("11010000000", 1e5, 7.0, MctSource::Model),
+            rec("11001000000", 2e5, 2.0, MctSource::Measured),
+        ]);
         assert_eq!((cal.measured(), cal.scored), (2, 3));
         // far outside the data a linear fit may go negative: not below half the smallest
         let p = cal.predict(FeatureSet::parse("00000000111").unwrap(), -1e9).unwrap();

@@ -47,17 +47,10 @@ pub fn save(dir: &Path, cp: &Checkpoint, cache: &Cache) -> Result<()> {
 pub fn load(dir: &Path) -> Result<(Checkpoint, Cache)> {
     let p = dir.join("checkpoint.json");
     let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-    let cp: Checkpoint = serde_json::from_str(&text)
-        .map_err(|e| Error::file(&p, Some(e.line()), format!("not a checkpoint: {e}")))?;
+    let cp: Checkpoint =
+        serde_json::from_str(&text).map_err(|e| Error::file(&p, Some(e.line()), format!("not a checkpoint: {e}")))?;
     if cp.version != VERSION {
-        return Err(Error::file(
-            &p,
-            None,
-            format!(
-                "checkpoint version {} (this build reads {VERSION})",
-                cp.version
-            ),
-        ));
+        return Err(Error::file(&p, None, format!("checkpoint version {} (this build reads {VERSION})", cp.version)));
     }
     let recs: Vec<Record> = table::read(&dir.join("cache.csv"))?;
     let mut cache = Cache::default();

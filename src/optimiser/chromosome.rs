@@ -20,10 +20,7 @@ pub fn n_genes() -> usize {
 /// Every descriptor with at least `min` features, in increasing bit order
 /// (1981 for the 11-feature catalogue and `min = 3`).
 pub fn all_descriptors(min: usize) -> Vec<FeatureSet> {
-    (1..=FeatureSet::all().0)
-        .map(FeatureSet)
-        .filter(|s| s.len() >= min)
-        .collect()
+    (1..=FeatureSet::all().0).map(FeatureSet).filter(|s| s.len() >= min).collect()
 }
 
 /// Sets random genes until the chromosome has [`MIN_GENES`] of them.
@@ -196,11 +193,8 @@ pub fn pareto_ranks(pts: &[[f64; 2]]) -> Vec<usize> {
     let mut left: Vec<usize> = (0..n).collect();
     let mut r = 1;
     while !left.is_empty() {
-        let front: Vec<usize> = left
-            .iter()
-            .copied()
-            .filter(|&i| !left.iter().any(|&j| j != i && dominates(&pts[j], &pts[i])))
-            .collect();
+        let front: Vec<usize> =
+            left.iter().copied().filter(|&i| !left.iter().any(|&j| j != i && dominates(&pts[j], &pts[i]))).collect();
         for &i in &front {
             rank[i] = r;
         }
@@ -212,19 +206,13 @@ pub fn pareto_ranks(pts: &[[f64; 2]]) -> Vec<usize> {
 
 /// Indices of the non-dominated points.
 pub fn nondominated(pts: &[[f64; 2]]) -> Vec<usize> {
-    (0..pts.len())
-        .filter(|&i| !pts.iter().any(|p| dominates(p, &pts[i])))
-        .collect()
+    (0..pts.len()).filter(|&i| !pts.iter().any(|p| dominates(p, &pts[i]))).collect()
 }
 
 /// Exact hypervolume (area) dominated by `pts` and bounded by the reference point
 /// `r` (both objectives minimised); points not strictly better than `r` add nothing.
 pub fn hypervolume(pts: &[[f64; 2]], r: [f64; 2]) -> f64 {
-    let mut p: Vec<[f64; 2]> = pts
-        .iter()
-        .copied()
-        .filter(|p| p[0] < r[0] && p[1] < r[1])
-        .collect();
+    let mut p: Vec<[f64; 2]> = pts.iter().copied().filter(|p| p[0] < r[0] && p[1] < r[1]).collect();
     p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
     let mut hv = 0.0;
     let mut best = r[1];

@@ -22,11 +22,7 @@ pub struct Shard {
 
 impl Shard {
     pub fn parse(s: &str) -> Result<Shard> {
-        let bad = || {
-            Error::input(format!(
-                "--shard '{s}' must be i/n with 0 <= i < n (e.g. 0/4)"
-            ))
-        };
+        let bad = || Error::input(format!("--shard '{s}' must be i/n with 0 <= i < n (e.g. 0/4)"));
         let (a, b) = s.split_once('/').ok_or_else(bad)?;
         let index: usize = a.trim().parse().map_err(|_| bad())?;
         let count: usize = b.trim().parse().map_err(|_| bad())?;
@@ -70,11 +66,7 @@ pub fn run(
     progress: bool,
 ) -> Result<Vec<Record>> {
     let sets = shard.sets();
-    let todo: Vec<FeatureSet> = sets
-        .iter()
-        .copied()
-        .filter(|s| !cache.map.contains_key(s))
-        .collect();
+    let todo: Vec<FeatureSet> = sets.iter().copied().filter(|s| !cache.map.contains_key(s)).collect();
     let bar = if progress {
         crate::progress_bar(Some(scorer.units(todo.len())), "exhaustive")
     } else {
@@ -102,17 +94,10 @@ pub fn run(
     recs.sort_by_key(|r| r.set.0);
     if let Some(dir) = out {
         table::write(&dir.join("objectives.csv"), &recs)?;
-        let info = ShardInfo {
-            settings: settings.clone(),
-            shard,
-            descriptors: recs.len(),
-        };
+        let info = ShardInfo { settings: settings.clone(), shard, descriptors: recs.len() };
         let p = dir.join("shard.json");
-        std::fs::write(
-            &p,
-            serde_json::to_string_pretty(&info).map_err(|e| Error::Other(e.to_string()))?,
-        )
-        .map_err(|e| Error::io(&p, e))?;
+        std::fs::write(&p, serde_json::to_string_pretty(&info).map_err(|e| Error::Other(e.to_string()))?)
+            .map_err(|e| Error::io(&p, e))?;
     }
     Ok(recs)
 }
@@ -128,18 +113,14 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Settings, Vec<Record>)> {
     for d in dirs {
         let p = d.join("shard.json");
         let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-        let info: ShardInfo = serde_json::from_str(&text).map_err(|e| {
-            Error::file(&p, Some(e.line()), format!("not a shard description: {e}"))
-        })?;
+        let info: ShardInfo = serde_json::from_str(&text)
+            .map_err(|e| Error::file(&p, Some(e.line()), format!("not a shard description: {e}")))?;
         if let Some((fp, f)) = &first {
             if f.settings != info.settings {
                 return Err(Error::file(
                     &p,
                     None,
-                    format!(
-                        "settings differ from {} (shards must come from the same command)",
-                        fp.display()
-                    ),
+                    format!("settings differ from {} (shards must come from the same command)", fp.display()),
                 ));
             }
             if f.shard.count != info.shard.count {
@@ -158,14 +139,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Settings, Vec<Record>)> {
             }
         }
         if seen.contains(&info.shard.index) {
-            return Err(Error::file(
-                &p,
-                None,
-                format!(
-                    "shard {}/{} given twice",
-                    info.shard.index, info.shard.count
-                ),
-            ));
+            return Err(Error::file(&p, None, format!("shard {}/{} given twice", info.shard.index, info.shard.count)));
         }
         seen.push(info.shard.index);
         let t = table::read(&d.join("objectives.csv"))?;
@@ -192,10 +166,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Settings, Vec<Record>)> {
     let (_, f) = first.unwrap();
     let missing: Vec<usize> = (0..f.shard.count).filter(|i| !seen.contains(i)).collect();
     if !missing.is_empty() {
-        return Err(Error::input(format!(
-            "merge: shards {missing:?} of {} are missing",
-            f.shard.count
-        )));
+        return Err(Error::input(format!("merge: shards {missing:?} of {} are missing", f.shard.count)));
     }
     recs.sort_by_key(|r| r.set.0);
     Ok((f.settings, recs))

@@ -53,7 +53,10 @@ struct Request {
 enum Msg {
     Call(Request),
     /// the tracker finished the frame (`fatal`: it could not even start)
-    Idle { group: usize, fatal: bool },
+    Idle {
+        group: usize,
+        fatal: bool,
+    },
 }
 
 /// Tells the coordinator a tracker thread is done if it panics, so the round it was in
@@ -98,7 +101,15 @@ impl CovEngine for Coalesced {
         }
         let (reply, rx) = sync_channel(1);
         let lost = || Error::Gpu("population pass: the coordinator stopped".into());
-        self.tx.send(Msg::Call(Request { group: self.group, frame: FramePtr(frame), set, batches: batches.to_vec(), reply })).map_err(|_| lost())?;
+        self.tx
+            .send(Msg::Call(Request {
+                group: self.group,
+                frame: FramePtr(frame),
+                set,
+                batches: batches.to_vec(),
+                reply,
+            }))
+            .map_err(|_| lost())?;
         Ok(rx.recv().map_err(|_| lost())??.into_iter().map(RawCovs::unpack).collect())
     }
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
@@ -180,7 +191,13 @@ pub struct PassStats {
 /// group `j % groups`) whose rounds are called separately: while the engine answers one
 /// group, the others' trackers do their own (CPU) work, so the two overlap, at the price
 /// of more calls. The tracks are the same for any number of groups.
-pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSet], engine: &mut dyn CovEngine, groups: usize) -> Result<(Vec<Track>, PassStats)> {
+pub fn track_population_coalesced(
+    seq: &LoadedSeq,
+    base: &TrackerConfig,
+    sets: &[FeatureSet],
+    engine: &mut dyn CovEngine,
+    groups: usize,
+) -> Result<(Vec<Track>, PassStats)> {
     let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
     let n = seq.frames.len();
     let groups = groups.clamp(1, sets.len().max(1));
@@ -199,49 +216,64 @@ pub fn track_population_coalesced(seq: &LoadedSeq, base: &TrackerConfig, sets: &
             let tx = tx.clone();
             let device = device.clone();
             let cfg = TrackerConfig { features: s, ..base.clone() };
-            handles.push(std::thread::Builder::new().stack_size(8 << 20).spawn_scoped(scope, move || -> Result<Track> {
-                let _guard = PanicGuard(tx.clone(), group);
-                let mut tracker: Option<Tracker> = None;
-                let mut track = Track { set: s, boxes: Vec::with_capacity(n), work: 0.0, error: None };
-                let mut init_err = None;
-                let mut eng: Option<Coalesced> = None;
-                while let Ok(Step { k, shared }) = srx.recv() {
-                    let e = eng.get_or_insert_with(|| Coalesced { tx: tx.clone(), group, shared: shared.clone(), backend, device: device.clone(), work: 0.0 });
-                    e.shared = shared;
-                    let frame = &seq.frames[k];
-                    let mut fatal = false;
-                    if k == 0 {
-                        match Tracker::new(cfg.clone(), e, frame, seq.init) {
-                            Ok(t) => {
-                                track.boxes.push(Some(t.bbox));
-                                tracker = Some(t);
+            handles.push(
+                std::thread::Builder::new()
+                    .stack_size(8 << 20)
+                    .spawn_scoped(scope, move || -> Result<Track> {
+                        let _guard = PanicGuard(tx.clone(), group);
+                        let mut tracker: Option<Tracker> = None;
+                        let mut track = Track { set: s, boxes: Vec::with_capacity(n), work: 0.0, error: None };
+                        let mut init_err = None;
+                        let mut eng: Option<Coalesced> = None;
+                        while let Ok(Step { k, shared }) = srx.recv() {
+                            let e = eng.get_or_insert_with(|| Coalesced {
+                                tx: tx.clone(),
+                                group,
+                                shared: shared.clone(),
+                                backend,
+                                device: device.clone(),
+                                work: 0.0,
+                            });
+                            e.shared = shared;
+                            let frame = &seq.frames[k];
+                            let mut fatal = false;
+                            if k == 0 {
+                                match Tracker::new(cfg.clone(), e, frame, seq.init) {
+                                    Ok(t) => {
+                                        track.boxes.push(Some(t.bbox));
+                                        tracker = Some(t);
+                                    }
+                                    Err(err) => {
+                                        init_err = Some(Error::input(format!(
+                                            "{}: frame 1, features {s}: {err}",
+                                            seq.path.display()
+                                        )));
+                                        fatal = true;
+                                    }
+                                }
+                            } else {
+                                match tracker.as_mut().map(|t| t.step(e, frame)) {
+                                    Some(Ok(r)) => track.boxes.push(Some(r.bbox)),
+                                    Some(Err(err)) => {
+                                        track.error = Some(format!("frame {}: {err}", k + 1));
+                                        tracker = None;
+                                        track.boxes.push(None);
+                                    }
+                                    None => track.boxes.push(None),
+                                }
                             }
-                            Err(err) => {
-                                init_err = Some(Error::input(format!("{}: frame 1, features {s}: {err}", seq.path.display())));
-                                fatal = true;
+                            if tx.send(Msg::Idle { group, fatal }).is_err() {
+                                break;
                             }
                         }
-                    } else {
-                        match tracker.as_mut().map(|t| t.step(e, frame)) {
-                            Some(Ok(r)) => track.boxes.push(Some(r.bbox)),
-                            Some(Err(err)) => {
-                                track.error = Some(format!("frame {}: {err}", k + 1));
-                                tracker = None;
-                                track.boxes.push(None);
-                            }
-                            None => track.boxes.push(None),
+                        if let Some(err) = init_err {
+                            return Err(err);
                         }
-                    }
-                    if tx.send(Msg::Idle { group, fatal }).is_err() {
-                        break;
-                    }
-                }
-                if let Some(err) = init_err {
-                    return Err(err);
-                }
-                track.work = eng.map_or(0.0, |e| e.work) / (n.max(2) - 1) as f64;
-                Ok(track)
-            }).map_err(|e| Error::Other(format!("population pass: starting a tracker thread: {e}")))?);
+                        track.work = eng.map_or(0.0, |e| e.work) / (n.max(2) - 1) as f64;
+                        Ok(track)
+                    })
+                    .map_err(|e| Error::Other(format!("population pass: starting a tracker thread: {e}")))?,
+            );
         }
         drop(tx);
         'frames: for k in 0..n {
@@ -326,7 +358,10 @@ mod tests {
     }
 
     fn sets() -> Vec<FeatureSet> {
-        ["R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag", "all", "B,Y,Ixx,Dir"].iter().map(|s| FeatureSet::parse(s).unwrap()).collect()
+        ["R,G,B,X,Y", "G,Iy,Iyy", "X,Y,Mag", "all", "B,Y,Ixx,Dir"]
+            .iter()
+            .map(|s| FeatureSet::parse(s).unwrap())
+            .collect()
     }
 
     /// The CPU engine with a buffer limit (a call over it fails, as on the GPU), counting
@@ -461,7 +496,9 @@ mod tests {
         let orig = TrackerConfig { mode: crate::tracker::Mode::Original, ..cfg.clone() };
         for groups in [1, 2] {
             let mut panicky = faulty(None, bad, 0, true);
-            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| track_population_coalesced(&seq, &orig, &ss, &mut panicky, groups)));
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                track_population_coalesced(&seq, &orig, &ss, &mut panicky, groups)
+            }));
             assert!(r.is_err(), "the panic was lost ({groups} groups)");
         }
     }

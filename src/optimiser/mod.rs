@@ -28,8 +28,8 @@ use crate::error::{Error, Result};
 use crate::features::FeatureSet;
 use crate::tracker::TrackerConfig;
 use chromosome::{
-    all_descriptors, hypervolume, nondominated, random_chromosome, random_population, AccuracyKind,
-    CostMode, Objectives, Record, MIN_GENES,
+    all_descriptors, hypervolume, nondominated, random_chromosome, random_population, AccuracyKind, CostMode,
+    Objectives, Record, MIN_GENES,
 };
 use clap::{Args, Subcommand};
 use npga::NpgaParams;
@@ -116,18 +116,10 @@ impl Settings {
     /// The scorer these settings describe (loads and decodes the sequences).
     pub fn scorer(&self) -> Result<Box<dyn Scorer>> {
         if let Some(t) = &self.table {
-            return Ok(Box::new(TableScorer {
-                table: table::read_map(t)?,
-                source: t.clone(),
-            }));
+            return Ok(Box::new(TableScorer { table: table::read_map(t)?, source: t.clone() }));
         }
         let seqs = load_all(&self.seqs, self.frames)?;
-        let mut st = Study::new(
-            seqs,
-            self.tracker.clone(),
-            self.backend,
-            self.objectives.cost.is_mct(),
-        );
+        let mut st = Study::new(seqs, self.tracker.clone(), self.backend, self.objectives.cost.is_mct());
         if self.objectives.cost == CostMode::Calibrated {
             st = st.with_calibration(self.calibration);
         }
@@ -140,14 +132,9 @@ impl Settings {
 
 fn load_all(paths: &[PathBuf], frames: Option<usize>) -> Result<Vec<scoring::LoadedSeq>> {
     if paths.is_empty() {
-        return Err(Error::input(
-            "give at least one sequence (or --objectives-table FILE)",
-        ));
+        return Err(Error::input("give at least one sequence (or --objectives-table FILE)"));
     }
-    paths
-        .iter()
-        .map(|p| scoring::load_sequence(p, frames))
-        .collect()
+    paths.iter().map(|p| scoring::load_sequence(p, frames)).collect()
 }
 
 #[derive(Subcommand)]
@@ -289,27 +276,17 @@ pub struct MergeArgs {
 fn parse_quality(s: &str) -> Result<[f64; 4]> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<f64>()
-                .map_err(|_| Error::input(format!("bad value '{p}' in --quality '{s}'")))
-        })
+        .map(|p| p.trim().parse::<f64>().map_err(|_| Error::input(format!("bad value '{p}' in --quality '{s}'"))))
         .collect::<Result<_>>()?;
     if v.len() != 4 || v.iter().any(|x| !(0.0..=1.0).contains(x)) {
-        return Err(Error::input(format!(
-            "--quality '{s}' must be four fractions alpha1,alpha2,total,zone1 in [0,1]"
-        )));
+        return Err(Error::input(format!("--quality '{s}' must be four fractions alpha1,alpha2,total,zone1 in [0,1]")));
     }
     Ok([v[0], v[1], v[2], v[3]])
 }
 
 impl OptimizeArgs {
     pub fn settings(&self) -> Result<Settings> {
-        let mut p = if self.lab {
-            NpgaParams::lab()
-        } else {
-            NpgaParams::default()
-        };
+        let mut p = if self.lab { NpgaParams::lab() } else { NpgaParams::default() };
         p.selection = self.selection;
         if let Some(n) = self.population {
             p.population = n;
@@ -327,10 +304,7 @@ impl OptimizeArgs {
             p.pm = v;
         }
         if p.population < 2 {
-            return Err(Error::input(format!(
-                "--population {} must be at least 2",
-                p.population
-            )));
+            return Err(Error::input(format!("--population {} must be at least 2", p.population)));
         }
         if p.elite >= p.population {
             return Err(Error::input(format!(
@@ -339,27 +313,24 @@ impl OptimizeArgs {
             )));
         }
         if !(p.niche_radius > 0.0) {
-            return Err(Error::input(format!(
-                "--niche-radius {} must be positive",
-                p.niche_radius
-            )));
+            return Err(Error::input(format!("--niche-radius {} must be positive", p.niche_radius)));
         }
         for (n, v) in [("--pc", p.pc), ("--pm", p.pm)] {
             if !(0.0..=1.0).contains(&v) {
-                return Err(Error::input(format!(
-                    "{n} {v} must be a probability in [0,1]"
-                )));
+                return Err(Error::input(format!("{n} {v} must be a probability in [0,1]")));
             }
         }
         if self.generations == 0 {
             return Err(Error::input("--generations must be at least 1"));
         }
         if self.seqs.is_empty() && self.objectives_table.is_none() {
-            return Err(Error::input(
-                "give training sequences, or --objectives-table FILE",
-            ));
+            return Err(Error::input("give training sequences, or --objectives-table FILE"));
         }
-        let cost = self.cost.unwrap_or(if self.algorithm == Algorithm::Exhaustive { CostMode::Measured } else { CostMode::Calibrated });
+        let cost = self.cost.unwrap_or(if self.algorithm == Algorithm::Exhaustive {
+            CostMode::Measured
+        } else {
+            CostMode::Calibrated
+        });
         if cost == CostMode::Calibrated && self.algorithm == Algorithm::Exhaustive {
             return Err(Error::input(
                 "--cost calibrated models the MCT of most genotypes; the exhaustive front \
@@ -369,31 +340,21 @@ impl OptimizeArgs {
         if self.frames == Some(0) || self.frames == Some(1) {
             return Err(Error::input("--frames must be at least 2"));
         }
-        let seqs = self
-            .seqs
-            .iter()
-            .map(|p| std::fs::canonicalize(p).unwrap_or_else(|_| p.clone()))
-            .collect();
+        let seqs = self.seqs.iter().map(|p| std::fs::canonicalize(p).unwrap_or_else(|_| p.clone())).collect();
         Ok(Settings {
             algorithm: self.algorithm,
             npga: p,
             generations: self.generations,
             quality: self.quality.as_deref().map(parse_quality).transpose()?,
             seed: self.seed,
-            objectives: Objectives {
-                accuracy: self.accuracy,
-                cost,
-            },
+            objectives: Objectives { accuracy: self.accuracy, cost },
             seqs,
             frames: self.frames,
             table: self.objectives_table.clone(),
             backend: self.backend,
             mct_samples: self.mct_samples.max(1),
             mct_repeats: self.mct_repeats.max(1),
-            calibration: calibrate::CalibrationParams {
-                first: self.mct_first.max(1),
-                every: self.mct_every.max(1),
-            },
+            calibration: calibrate::CalibrationParams { first: self.mct_first.max(1), every: self.mct_every.max(1) },
             independent: self.independent,
             tracker: self.tracker_config()?,
         })
@@ -405,12 +366,7 @@ impl OptimizeArgs {
         for kv in &self.set {
             improved.set_assignment(kv)?;
         }
-        let cfg = TrackerConfig {
-            step: self.step.max(1),
-            mode: self.mode,
-            improved,
-            ..TrackerConfig::default()
-        };
+        let cfg = TrackerConfig { step: self.step.max(1), mode: self.mode, improved, ..TrackerConfig::default() };
         cfg.validate()?;
         Ok(cfg)
     }
@@ -459,8 +415,7 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
         None => {
             let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
             let pop = random_population(n, &mut rng);
-            let psa =
-                (s.algorithm == Algorithm::Psa).then(|| psa::PsaState::new(pop.len(), &mut rng));
+            let psa = (s.algorithm == Algorithm::Psa).then(|| psa::PsaState::new(pop.len(), &mut rng));
             (0, pop, psa, Cache::default(), Vec::new(), false)
         }
     };
@@ -481,28 +436,13 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
         if !skip_eval {
             history.push(cache.order.len());
             if let Some(dir) = o.out {
-                report::write_generation_csv(
-                    &dir.join(format!("gen_{gen:03}.csv")),
-                    &recs,
-                    &an,
-                    &obj,
-                )?;
+                report::write_generation_csv(&dir.join(format!("gen_{gen:03}.csv")), &recs, &an, &obj)?;
                 if o.plots {
-                    report::plot_nos(
-                        &dir.join(format!("gen_{gen:03}.png")),
-                        gen,
-                        &an,
-                        s.npga.niche_radius,
-                        &obj,
-                    )?;
+                    report::plot_nos(&dir.join(format!("gen_{gen:03}.png")), gen, &an, s.npga.niche_radius, &obj)?;
                 }
             }
             bar.inc(1);
-            bar.set_message(format!(
-                "{} ({} evaluations)",
-                s.algorithm.name(),
-                cache.order.len()
-            ));
+            bar.set_message(format!("{} ({} evaluations)", s.algorithm.name(), cache.order.len()));
         }
         let quality = s.quality.map_or(false, |q| npga::quality_met(&an, q));
         let done = gen + 1 >= s.generations || quality;
@@ -533,28 +473,20 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
         let mut rng = gen_rng(s.seed, gen);
         pop = {
             let mut eval = |sets: &[FeatureSet]| -> Result<Vec<[f64; 2]>> {
-                Ok(cache
-                    .evaluate(scorer, sets, &mut |_| {})?
-                    .iter()
-                    .map(|r| obj.point(r))
-                    .collect())
+                Ok(cache.evaluate(scorer, sets, &mut |_| {})?.iter().map(|r| obj.point(r)).collect())
             };
             match s.algorithm {
                 Algorithm::Npga => npga::next_generation(&s.npga, &pop, &pts, &mut rng),
                 Algorithm::Nsga2 => nsga2::step(&pop, &mut eval, &mut rng)?,
                 Algorithm::Psa => {
-                    let st = psa_state.get_or_insert_with(|| {
-                        psa::PsaState::new(pop.len(), &mut gen_rng(s.seed ^ 0x5053_4100, 0))
-                    });
+                    let st = psa_state
+                        .get_or_insert_with(|| psa::PsaState::new(pop.len(), &mut gen_rng(s.seed ^ 0x5053_4100, 0)));
                     let scale_pts: Vec<[f64; 2]> = pts.clone();
                     let scale = move || {
                         let mut r = [1e-12f64; 2];
                         for k in 0..2 {
                             let lo = scale_pts.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min);
-                            let hi = scale_pts
-                                .iter()
-                                .map(|p| p[k])
-                                .fold(f64::NEG_INFINITY, f64::max);
+                            let hi = scale_pts.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max);
                             r[k] = (hi - lo).max(1e-12);
                         }
                         r
@@ -575,21 +507,13 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
                     }
                     next
                 }
-                Algorithm::Exhaustive => {
-                    return Err(Error::input("exhaustive is not a generational algorithm"))
-                }
+                Algorithm::Exhaustive => return Err(Error::input("exhaustive is not a generational algorithm")),
             }
         };
         gen += 1;
     }
     bar.finish_and_clear();
-    Ok(GaOutcome {
-        cache,
-        population: pop,
-        generations: gen + 1,
-        history,
-        stopped_by_quality,
-    })
+    Ok(GaOutcome { cache, population: pop, generations: gen + 1, history, stopped_by_quality })
 }
 
 /// Distinct evaluations until every member of `exact` had been evaluated (None if some never was).
@@ -604,11 +528,7 @@ pub fn evaluations_to_find(order: &[FeatureSet], exact: &[FeatureSet]) -> Option
 /// The reference point used for hypervolumes against a table: the worst cost and the
 /// worst accuracy over the whole table (its nadir over all descriptors).
 pub fn table_reference(all: &[Record], obj: &Objectives) -> [f64; 2] {
-    let pts: Vec<[f64; 2]> = all
-        .iter()
-        .map(|r| obj.point(r))
-        .filter(|p| p[0] < 1e299 && p[1] < 1e299)
-        .collect();
+    let pts: Vec<[f64; 2]> = all.iter().map(|r| obj.point(r)).filter(|p| p[0] < 1e299 && p[1] < 1e299).collect();
     [
         pts.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max),
         pts.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max),
@@ -634,10 +554,7 @@ pub struct CompareRow {
 
 /// Runs every comparison algorithm with `seeds` seeds on the table of `base`.
 pub fn compare(base: &Settings, seeds: usize) -> Result<(Vec<CompareRow>, f64, [f64; 2], usize)> {
-    let tpath = base
-        .table
-        .clone()
-        .ok_or_else(|| Error::input("--compare needs --objectives-table FILE"))?;
+    let tpath = base.table.clone().ok_or_else(|| Error::input("--compare needs --objectives-table FILE"))?;
     let tab = table::read_map(&tpath)?;
     let all: Vec<Record> = tab.values().cloned().collect();
     let obj = base.objectives;
@@ -646,29 +563,14 @@ pub fn compare(base: &Settings, seeds: usize) -> Result<(Vec<CompareRow>, f64, [
     let rp = table_reference(&all, &obj);
     let exact_hv = hypervolume(&pts, rp);
     let mut rows = Vec::new();
-    for alg in [
-        Algorithm::Npga,
-        Algorithm::Nsga2,
-        Algorithm::Psa,
-        Algorithm::Random,
-    ] {
+    for alg in [Algorithm::Npga, Algorithm::Nsga2, Algorithm::Psa, Algorithm::Random] {
         for seed in 0..seeds as u64 {
-            let s = Settings {
-                algorithm: alg,
-                seed,
-                ..base.clone()
-            };
-            let mut sc = TableScorer {
-                table: tab.clone(),
-                source: tpath.clone(),
-            };
+            let s = Settings { algorithm: alg, seed, ..base.clone() };
+            let mut sc = TableScorer { table: tab.clone(), source: tpath.clone() };
             let out = run_ga(&s, &mut sc, GaOptions::default())?;
             let recs = out.cache.records();
             let hv = front_hypervolume(&recs, &obj, rp);
-            let found = exact
-                .iter()
-                .filter(|e| out.cache.map.contains_key(e))
-                .count();
+            let found = exact.iter().filter(|e| out.cache.map.contains_key(e)).count();
             rows.push(CompareRow {
                 algorithm: alg.name().into(),
                 seed,
@@ -729,11 +631,7 @@ fn finish(
     let obj = s.objectives;
     let ff = report::final_front(all, &obj, a.cost_budget, a.error_budget);
     println!("{header}");
-    println!(
-        "Pareto front ({} of {} evaluated descriptors):",
-        ff.front.len(),
-        all.len()
-    );
+    println!("Pareto front ({} of {} evaluated descriptors):", ff.front.len(), all.len());
     print!("{}", report::front_table(&ff.front, &obj));
     for p in &ff.picks {
         println!(
@@ -758,19 +656,10 @@ fn finish(
     if !a.eval.is_empty() && !ff.picks.is_empty() {
         let seqs = load_all(&a.eval, a.frames)?;
         let names: Vec<String> = seqs.iter().map(|q| q.name.clone()).collect();
-        let mut st = Study::new(
-            seqs,
-            s.tracker.clone(),
-            s.backend,
-            s.objectives.cost.is_mct(),
-        );
+        let mut st = Study::new(seqs, s.tracker.clone(), s.backend, s.objectives.cost.is_mct());
         st.mct_samples = s.mct_samples;
         st.mct_repeats = s.mct_repeats;
-        let sets: Vec<FeatureSet> = ff
-            .picks
-            .iter()
-            .map(|p| FeatureSet::parse(&p.bits))
-            .collect::<Result<_>>()?;
+        let sets: Vec<FeatureSet> = ff.picks.iter().map(|p| FeatureSet::parse(&p.bits)).collect::<Result<_>>()?;
         let mut uniq = sets.clone();
         uniq.sort();
         uniq.dedup();
@@ -796,10 +685,7 @@ fn finish(
     if let Some(dir) = out {
         report::write_front_csv(&dir.join("front.csv"), &ff.front, &obj)?;
         if plots {
-            let knee = ff
-                .picks
-                .first()
-                .and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
+            let knee = ff.picks.first().and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
             report::plot_front(
                 &dir.join("front.png"),
                 all,
@@ -822,11 +708,7 @@ fn finish(
             generations: 0,
             evaluations: all.len(),
             stopped_by_quality: false,
-            front: ff
-                .front
-                .iter()
-                .map(|r| report::pick_row("front", r, &obj))
-                .collect(),
+            front: ff.front.iter().map(|r| report::pick_row("front", r, &obj)).collect(),
             picks: &ff.picks,
             hypervolume: None,
             evaluation_set: evals,
@@ -888,10 +770,7 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
             let med = median_opt(r.iter().map(|x| x.evaluations_to_full_front).collect());
             let mut hv: Vec<f64> = r.iter().map(|x| x.hypervolume).collect();
             hv.sort_by(f64::total_cmp);
-            let full = r
-                .iter()
-                .filter(|x| x.evaluations_to_full_front.is_some())
-                .count();
+            let full = r.iter().filter(|x| x.evaluations_to_full_front.is_some()).count();
             println!(
                 "{:<8} {:>22} {:>14} {:>12.6e} {:>10.4}",
                 alg,
@@ -966,13 +845,7 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
     let o = run_ga(
         &s,
         scorer.as_mut(),
-        GaOptions {
-            out: out.as_deref(),
-            resume,
-            progress: true,
-            plots,
-            stop_after: None,
-        },
+        GaOptions { out: out.as_deref(), resume, progress: true, plots, stop_after: None },
     )?;
     let mut cache = o.cache;
     confirm_front(&s, scorer.as_mut(), &mut cache, a)?;
@@ -987,11 +860,7 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
         o.generations,
         cache.order.len(),
         secs,
-        if o.stopped_by_quality {
-            " (quality point reached)"
-        } else {
-            ""
-        }
+        if o.stopped_by_quality { " (quality point reached)" } else { "" }
     );
     let hv = hv_report(&s, &recs)?;
     let timing = scorer.timing();
@@ -1014,7 +883,8 @@ pub fn confirm_front(s: &Settings, scorer: &mut dyn Scorer, cache: &mut Cache, a
     loop {
         let recs = cache.records();
         let ff = report::final_front(&recs, &s.objectives, a.cost_budget, a.error_budget);
-        let todo: Vec<FeatureSet> = ff.front.iter().filter(|r| r.mct_src == chromosome::MctSource::Model).map(|r| r.set).collect();
+        let todo: Vec<FeatureSet> =
+            ff.front.iter().filter(|r| r.mct_src == chromosome::MctSource::Model).map(|r| r.set).collect();
         if todo.is_empty() {
             return Ok(());
         }
@@ -1039,20 +909,14 @@ pub fn cmd_merge(m: &MergeArgs) -> Result<()> {
     let (s, recs) = exhaustive::merge(&m.dirs)?;
     std::fs::create_dir_all(&m.out).map_err(|e| Error::io(&m.out, e))?;
     table::write(&m.out.join("objectives.csv"), &recs)?;
-    let info = exhaustive::ShardInfo {
-        settings: s.clone(),
-        shard: exhaustive::Shard::whole(),
-        descriptors: recs.len(),
-    };
+    let info =
+        exhaustive::ShardInfo { settings: s.clone(), shard: exhaustive::Shard::whole(), descriptors: recs.len() };
     write_json(&m.out.join("shard.json"), &info)?;
     let obj = s.objectives;
     let ff = report::final_front(&recs, &obj, None, None);
     report::write_front_csv(&m.out.join("front.csv"), &ff.front, &obj)?;
     if !m.no_plots {
-        let knee = ff
-            .picks
-            .first()
-            .and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
+        let knee = ff.picks.first().and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
         report::plot_front(
             &m.out.join("front.png"),
             &recs,

@@ -38,28 +38,14 @@ pub struct NpgaParams {
 impl Default for NpgaParams {
     /// The original work's defaults.
     fn default() -> Self {
-        NpgaParams {
-            population: 30,
-            elite: 8,
-            niche_radius: 0.1,
-            pc: 0.5,
-            pm: 0.05,
-            selection: 1,
-        }
+        NpgaParams { population: 30, elite: 8, niche_radius: 0.1, pc: 0.5, pm: 0.05, selection: 1 }
     }
 }
 
 impl NpgaParams {
     /// The original work's lab-video configuration.
     pub fn lab() -> Self {
-        NpgaParams {
-            population: 60,
-            elite: 24,
-            niche_radius: 0.05,
-            pc: 0.75,
-            pm: 0.05,
-            selection: 1,
-        }
+        NpgaParams { population: 60, elite: 24, niche_radius: 0.05, pc: 0.75, pm: 0.05, selection: 1 }
     }
 }
 
@@ -87,11 +73,7 @@ pub fn normalise(pts: &[[f64; 2]]) -> Vec<[f64; 2]> {
             let mut q = [0.0; 2];
             for k in 0..2 {
                 let r = hi[k] - lo[k];
-                q[k] = if r > 0.0 && r.is_finite() {
-                    (p[k] - lo[k]) / r
-                } else {
-                    0.0
-                };
+                q[k] = if r > 0.0 && r.is_finite() { (p[k] - lo[k]) / r } else { 0.0 };
             }
             q
         })
@@ -106,16 +88,9 @@ pub fn analyse(pts: &[[f64; 2]], radius: f64) -> Vec<Analysis> {
         .map(|i| {
             let niche = nos
                 .iter()
-                .filter(|q| {
-                    ((q[0] - nos[i][0]).powi(2) + (q[1] - nos[i][1]).powi(2)).sqrt() <= radius
-                })
+                .filter(|q| ((q[0] - nos[i][0]).powi(2) + (q[1] - nos[i][1]).powi(2)).sqrt() <= radius)
                 .count();
-            Analysis {
-                nos: nos[i],
-                rank: ranks[i],
-                niche,
-                fitness: 2.0 / (niche + ranks[i]) as f64,
-            }
+            Analysis { nos: nos[i], rank: ranks[i], niche, fitness: 2.0 / (niche + ranks[i]) as f64 }
         })
         .collect()
 }
@@ -171,12 +146,7 @@ pub fn one_point(a: FeatureSet, b: FeatureSet, rng: &mut ChaCha8Rng) -> FeatureS
 }
 
 /// Pushes `c` (repaired) if new; after repeated duplicates, a fresh random chromosome.
-fn push_distinct(
-    out: &mut Vec<FeatureSet>,
-    c: FeatureSet,
-    tries: &mut usize,
-    rng: &mut ChaCha8Rng,
-) {
+fn push_distinct(out: &mut Vec<FeatureSet>, c: FeatureSet, tries: &mut usize, rng: &mut ChaCha8Rng) {
     let c = repair(c, rng);
     if !out.contains(&c) {
         out.push(c);
@@ -197,15 +167,8 @@ fn push_distinct(
 }
 
 /// The next population from the evaluated current one.
-pub fn next_generation(
-    p: &NpgaParams,
-    sets: &[FeatureSet],
-    pts: &[[f64; 2]],
-    rng: &mut ChaCha8Rng,
-) -> Vec<FeatureSet> {
-    let n = p
-        .population
-        .min(super::chromosome::all_descriptors(super::chromosome::MIN_GENES).len());
+pub fn next_generation(p: &NpgaParams, sets: &[FeatureSet], pts: &[[f64; 2]], rng: &mut ChaCha8Rng) -> Vec<FeatureSet> {
+    let n = p.population.min(super::chromosome::all_descriptors(super::chromosome::MIN_GENES).len());
     let an = analyse(pts, p.niche_radius);
     let order = fitness_order(sets, &an);
     let mut out: Vec<FeatureSet> = Vec::with_capacity(n);
@@ -222,13 +185,8 @@ pub fn next_generation(
             let mut i = 0usize;
             while out.len() < n {
                 let pos = i % pairs;
-                let (a, b) = (
-                    sets[order[pos]],
-                    sets[order[(pos + 1).min(order.len() - 1)]],
-                );
-                let k = 1
-                    + ((half.saturating_sub(1)) as f64 * pos as f64 / (pairs.max(2) - 1) as f64)
-                        .round() as usize;
+                let (a, b) = (sets[order[pos]], sets[order[(pos + 1).min(order.len() - 1)]]);
+                let k = 1 + ((half.saturating_sub(1)) as f64 * pos as f64 / (pairs.max(2) - 1) as f64).round() as usize;
                 let mut genes: Vec<usize> = (0..n_genes()).collect();
                 let mut mask = 0u32;
                 for j in 0..k.min(n_genes()) {
@@ -282,11 +240,7 @@ pub fn next_generation(
             while out.len() < n {
                 let a = pick(rng);
                 let b = pick(rng);
-                let c = if rng.gen::<f64>() < p.pc {
-                    one_point(sets[a], sets[b], rng)
-                } else {
-                    sets[a]
-                };
+                let c = if rng.gen::<f64>() < p.pc { one_point(sets[a], sets[b], rng) } else { sets[a] };
                 let c = mutate(c, p.pm, rng);
                 push_distinct(&mut out, c, &mut tries, rng);
             }
@@ -317,17 +271,9 @@ mod tests {
     fn generations_are_distinct_and_valid() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let sets = super::super::chromosome::random_population(20, &mut rng);
-        let pts: Vec<[f64; 2]> = sets
-            .iter()
-            .map(|s| [s.len() as f64, (s.0 % 7) as f64])
-            .collect();
+        let pts: Vec<[f64; 2]> = sets.iter().map(|s| [s.len() as f64, (s.0 % 7) as f64]).collect();
         for sel in 1..=3 {
-            let p = NpgaParams {
-                population: 20,
-                elite: 5,
-                selection: sel,
-                ..Default::default()
-            };
+            let p = NpgaParams { population: 20, elite: 5, selection: sel, ..Default::default() };
             let next = next_generation(&p, &sets, &pts, &mut rng);
             assert_eq!(next.len(), 20);
             let uniq: std::collections::BTreeSet<_> = next.iter().collect();
@@ -338,12 +284,7 @@ mod tests {
 
     #[test]
     fn quality_point() {
-        let mk = |x: f64, y: f64| Analysis {
-            nos: [x, y],
-            rank: 1,
-            niche: 1,
-            fitness: 1.0,
-        };
+        let mk = |x: f64, y: f64| Analysis { nos: [x, y], rank: 1, niche: 1, fitness: 1.0 };
         let an = vec![mk(0.1, 0.1), mk(0.1, 0.9), mk(0.9, 0.9), mk(0.05, 0.2)];
         // zone1: 2, zone2: 1 -> 3/4 of the population, 2/3 of those in zone 1
         assert!(quality_met(&an, [0.3, 0.3, 0.7, 0.6]));

@@ -43,8 +43,7 @@ pub fn step(
     let pts = eval(pop)?;
     let ranks = pareto_ranks(&pts);
     let cd = crowding(&pts, &ranks);
-    let better =
-        |a: usize, b: usize| ranks[a] < ranks[b] || (ranks[a] == ranks[b] && cd[a] > cd[b]);
+    let better = |a: usize, b: usize| ranks[a] < ranks[b] || (ranks[a] == ranks[b] && cd[a] > cd[b]);
     let tour = |rng: &mut ChaCha8Rng| {
         let a = rng.gen_range(0..n);
         let b = rng.gen_range(0..n);
@@ -87,11 +86,6 @@ pub fn step(
     let ar = pareto_ranks(&apts);
     let acd = crowding(&apts, &ar);
     let mut idx: Vec<usize> = (0..all.len()).collect();
-    idx.sort_by(|&a, &b| {
-        ar[a]
-            .cmp(&ar[b])
-            .then(acd[b].total_cmp(&acd[a]))
-            .then(all[a].0.cmp(&all[b].0))
-    });
+    idx.sort_by(|&a, &b| ar[a].cmp(&ar[b]).then(acd[b].total_cmp(&acd[a])).then(all[a].0.cmp(&all[b].0)));
     Ok(idx.into_iter().take(n).map(|i| all[i]).collect())
 }

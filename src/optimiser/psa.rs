@@ -29,10 +29,7 @@ impl PsaState {
                 [w, 1.0 - w]
             })
             .collect();
-        PsaState {
-            weights,
-            temperature: 1.0,
-        }
+        PsaState { weights, temperature: 1.0 }
     }
 }
 
@@ -75,8 +72,7 @@ pub fn step(
             if j == i || dominates(&pts[i], &pts[j]) {
                 continue;
             }
-            let d = ((pts[i][0] - pts[j][0]) / sc[0]).powi(2)
-                + ((pts[i][1] - pts[j][1]) / sc[1]).powi(2);
+            let d = ((pts[i][0] - pts[j][0]) / sc[0]).powi(2) + ((pts[i][1] - pts[j][1]) / sc[1]).powi(2);
             if best.map_or(true, |(_, b)| d < b) {
                 best = Some((j, d));
             }
@@ -92,9 +88,7 @@ pub fn step(
             let s: f64 = st.weights[i].iter().sum();
             st.weights[i] = [st.weights[i][0] / s, st.weights[i][1] / s];
         }
-        let delta: f64 = (0..2)
-            .map(|k| st.weights[i][k] * (pts[i][k] - npts[i][k]) / sc[k])
-            .sum();
+        let delta: f64 = (0..2).map(|k| st.weights[i][k] * (pts[i][k] - npts[i][k]) / sc[k]).sum();
         let p = (delta / st.temperature.max(1e-12)).exp().min(1.0);
         if rng.gen::<f64>() < p && !out.contains(&neigh[i]) {
             out[i] = neigh[i];

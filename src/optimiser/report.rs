@@ -51,17 +51,11 @@ fn perr<E: std::fmt::Display>(p: &Path) -> impl Fn(E) -> Error + '_ {
 fn save_png(path: &Path, w: u32, h: u32, buf: Vec<u8>) -> Result<()> {
     let img = image::RgbImage::from_raw(w, h, buf)
         .ok_or_else(|| Error::file(path, None, "plot buffer has the wrong size"))?;
-    img.save(path)
-        .map_err(|e| Error::file(path, None, format!("cannot write PNG: {e}")))
+    img.save(path).map_err(|e| Error::file(path, None, format!("cannot write PNG: {e}")))
 }
 
 /// Writes `gen_NNN.csv`.
-pub fn write_generation_csv(
-    path: &Path,
-    recs: &[Record],
-    an: &[Analysis],
-    obj: &Objectives,
-) -> Result<()> {
+pub fn write_generation_csv(path: &Path, recs: &[Record], an: &[Analysis], obj: &Objectives) -> Result<()> {
     let mut s = String::from("id,bits,features,d,cost,accuracy,nos_cost,nos_accuracy,rank,niche,fitness,mct_ms,work,cle,p20,auc,collapsed,mct_src\n");
     for (i, (r, a)) in recs.iter().zip(an).enumerate() {
         s.push_str(&format!(
@@ -90,13 +84,7 @@ pub fn write_generation_csv(
 }
 
 /// Writes `gen_NNN.png`: the population in the NOS.
-pub fn plot_nos(
-    path: &Path,
-    gen: usize,
-    an: &[Analysis],
-    radius: f64,
-    obj: &Objectives,
-) -> Result<()> {
+pub fn plot_nos(path: &Path, gen: usize, an: &[Analysis], radius: f64, obj: &Objectives) -> Result<()> {
     let text = font_available();
     let (w, h) = (720u32, 720u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];
@@ -106,16 +94,11 @@ pub fn plot_nos(
         let mut b = ChartBuilder::on(&root);
         b.margin(20);
         if text {
-            b.caption(
-                format!("generation {gen}: normalised objective space"),
-                ("sans-serif", 22),
-            )
-            .x_label_area_size(40)
-            .y_label_area_size(50);
+            b.caption(format!("generation {gen}: normalised objective space"), ("sans-serif", 22))
+                .x_label_area_size(40)
+                .y_label_area_size(50);
         }
-        let mut chart = b
-            .build_cartesian_2d(-0.05f64..1.05f64, -0.05f64..1.05f64)
-            .map_err(perr(path))?;
+        let mut chart = b.build_cartesian_2d(-0.05f64..1.05f64, -0.05f64..1.05f64).map_err(perr(path))?;
         if text {
             chart
                 .configure_mesh()
@@ -129,42 +112,27 @@ pub fn plot_nos(
         let (px1, _) = chart.backend_coord(&(radius, 0.0));
         let rpx = (px1 - px0).max(1);
         chart
-            .draw_series(
-                an.iter().map(|a| {
-                    Circle::new((a.nos[0], a.nos[1]), rpx, BLUE.mix(0.25).stroke_width(1))
-                }),
-            )
+            .draw_series(an.iter().map(|a| Circle::new((a.nos[0], a.nos[1]), rpx, BLUE.mix(0.25).stroke_width(1))))
             .map_err(perr(path))?;
         chart
-            .draw_series(an.iter().map(|a| {
-                Circle::new(
-                    (a.nos[0], a.nos[1]),
-                    4,
-                    if a.rank == 1 {
-                        RED.filled()
-                    } else {
-                        BLACK.filled()
-                    },
-                )
-            }))
+            .draw_series(
+                an.iter().map(|a| {
+                    Circle::new((a.nos[0], a.nos[1]), 4, if a.rank == 1 { RED.filled() } else { BLACK.filled() })
+                }),
+            )
             .map_err(perr(path))?;
         let mut front: Vec<[f64; 2]> = an.iter().filter(|a| a.rank == 1).map(|a| a.nos).collect();
         front.sort_by(|a, b| a[0].total_cmp(&b[0]));
         chart
-            .draw_series(LineSeries::new(
-                front.iter().map(|p| (p[0], p[1])),
-                RED.stroke_width(2),
-            ))
+            .draw_series(LineSeries::new(front.iter().map(|p| (p[0], p[1])), RED.stroke_width(2)))
             .map_err(perr(path))?;
         if text {
             chart
-                .draw_series(an.iter().enumerate().map(|(i, a)| {
-                    Text::new(
-                        format!("{i}"),
-                        (a.nos[0] + 0.01, a.nos[1] + 0.01),
-                        ("sans-serif", 12),
-                    )
-                }))
+                .draw_series(
+                    an.iter().enumerate().map(|(i, a)| {
+                        Text::new(format!("{i}"), (a.nos[0] + 0.01, a.nos[1] + 0.01), ("sans-serif", 12))
+                    }),
+                )
                 .map_err(perr(path))?;
         }
         root.present().map_err(perr(path))?;
@@ -175,11 +143,7 @@ pub fn plot_nos(
 /// Indices of `pts` (a front) sorted by cost.
 fn by_cost(pts: &[[f64; 2]], idx: &[usize]) -> Vec<usize> {
     let mut v = idx.to_vec();
-    v.sort_by(|&a, &b| {
-        pts[a][0]
-            .total_cmp(&pts[b][0])
-            .then(pts[a][1].total_cmp(&pts[b][1]))
-    });
+    v.sort_by(|&a, &b| pts[a][0].total_cmp(&pts[b][0]).then(pts[a][1].total_cmp(&pts[b][1])));
     v
 }
 
@@ -188,11 +152,10 @@ fn by_cost(pts: &[[f64; 2]], idx: &[usize]) -> Vec<usize> {
 pub fn knee(pts: &[[f64; 2]], front: &[usize]) -> Option<usize> {
     let f = by_cost(pts, front);
     if f.len() <= 2 {
-        return f.iter().copied().min_by(|&a, &b| {
-            pts[a][1]
-                .total_cmp(&pts[b][1])
-                .then(pts[a][0].total_cmp(&pts[b][0]))
-        });
+        return f
+            .iter()
+            .copied()
+            .min_by(|&a, &b| pts[a][1].total_cmp(&pts[b][1]).then(pts[a][0].total_cmp(&pts[b][0])));
     }
     let (a, b) = (pts[f[0]], pts[*f.last().unwrap()]);
     let sx = (b[0] - a[0]).abs().max(1e-300);
@@ -201,9 +164,7 @@ pub fn knee(pts: &[[f64; 2]], front: &[usize]) -> Option<usize> {
     // chord from (0,1) to (1,0): distance ~ (1 - x - y)
     f.iter().copied().max_by(|&i, &j| {
         let (pi, pj) = (norm(pts[i]), norm(pts[j]));
-        (1.0 - pi[0] - pi[1])
-            .total_cmp(&(1.0 - pj[0] - pj[1]))
-            .then(pts[j][0].total_cmp(&pts[i][0]))
+        (1.0 - pi[0] - pi[1]).total_cmp(&(1.0 - pj[0] - pj[1])).then(pts[j][0].total_cmp(&pts[i][0]))
     })
 }
 
@@ -267,12 +228,12 @@ pub fn final_front(
     let best_within = |budgeted: usize, b: f64| {
         let other = 1 - budgeted;
         (0..all.len()).filter(|&i| pts[i][budgeted] <= b).min_by(|&i, &j| {
-            pts[i][other]
-                .total_cmp(&pts[j][other])
-                .then(pts[i][budgeted].total_cmp(&pts[j][budgeted]))
+            pts[i][other].total_cmp(&pts[j][other]).then(pts[i][budgeted].total_cmp(&pts[j][budgeted]))
         })
     };
-    for (budget, axis, label, what) in [(cost_budget, 0, "most accurate with cost", "cost"), (error_budget, 1, "fastest with error", "error")] {
+    for (budget, axis, label, what) in
+        [(cost_budget, 0, "most accurate with cost", "cost"), (error_budget, 1, "fastest with error", "error")]
+    {
         let Some(b) = budget else { continue };
         match best_within(axis, b) {
             Some(i) => picks.push(pick_row(&format!("{label} <= {b}"), &all[i], obj)),
@@ -342,20 +303,11 @@ pub fn plot_front(
     title: &str,
 ) -> Result<()> {
     let text = font_available();
-    let pts: Vec<[f64; 2]> = all
-        .iter()
-        .map(|r| obj.point(r))
-        .filter(|p| p[0] < 1e299 && p[1] < 1e299)
-        .collect();
+    let pts: Vec<[f64; 2]> = all.iter().map(|r| obj.point(r)).filter(|p| p[0] < 1e299 && p[1] < 1e299).collect();
     if pts.is_empty() {
         return Ok(());
     }
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for p in &pts {
         x0 = x0.min(p[0]);
         x1 = x1.max(p[0]);
@@ -371,47 +323,23 @@ pub fn plot_front(
         let mut b = ChartBuilder::on(&root);
         b.margin(20);
         if text {
-            b.caption(title, ("sans-serif", 22))
-                .x_label_area_size(40)
-                .y_label_area_size(60);
+            b.caption(title, ("sans-serif", 22)).x_label_area_size(40).y_label_area_size(60);
         }
-        let mut chart = b
-            .build_cartesian_2d((x0 - dx)..(x1 + dx), (y0 - dy)..(y1 + dy))
-            .map_err(perr(path))?;
+        let mut chart = b.build_cartesian_2d((x0 - dx)..(x1 + dx), (y0 - dy)..(y1 + dy)).map_err(perr(path))?;
         if text {
-            chart
-                .configure_mesh()
-                .x_desc(obj.cost_label())
-                .y_desc(obj.accuracy_label())
-                .draw()
-                .map_err(perr(path))?;
+            chart.configure_mesh().x_desc(obj.cost_label()).y_desc(obj.accuracy_label()).draw().map_err(perr(path))?;
         }
         chart
-            .draw_series(
-                pts.iter()
-                    .map(|p| Circle::new((p[0], p[1]), 2, RGBColor(160, 160, 160).filled())),
-            )
+            .draw_series(pts.iter().map(|p| Circle::new((p[0], p[1]), 2, RGBColor(160, 160, 160).filled())))
             .map_err(perr(path))?;
-        let fp: Vec<(f64, f64)> = front
-            .iter()
-            .map(|r| obj.point(r))
-            .filter(|p| p[0] < 1e299 && p[1] < 1e299)
-            .map(|p| (p[0], p[1]))
-            .collect();
-        chart
-            .draw_series(LineSeries::new(fp.iter().copied(), RED.stroke_width(2)))
-            .map_err(perr(path))?;
-        chart
-            .draw_series(fp.iter().map(|&p| Circle::new(p, 4, RED.filled())))
-            .map_err(perr(path))?;
+        let fp: Vec<(f64, f64)> =
+            front.iter().map(|r| obj.point(r)).filter(|p| p[0] < 1e299 && p[1] < 1e299).map(|p| (p[0], p[1])).collect();
+        chart.draw_series(LineSeries::new(fp.iter().copied(), RED.stroke_width(2))).map_err(perr(path))?;
+        chart.draw_series(fp.iter().map(|&p| Circle::new(p, 4, RED.filled()))).map_err(perr(path))?;
         if let Some(k) = knee {
             let p = obj.point(k);
             chart
-                .draw_series(std::iter::once(Circle::new(
-                    (p[0], p[1]),
-                    9,
-                    BLUE.stroke_width(2),
-                )))
+                .draw_series(std::iter::once(Circle::new((p[0], p[1]), 9, BLUE.stroke_width(2))))
                 .map_err(perr(path))?;
         }
         if text {
@@ -450,7 +378,8 @@ mod tests {
             collapsed: false,
             final_area_ratio: 1.0,
         };
-        let all = vec![rec("R,G,B", 1.0, 30.0), rec("R,G,X", 2.0, 20.0), rec("R,G,Y", 3.0, 10.0), rec("R,B,X", 2.0, 25.0)];
+        let all =
+            vec![rec("R,G,B", 1.0, 30.0), rec("R,G,X", 2.0, 20.0), rec("R,G,Y", 3.0, 10.0), rec("R,B,X", 2.0, 25.0)];
         let obj = Objectives { accuracy: AccuracyKind::Cle, cost: CostMode::Counted };
         let f = final_front(&all, &obj, Some(2.5), Some(22.0));
         // cost <= 2.5: the most accurate is R,G,X (20 px); error <= 22: the fastest is R,G,X (2.0)

@@ -68,26 +68,16 @@ pub fn load_sequence(path: &Path, frames: Option<usize>) -> Result<LoadedSeq> {
         seq.truncate(0, frames);
     }
     let gt = seq.ground_truth.clone().ok_or_else(|| {
-        Error::file(
-            path,
-            None,
-            "the optimiser needs ground truth (groundtruth_rect.txt) to score descriptors",
-        )
+        Error::file(path, None, "the optimiser needs ground truth (groundtruth_rect.txt) to score descriptors")
     })?;
-    let init = seq
-        .initial_box()
-        .ok_or_else(|| Error::file(path, None, "the first frame has no ground-truth box"))?;
+    let init = seq.initial_box().ok_or_else(|| Error::file(path, None, "the first frame has no ground-truth box"))?;
     let mut out = Vec::new();
     // decoded on every core, a block at a time (the study holds them all anyway)
     for f in seq.block_reader(64)? {
         out.push(f?.frame);
     }
     if out.len() < 2 {
-        return Err(Error::file(
-            path,
-            None,
-            format!("{} frame(s): need at least 2 to track", out.len()),
-        ));
+        return Err(Error::file(path, None, format!("{} frame(s): need at least 2 to track", out.len())));
     }
     let n = out.len().min(gt.len());
     out.truncate(n);
@@ -347,7 +337,9 @@ impl FrameShared {
     /// so every choice gives the same cell means.
     pub(super) fn grey_map(&self, frame: &Frame, region: &IRect) -> GreyMap {
         let key = (frame.width, frame.height);
-        let lock = |m: &Mutex<HashMap<(u32, u32), GreyMap>>| m.lock().unwrap_or_else(|e| e.into_inner()).get(&key).map(|g| g.view(region));
+        let lock = |m: &Mutex<HashMap<(u32, u32), GreyMap>>| {
+            m.lock().unwrap_or_else(|e| e.into_inner()).get(&key).map(|g| g.view(region))
+        };
         if let Some(g) = self.prep.as_ref().and_then(|p| lock(&p.grey)).or_else(|| lock(&self.grey)) {
             return g;
         }
@@ -570,7 +562,14 @@ impl SharedEngine {
 
     /// [`Self::prepare_from`], built only at the local corner columns and rows of
     /// `lattice` when given ([`IntegralTensor::rebuild_lattice`]; never kept).
-    fn prepare_with(&mut self, frame: &Frame, region: IRect, y0: i32, set: FeatureSet, lattice: Option<(&[usize], &[usize])>) {
+    fn prepare_with(
+        &mut self,
+        frame: &Frame,
+        region: IRect,
+        y0: i32,
+        set: FeatureSet,
+        lattice: Option<(&[usize], &[usize])>,
+    ) {
         if lattice.is_none() && self.built == Some((region, set)) && y0 == region.y {
             return;
         }
@@ -628,12 +627,7 @@ impl CovEngine for SharedEngine {
         self.shared.grey_map(frame, region)
     }
 
-    fn covariances(
-        &mut self,
-        frame: &Frame,
-        set: FeatureSet,
-        batches: &[WindowBatch],
-    ) -> Result<Vec<PackedCovs>> {
+    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
         let mut out = Vec::with_capacity(batches.len());
         for b in batches {
             self.work += work_units(b.windows.len(), b.region.area(), b.sub.len());
@@ -648,13 +642,7 @@ impl CovEngine for SharedEngine {
         Ok(out)
     }
 
-    fn score(
-        &mut self,
-        frame: &Frame,
-        set: FeatureSet,
-        batch: &WindowBatch,
-        model: &Model,
-    ) -> Result<Vec<f64>> {
+    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
         // the same bands and per-window path as `CpuEngine::score`, so distances are
         // bit-identical
         let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
@@ -702,7 +690,10 @@ impl CovEngine for KeptFrames<'_> {
         self.inner.device()
     }
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
-        let kept = self.prep.as_ref().and_then(|p| p.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&k.to_bits()).cloned());
+        let kept = self
+            .prep
+            .as_ref()
+            .and_then(|p| p.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&k.to_bits()).cloned());
         kept.unwrap_or_else(|| self.inner.downscaled(frame, k))
     }
     fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
@@ -737,12 +728,7 @@ impl CovEngine for CountingEngine<'_> {
     fn device(&self) -> String {
         self.inner.device()
     }
-    fn covariances(
-        &mut self,
-        frame: &Frame,
-        set: FeatureSet,
-        batches: &[WindowBatch],
-    ) -> Result<Vec<PackedCovs>> {
+    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>> {
         for b in batches {
             self.work += work_units(b.windows.len(), b.region.area(), b.sub.len());
         }
@@ -751,13 +737,7 @@ impl CovEngine for CountingEngine<'_> {
     fn same_frame(&mut self, on: bool) {
         self.inner.same_frame(on)
     }
-    fn score(
-        &mut self,
-        frame: &Frame,
-        set: FeatureSet,
-        batch: &WindowBatch,
-        model: &Model,
-    ) -> Result<Vec<f64>> {
+    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
         self.work += work_units(batch.windows.len(), batch.region.area(), batch.sub.len());
         self.inner.score(frame, set, batch, model)
     }
@@ -775,18 +755,11 @@ pub struct Track {
 }
 
 fn tracker_cfg(base: &TrackerConfig, set: FeatureSet) -> TrackerConfig {
-    TrackerConfig {
-        features: set,
-        ..base.clone()
-    }
+    TrackerConfig { features: set, ..base.clone() }
 }
 
 /// Tracks every set of `sets` over `seq` in one population-parallel pass.
-pub fn track_population(
-    seq: &LoadedSeq,
-    base: &TrackerConfig,
-    sets: &[FeatureSet],
-) -> Result<Vec<Track>> {
+pub fn track_population(seq: &LoadedSeq, base: &TrackerConfig, sets: &[FeatureSet]) -> Result<Vec<Track>> {
     let union = sets.iter().fold(FeatureSet::EMPTY, |u, s| u.union(*s));
     let n = seq.frames.len();
     let first = Arc::new(FrameShared::with_prep(union, sets.len(), seq.prep.frame(0)));
@@ -800,24 +773,10 @@ pub fn track_population(
         .map(|&s| {
             let mut engine = SharedEngine::new(first.clone());
             let tracker = Tracker::new(tracker_cfg(base, s), &mut engine, &seq.frames[0], seq.init)
-                .map_err(|e| {
-                    Error::input(format!(
-                        "{}: frame 1, features {s}: {e}",
-                        seq.path.display()
-                    ))
-                })?;
+                .map_err(|e| Error::input(format!("{}: frame 1, features {s}: {e}", seq.path.display())))?;
             let mut boxes = Vec::with_capacity(n);
             boxes.push(Some(tracker.bbox));
-            Ok(State {
-                tracker: Some(tracker),
-                engine,
-                track: Track {
-                    set: s,
-                    boxes,
-                    work: 0.0,
-                    error: None,
-                },
-            })
+            Ok(State { tracker: Some(tracker), engine, track: Track { set: s, boxes, work: 0.0, error: None } })
         })
         .collect::<Result<_>>()?;
     // No barrier between frames: each worker takes the tracker furthest behind (the
@@ -895,17 +854,9 @@ pub fn track_independent(
     set: FeatureSet,
     engine: &mut dyn CovEngine,
 ) -> Result<Track> {
-    let mut ce = CountingEngine {
-        inner: engine,
-        work: 0.0,
-    };
+    let mut ce = CountingEngine { inner: engine, work: 0.0 };
     let mut tracker = Tracker::new(tracker_cfg(base, set), &mut ce, &seq.frames[0], seq.init)
-        .map_err(|e| {
-            Error::input(format!(
-                "{}: frame 1, features {set}: {e}",
-                seq.path.display()
-            ))
-        })?;
+        .map_err(|e| Error::input(format!("{}: frame 1, features {set}: {e}", seq.path.display())))?;
     let mut boxes = vec![Some(tracker.bbox)];
     let mut error = None;
     for (k, f) in seq.frames.iter().enumerate().skip(1) {
@@ -922,12 +873,7 @@ pub fn track_independent(
         }
     }
     let n = seq.frames.len();
-    Ok(Track {
-        set,
-        boxes,
-        work: ce.work / (n - 1) as f64,
-        error,
-    })
+    Ok(Track { set, boxes, work: ce.work / (n - 1) as f64, error })
 }
 
 /// Standalone per-frame tracking time of `track.set` in ms (see the module header).
@@ -952,7 +898,12 @@ pub fn measure_mct(
             let mut e = KeptFrames { inner: &mut *engine, prep: seq.prep.frame(k - 1) };
             match Tracker::new(cfg.clone(), &mut e, &seq.frames[k - 1], b) {
                 Ok(t) => Ok(t),
-                Err(_) => Tracker::new(cfg.clone(), &mut KeptFrames { inner: &mut *engine, prep: seq.prep.frame(0) }, &seq.frames[0], seq.init),
+                Err(_) => Tracker::new(
+                    cfg.clone(),
+                    &mut KeptFrames { inner: &mut *engine, prep: seq.prep.frame(0) },
+                    &seq.frames[0],
+                    seq.init,
+                ),
             }
         })
         .collect::<Result<Vec<Tracker>>>()?;
@@ -987,14 +938,7 @@ pub struct TrackScore {
 
 pub fn score_track(seq: &LoadedSeq, t: &Track) -> TrackScore {
     let m = evaluate(&t.boxes, &seq.gt);
-    let last = t
-        .boxes
-        .iter()
-        .rev()
-        .flatten()
-        .next()
-        .copied()
-        .unwrap_or(seq.init);
+    let last = t.boxes.iter().rev().flatten().next().copied().unwrap_or(seq.init);
     TrackScore {
         cle: m.mean_centre_error,
         p20: m.precision_at_20,
@@ -1101,7 +1045,10 @@ pub struct StudyTiming {
 impl StudyTiming {
     pub fn line(&self) -> String {
         let gpu = if self.gpu_calls > 0 {
-            format!(" (GPU: {} calls answered {} tracker requests in {:.1} s)", self.gpu_calls, self.gpu_requests, self.gpu_s)
+            format!(
+                " (GPU: {} calls answered {} tracker requests in {:.1} s)",
+                self.gpu_calls, self.gpu_requests, self.gpu_s
+            )
         } else {
             String::new()
         };
@@ -1117,12 +1064,7 @@ impl StudyTiming {
 }
 
 impl Study {
-    pub fn new(
-        seqs: Vec<LoadedSeq>,
-        base: TrackerConfig,
-        backend: Backend,
-        measure_mct: bool,
-    ) -> Study {
+    pub fn new(seqs: Vec<LoadedSeq>, base: TrackerConfig, backend: Backend, measure_mct: bool) -> Study {
         Study {
             seqs,
             base,
@@ -1158,7 +1100,13 @@ impl Study {
             let engine = self.engine.as_mut().unwrap().as_mut();
             // `auto` without a real GPU is the CPU engine: the CPU pass then
             if engine.backend() == "gpu" {
-                let (tracks, stats) = super::gpu_pass::track_population_coalesced(&self.seqs[i], &self.base, sets, engine, self.pass.groups)?;
+                let (tracks, stats) = super::gpu_pass::track_population_coalesced(
+                    &self.seqs[i],
+                    &self.base,
+                    sets,
+                    engine,
+                    self.pass.groups,
+                )?;
                 self.timing.gpu_calls += stats.calls;
                 self.timing.gpu_requests += stats.requests;
                 self.timing.gpu_s += stats.engine_s;
@@ -1243,7 +1191,12 @@ impl Scorer for Study {
 impl Study {
     /// Tracks `sets` over every sequence and measures the MCT of those `measure` says
     /// (the others' `mct_src` is `Model` when a cost model will predict it, else `None`).
-    fn score_with(&mut self, sets: &[FeatureSet], measure: &[bool], progress: &mut dyn FnMut(u64)) -> Result<Vec<Record>> {
+    fn score_with(
+        &mut self,
+        sets: &[FeatureSet],
+        measure: &[bool],
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<Vec<Record>> {
         let ns = self.seqs.len() as f64;
         let modelled = self.calibration.is_some() && self.measure_mct;
         let mut recs: Vec<Record> = sets
@@ -1287,14 +1240,7 @@ impl Study {
                         self.engine()?;
                         let t0 = std::time::Instant::now();
                         let engine = self.engine.as_mut().unwrap().as_mut();
-                        let m = measure_mct(
-                            &self.seqs[i],
-                            &self.base,
-                            t,
-                            engine,
-                            self.mct_samples,
-                            self.mct_repeats,
-                        )?;
+                        let m = measure_mct(&self.seqs[i], &self.base, t, engine, self.mct_samples, self.mct_repeats)?;
                         self.timing.mct_s += t0.elapsed().as_secs_f64();
                         self.timing.mct_measurements += 1;
                         r.mct_ms += m / ns;
@@ -1328,10 +1274,7 @@ impl Scorer for TableScorer {
                     Error::file(
                         &self.source,
                         None,
-                        format!(
-                            "descriptor {s} ({}) is not in the objectives table",
-                            s.bit_string()
-                        ),
+                        format!("descriptor {s} ({}) is not in the objectives table", s.bit_string()),
                     )
                 })
             })
@@ -1411,7 +1354,10 @@ mod tests {
             // the reference: the region's own images (X, Y counted from row 3)
             let mut own = FeatureStack { set, region, d: 0, data: Vec::new() };
             compute_features_from(&frame, region, region.y, set, &mut own);
-            let (a, b) = (ColumnCopy::new(Images::Pixels(&st), region, region.y, set), ColumnCopy::new(Images::Planes(&planes), region, region.y, set));
+            let (a, b) = (
+                ColumnCopy::new(Images::Pixels(&st), region, region.y, set),
+                ColumnCopy::new(Images::Planes(&planes), region, region.y, set),
+            );
             let (mut ra, mut rb) = (vec![f64::NAN; region.w as usize * d], vec![f64::NAN; region.w as usize * d]);
             for y in 0..region.h as usize {
                 a.row(y, &mut ra);

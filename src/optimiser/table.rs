@@ -15,11 +15,7 @@ pub const HEADER: &str = "bits,features,d,mct_ms,work,cle,p20,auc,collapsed,fina
 pub const HEADER_V1: &str = "bits,features,d,mct_ms,work,cle,p20,auc,collapsed,final_area_ratio";
 
 pub fn features_field(s: FeatureSet) -> String {
-    s.features()
-        .iter()
-        .map(|f| f.name())
-        .collect::<Vec<_>>()
-        .join("+")
+    s.features().iter().map(|f| f.name()).collect::<Vec<_>>().join("+")
 }
 
 pub fn to_csv(records: &[Record]) -> String {
@@ -64,51 +60,30 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<Record>> {
         if !header_seen {
             fields = if line == HEADER { 11 } else { 10 };
             if line != HEADER && line != HEADER_V1 {
-                return Err(Error::file(
-                    path,
-                    Some(ln),
-                    format!("expected the header '{HEADER}', found '{line}'"),
-                ));
+                return Err(Error::file(path, Some(ln), format!("expected the header '{HEADER}', found '{line}'")));
             }
             header_seen = true;
             continue;
         }
         let v: Vec<&str> = line.split(',').collect();
         if v.len() != fields {
-            return Err(Error::file(
-                path,
-                Some(ln),
-                format!("{} fields, expected {fields}", v.len()),
-            ));
+            return Err(Error::file(path, Some(ln), format!("{} fields, expected {fields}", v.len())));
         }
-        let set =
-            FeatureSet::parse(v[0]).map_err(|e| Error::file(path, Some(ln), e.to_string()))?;
+        let set = FeatureSet::parse(v[0]).map_err(|e| Error::file(path, Some(ln), e.to_string()))?;
         if v[0].len() != FeatureSet::catalogue_len() {
             return Err(Error::file(
                 path,
                 Some(ln),
-                format!(
-                    "'{}' is not a {}-bit descriptor",
-                    v[0],
-                    FeatureSet::catalogue_len()
-                ),
+                format!("'{}' is not a {}-bit descriptor", v[0], FeatureSet::catalogue_len()),
             ));
         }
         let f = |k: usize, name: &str| -> Result<f64> {
-            v[k].trim()
-                .parse::<f64>()
-                .map_err(|_| Error::file(path, Some(ln), format!("bad {name} value '{}'", v[k])))
+            v[k].trim().parse::<f64>().map_err(|_| Error::file(path, Some(ln), format!("bad {name} value '{}'", v[k])))
         };
         let collapsed = match v[8].trim() {
             "0" => false,
             "1" => true,
-            o => {
-                return Err(Error::file(
-                    path,
-                    Some(ln),
-                    format!("bad collapsed flag '{o}' (0 or 1)"),
-                ))
-            }
+            o => return Err(Error::file(path, Some(ln), format!("bad collapsed flag '{o}' (0 or 1)"))),
         };
         let mct_ms = f(3, "mct_ms")?;
         let mct_src = match v.get(10).map(|s| s.trim()) {
@@ -117,13 +92,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<Record>> {
             Some("none") => MctSource::None,
             Some("measured") => MctSource::Measured,
             Some("model") => MctSource::Model,
-            Some(o) => {
-                return Err(Error::file(
-                    path,
-                    Some(ln),
-                    format!("bad mct_src '{o}' (none, measured or model)"),
-                ))
-            }
+            Some(o) => return Err(Error::file(path, Some(ln), format!("bad mct_src '{o}' (none, measured or model)"))),
         };
         out.push(Record {
             set,
@@ -154,11 +123,7 @@ pub fn read_map(path: &Path) -> Result<BTreeMap<FeatureSet, Record>> {
     for r in read(path)? {
         let s = r.set;
         if m.insert(s, r).is_some() {
-            return Err(Error::file(
-                path,
-                None,
-                format!("descriptor {s} is listed twice"),
-            ));
+            return Err(Error::file(path, None, format!("descriptor {s} is listed twice")));
         }
     }
     Ok(m)

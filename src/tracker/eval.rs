@@ -96,12 +96,25 @@ pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
     let cfg = a.tracker.config()?;
     let mut engine = make_engine(a.tracker.backend)?;
     let mut rows = Vec::new();
-    println!("mode {:?}, features {}, backend {} ({}){}", cfg.mode, cfg.features, engine.backend(), engine.device(), if a.tre > 1 { format!(", TRE {} starts per sequence", a.tre) } else { String::new() });
-    println!("{:<12} {:>6} {:>7} {:>7} {:>9} {:>6} {:>5} {:>6} {:>8}", "sequence", "frames", "AUC", "P@20", "frames/s", "lost", "recov", "conf", "cand/fr");
+    println!(
+        "mode {:?}, features {}, backend {} ({}){}",
+        cfg.mode,
+        cfg.features,
+        engine.backend(),
+        engine.device(),
+        if a.tre > 1 { format!(", TRE {} starts per sequence", a.tre) } else { String::new() }
+    );
+    println!(
+        "{:<12} {:>6} {:>7} {:>7} {:>9} {:>6} {:>5} {:>6} {:>8}",
+        "sequence", "frames", "AUC", "P@20", "frames/s", "lost", "recov", "conf", "cand/fr"
+    );
     for p in &a.seqs {
         let seq = Sequence::open(p)?;
         if seq.ground_truth.is_none() {
-            return Err(Error::input(format!("{}: no ground truth (groundtruth_rect.txt) to evaluate against", p.display())));
+            return Err(Error::input(format!(
+                "{}: no ground truth (groundtruth_rect.txt) to evaluate against",
+                p.display()
+            )));
         }
         let starts = tre_starts(seq.ground_truth.as_deref().unwrap_or(&[]), a.tre);
         let mut runs = Vec::new();
@@ -124,7 +137,8 @@ pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
         let mean = |f: &dyn Fn(&crate::runner::TrackReport) -> f64| runs.iter().map(f).sum::<f64>() / k;
         let frames: usize = runs.iter().map(|r| r.frames).sum();
         let secs: f64 = runs.iter().map(|r| r.frames as f64 / r.fps.max(1e-12)).sum();
-        let cand = runs.iter().flat_map(|r| r.per_frame.iter().skip(1)).map(|f| f.candidates as f64).sum::<f64>() / (frames as f64 - k).max(1.0);
+        let cand = runs.iter().flat_map(|r| r.per_frame.iter().skip(1)).map(|f| f.candidates as f64).sum::<f64>()
+            / (frames as f64 - k).max(1.0);
         let r0 = &runs[0];
         let row = EvalRow {
             sequence: r0.sequence.clone(),
@@ -139,7 +153,15 @@ pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
         };
         println!(
             "{:<12} {:>6} {:>7.3} {:>7.3} {:>9.1} {:>6} {:>5} {:>6.3} {:>8.0}",
-            row.sequence, row.frames, row.success_auc, row.precision_at_20, row.fps, row.lost_frames, row.recoveries, row.mean_confidence, row.candidates_per_frame
+            row.sequence,
+            row.frames,
+            row.success_auc,
+            row.precision_at_20,
+            row.fps,
+            row.lost_frames,
+            row.recoveries,
+            row.mean_confidence,
+            row.candidates_per_frame
         );
         rows.push(row);
     }
@@ -153,7 +175,10 @@ pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
         median_fps: median(&rows.iter().map(|r| r.fps).collect::<Vec<_>>()),
         rows,
     };
-    println!("{:<12} {:>6} {:>7.3} {:>7.3} {:>9.1}  (mean AUC, mean P@20, median frames/s)", "MEAN", "", s.mean_success_auc, s.mean_precision_at_20, s.median_fps);
+    println!(
+        "{:<12} {:>6} {:>7.3} {:>7.3} {:>9.1}  (mean AUC, mean P@20, median frames/s)",
+        "MEAN", "", s.mean_success_auc, s.mean_precision_at_20, s.median_fps
+    );
     if let Some(p) = &a.json {
         let text = serde_json::to_string_pretty(&s).map_err(|e| Error::Other(e.to_string()))?;
         std::fs::write(p, text).map_err(|e| Error::io(p, e))?;

@@ -316,15 +316,11 @@ impl ImprovedConfig {
     /// Applies a `NAME=VALUE` assignment (`true`/`false` for booleans), as given to
     /// `--set`; errors quote the assignment.
     pub fn set_assignment(&mut self, kv: &str) -> Result<()> {
-        let (n, v) = kv
-            .split_once('=')
-            .ok_or_else(|| Error::input(format!("--set '{kv}': expected NAME=VALUE")))?;
+        let (n, v) = kv.split_once('=').ok_or_else(|| Error::input(format!("--set '{kv}': expected NAME=VALUE")))?;
         let v: f64 = match v.trim() {
             "true" => 1.0,
             "false" => 0.0,
-            t => t
-                .parse()
-                .map_err(|_| Error::input(format!("--set '{kv}': '{t}' is not a number")))?,
+            t => t.parse().map_err(|_| Error::input(format!("--set '{kv}': '{t}' is not a number")))?,
         };
         self.set_gene(n.trim(), v).map_err(|e| Error::input(format!("--set '{kv}': {e}")))
     }
@@ -332,13 +328,25 @@ impl ImprovedConfig {
     /// Checks ranges; errors name the setting and its value.
     pub fn validate(&self) -> Result<()> {
         let bad = |n: &str, v: f64, why: &str| Err(Error::input(format!("tracker setting {n} = {v}: {why}")));
-        let unit = [("anchor_weight", self.anchor_weight), ("scale_lr", self.scale_lr), ("velocity_gain", self.velocity_gain), ("colour_lr", self.colour_lr), ("template_lr", self.template_lr)];
+        let unit = [
+            ("anchor_weight", self.anchor_weight),
+            ("scale_lr", self.scale_lr),
+            ("velocity_gain", self.velocity_gain),
+            ("colour_lr", self.colour_lr),
+            ("template_lr", self.template_lr),
+        ];
         for (n, v) in unit {
             if !(0.0..=1.0).contains(&v) {
                 return bad(n, v, "must be in 0..=1");
             }
         }
-        for (n, v) in [("accept_ratio", self.accept_ratio), ("lost_ratio", self.lost_ratio), ("recover_ratio", self.recover_ratio), ("search_grow", self.search_grow), ("max_search_factor", self.max_search_factor)] {
+        for (n, v) in [
+            ("accept_ratio", self.accept_ratio),
+            ("lost_ratio", self.lost_ratio),
+            ("recover_ratio", self.recover_ratio),
+            ("search_grow", self.search_grow),
+            ("max_search_factor", self.max_search_factor),
+        ] {
             if !(v >= 1.0) || !v.is_finite() {
                 return bad(n, v, "must be a finite number >= 1");
             }
@@ -374,7 +382,12 @@ impl ImprovedConfig {
         if !(self.coarse_frac > 0.0 && self.coarse_frac <= 1.0) {
             return bad("coarse_frac", self.coarse_frac, "must be in (0, 1]");
         }
-        for (n, v) in [("scale_steps", self.scale_steps), ("max_coarse", self.max_coarse), ("top_k", self.top_k), ("ref_window", self.ref_window)] {
+        for (n, v) in [
+            ("scale_steps", self.scale_steps),
+            ("max_coarse", self.max_coarse),
+            ("top_k", self.top_k),
+            ("ref_window", self.ref_window),
+        ] {
             if v == 0 {
                 return bad(n, 0.0, "must be at least 1");
             }
@@ -658,7 +671,10 @@ fn area_taps(n: usize, len: usize, s: f64) -> Vec<(usize, Vec<f32>)> {
             let first = (a.floor() as usize).min(len - 1);
             let last = ((b.ceil() as usize).max(first + 1)).min(len);
             let span = (b - a).max(1e-9);
-            let ws = (first..last).map(|c| (((c + 1) as f64).min(b) - (c as f64).max(a)).max(0.0) / span).map(|v| v as f32).collect();
+            let ws = (first..last)
+                .map(|c| (((c + 1) as f64).min(b) - (c as f64).max(a)).max(0.0) / span)
+                .map(|v| v as f32)
+                .collect();
             (first, ws)
         })
         .collect()
@@ -736,12 +752,8 @@ impl ColourModel {
 
     /// Target likelihood of every pixel of `region`, as prefix sums.
     pub fn likelihood_integral(&self, frame: &Frame, region: &IRect) -> LikelihoodMap {
-        let lik: Vec<f64> = self
-            .fg
-            .iter()
-            .zip(&self.bg)
-            .map(|(f, b)| if f + b > 0.0 { f / (f + b) } else { 0.5 })
-            .collect();
+        let lik: Vec<f64> =
+            self.fg.iter().zip(&self.bg).map(|(f, b)| if f + b > 0.0 { f / (f + b) } else { 0.5 }).collect();
         LikelihoodMap(PixelSums::new(frame, region, |p| lik[colour_bin(p)]))
     }
 }
@@ -777,7 +789,12 @@ impl PixelSums {
             let (mut r0, mut r1, mut r2, mut r3) = (px(y), px(y + 1), px(y + 2), px(y + 3));
             let up = &sums[y * w1..(y + 1) * w1];
             for x in 0..w {
-                let v = [value(r0.next().unwrap()), value(r1.next().unwrap()), value(r2.next().unwrap()), value(r3.next().unwrap())];
+                let v = [
+                    value(r0.next().unwrap()),
+                    value(r1.next().unwrap()),
+                    value(r2.next().unwrap()),
+                    value(r3.next().unwrap()),
+                ];
                 for k in 0..4 {
                     acc[k] += v[k];
                 }
@@ -832,7 +849,12 @@ pub struct GreyMap {
 
 impl GreyMap {
     pub fn new(frame: &Frame, region: &IRect) -> GreyMap {
-        GreyMap { sums: std::sync::Arc::new(PixelSums::new(frame, region, |p| (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64)), region: *region }
+        GreyMap {
+            sums: std::sync::Arc::new(PixelSums::new(frame, region, |p| {
+                (p[0] as u32 + p[1] as u32 + p[2] as u32) as f64
+            })),
+            region: *region,
+        }
     }
 
     /// This map limited to `region` (inside its own): cells outside it are not read, as
@@ -1053,7 +1075,14 @@ struct Scored {
 /// [`ImprovedState::descriptor_packed`] for `D = st.d` known at compile time (its loops
 /// unrolled; the same operations, so the same values).
 #[inline(always)]
-fn descriptor_fixed<const D: usize>(st: &ImprovedState, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, out: &mut [f64; PACKED_MAX]) -> usize {
+fn descriptor_fixed<const D: usize>(
+    st: &ImprovedState,
+    covs: &PackedCovs,
+    i: usize,
+    pr: &IRect,
+    part: usize,
+    out: &mut [f64; PACKED_MAX],
+) -> usize {
     let d = D;
     let t = d * (d + 1) / 2;
     let c = &covs.data[i * t..(i + 1) * t];
@@ -1100,13 +1129,22 @@ fn descriptor_fixed<const D: usize>(st: &ImprovedState, covs: &PackedCovs, i: us
 }
 
 impl ImprovedState {
-    pub(crate) fn new(cfg: &TrackerConfig, engine: &mut dyn CovEngine, full: &Frame, init: BBox) -> Result<ImprovedState> {
+    pub(crate) fn new(
+        cfg: &TrackerConfig,
+        engine: &mut dyn CovEngine,
+        full: &Frame,
+        init: BBox,
+    ) -> Result<ImprovedState> {
         let set = cfg.features;
         let d = set.len();
         let ic = &cfg.improved;
         let r0 = validate_box(&init, full, d)?;
         if ic.mean_weight > 0.0 && d + 1 > crate::features::MAX_FEATURES {
-            return Err(Error::input(format!("mean_weight > 0 embeds {d} features in {} dimensions, more than {}; set mean_weight=0", d + 1, crate::features::MAX_FEATURES)));
+            return Err(Error::input(format!(
+                "mean_weight > 0 embeds {d} features in {} dimensions, more than {}; set mean_weight=0",
+                d + 1,
+                crate::features::MAX_FEATURES
+            )));
         }
         let mut k = working_factor(r0.w as f64, r0.h as f64, ic);
         // never so small that the parts (or the window) stop being valid
@@ -1147,7 +1185,13 @@ impl ImprovedState {
         };
         // smallest size: parts (if used) stay valid windows, and at most 4x shrinkage
         let side = |k: f64| ((d + 2) as f64).sqrt().ceil() * k;
-        let k = if !use_parts { 1.0 } else if ic.grid >= 2 { ic.grid.min(MAX_GRID) as f64 } else { 2.0 };
+        let k = if !use_parts {
+            1.0
+        } else if ic.grid >= 2 {
+            ic.grid.min(MAX_GRID) as f64
+        } else {
+            2.0
+        };
         st.min_size = ((r.w as f64 / 4.0).max(side(k)).max(2.0 * k), (r.h as f64 / 4.0).max(side(k)).max(2.0 * k));
         let covs = st.part_covs(engine, frame, &[r], None)?;
         st.mu0 = (0..np).map(|k| covs.mean(k).to_vec()).collect();
@@ -1194,7 +1238,14 @@ impl ImprovedState {
     /// copies); returns its dimension (`d`, or `d + 1` embedded). The same values as
     /// `SymMat::gaussian_embedding` of the normalised covariance.
     #[inline(always)]
-    fn descriptor_packed(&self, covs: &PackedCovs, i: usize, pr: &IRect, part: usize, out: &mut [f64; PACKED_MAX]) -> usize {
+    fn descriptor_packed(
+        &self,
+        covs: &PackedCovs,
+        i: usize,
+        pr: &IRect,
+        part: usize,
+        out: &mut [f64; PACKED_MAX],
+    ) -> usize {
         crate::dispatch_d!(self.d, descriptor_fixed(self, covs, i, pr, part, out))
     }
 
@@ -1208,16 +1259,29 @@ impl ImprovedState {
 
     /// One batch's covariances and means from the engine, checked to cover its windows.
     fn batch_covs(&self, engine: &mut dyn CovEngine, frame: &Frame, batch: &WindowBatch) -> Result<PackedCovs> {
-        let covs = engine.covariances(frame, self.set, std::slice::from_ref(batch))?.pop().ok_or_else(|| Error::Other("backend returned no covariances".into()))?;
+        let covs = engine
+            .covariances(frame, self.set, std::slice::from_ref(batch))?
+            .pop()
+            .ok_or_else(|| Error::Other("backend returned no covariances".into()))?;
         if covs.len() != batch.windows.len() || covs.means.len() != covs.len() * covs.d {
-            return Err(Error::Other(format!("backend returned {} covariances for {} windows", covs.len(), batch.windows.len())));
+            return Err(Error::Other(format!(
+                "backend returned {} covariances for {} windows",
+                covs.len(),
+                batch.windows.len()
+            )));
         }
         Ok(covs)
     }
 
     /// Covariances of every part of every window, one engine call, over `region` (the
     /// frame's search region, so the engine can reuse its tensors) or the windows' union.
-    fn part_covs(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: Option<IRect>) -> Result<PackedCovs> {
+    fn part_covs(
+        &self,
+        engine: &mut dyn CovEngine,
+        frame: &Frame,
+        wins: &[IRect],
+        region: Option<IRect>,
+    ) -> Result<PackedCovs> {
         let mut windows = Vec::with_capacity(wins.len() * self.np);
         for w in wins {
             windows.extend_from_slice(&part_rects_fixed(w, self.use_parts, self.grid));
@@ -1300,14 +1364,27 @@ impl ImprovedState {
     /// [`Self::whole_distances`] compiled for AVX2 (the same operations, so the same bits).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn whole_distances_avx2(&self, covs: &PackedCovs, wins: &[IRect], first: usize, out: &mut [f64], sc: &mut PartScratch) {
+    unsafe fn whole_distances_avx2(
+        &self,
+        covs: &PackedCovs,
+        wins: &[IRect],
+        first: usize,
+        out: &mut [f64],
+        sc: &mut PartScratch,
+    ) {
         self.whole_distances(covs, wins, first, out, sc)
     }
 
     /// The coarse grid's raw distances: each whole-box window of `batch` (all of size
     /// `size`) to the whole-box model (part 0), the same descriptor the fine stage
     /// scores (X, Y normalised by the window size, ridge, means).
-    fn coarse_distances(&self, engine: &mut dyn CovEngine, frame: &Frame, batch: &WindowBatch, size: (i32, i32)) -> Result<Vec<f64>> {
+    fn coarse_distances(
+        &self,
+        engine: &mut dyn CovEngine,
+        frame: &Frame,
+        batch: &WindowBatch,
+        size: (i32, i32),
+    ) -> Result<Vec<f64>> {
         if self.beta == 0.0 && self.ridge == 0.0 {
             // the fused path: the model brought to this window size instead of every
             // candidate normalised (a congruence, under which JBLD is invariant; the
@@ -1339,7 +1416,14 @@ impl ImprovedState {
     }
 
     /// Scores windows with the part models; returns them in input order.
-    fn score_parts(&self, engine: &mut dyn CovEngine, frame: &Frame, wins: &[IRect], region: IRect, prior: &(dyn Fn(&IRect) -> f64 + Sync)) -> Result<Vec<Scored>> {
+    fn score_parts(
+        &self,
+        engine: &mut dyn CovEngine,
+        frame: &Frame,
+        wins: &[IRect],
+        region: IRect,
+        prior: &(dyn Fn(&IRect) -> f64 + Sync),
+    ) -> Result<Vec<Scored>> {
         let covs = std::sync::Arc::new(self.part_covs(engine, frame, wins, Some(region))?);
         let split = engine.split_windows() && crate::duo::prefer();
         let np = self.np;
@@ -1373,7 +1457,11 @@ impl ImprovedState {
 
     /// The normalised part covariances of a scored window (as they were scored).
     fn part_covariances(&self, s: &Scored) -> Vec<SymMat> {
-        part_rects(&s.win, self.use_parts, self.grid).iter().enumerate().map(|(k, pr)| self.descriptor(&s.src, s.first + k, pr, k)).collect()
+        part_rects(&s.win, self.use_parts, self.grid)
+            .iter()
+            .enumerate()
+            .map(|(k, pr)| self.descriptor(&s.src, s.first + k, pr, k))
+            .collect()
     }
 
     fn best(scored: Vec<Scored>) -> Option<Scored> {
@@ -1389,7 +1477,13 @@ impl ImprovedState {
         best
     }
 
-    pub(crate) fn step(&mut self, cfg: &TrackerConfig, conf: &mut Confidence, engine: &mut dyn CovEngine, full: &Frame) -> Result<ImprovedStep> {
+    pub(crate) fn step(
+        &mut self,
+        cfg: &TrackerConfig,
+        conf: &mut Confidence,
+        engine: &mut dyn CovEngine,
+        full: &Frame,
+    ) -> Result<ImprovedStep> {
         // all of this frame's engine calls see the same frame (and mostly one region)
         engine.same_frame(true);
         let r = self.step_frame(cfg, conf, engine, full);
@@ -1397,7 +1491,13 @@ impl ImprovedState {
         r
     }
 
-    fn step_frame(&mut self, cfg: &TrackerConfig, conf: &mut Confidence, engine: &mut dyn CovEngine, full: &Frame) -> Result<ImprovedStep> {
+    fn step_frame(
+        &mut self,
+        cfg: &TrackerConfig,
+        conf: &mut Confidence,
+        engine: &mut dyn CovEngine,
+        full: &Frame,
+    ) -> Result<ImprovedStep> {
         let ic = &cfg.improved;
         let scaled_frame;
         let frame = if self.k > 1.0 {
@@ -1411,15 +1511,25 @@ impl ImprovedState {
         let fs = ((cfg.step.max(1) as f64 / self.k).round() as i32).max(1);
         let lost = conf.lost_frames;
         // 1. prediction and search region
-        let pred = if lost > 0 { self.anchor_centre } else { (self.centre.0 + self.velocity.0, self.centre.1 + self.velocity.1) };
+        let pred = if lost > 0 {
+            self.anchor_centre
+        } else {
+            (self.centre.0 + self.velocity.0, self.centre.1 + self.velocity.1)
+        };
         let pred = (pred.0.clamp(0.0, bounds.w as f64), pred.1.clamp(0.0, bounds.h as f64));
         let base = cfg.search_factor * ic.search_scale;
-        let factor = if lost > 0 { (base * ic.search_grow.powi(lost.min(64) as i32)).min(ic.max_search_factor.max(base)) } else { base };
+        let factor = if lost > 0 {
+            (base * ic.search_grow.powi(lost.min(64) as i32)).min(ic.max_search_factor.max(base))
+        } else {
+            base
+        };
         let ww = (self.size.0.round() as i32).clamp(2, bounds.w);
         let wh = (self.size.1.round() as i32).clamp(2, bounds.h);
         let sw = (self.size.0 * factor).round().max(ww as f64);
         let sh = (self.size.1 * factor).round().max(wh as f64);
-        let mut region = IRect::new((pred.0 - sw / 2.0).round() as i32, (pred.1 - sh / 2.0).round() as i32, sw as i32, sh as i32).intersect(&bounds);
+        let mut region =
+            IRect::new((pred.0 - sw / 2.0).round() as i32, (pred.1 - sh / 2.0).round() as i32, sw as i32, sh as i32)
+                .intersect(&bounds);
         if region.w < ww {
             region.x = (pred.0.round() as i32 - ww / 2).clamp(0, bounds.w - ww);
             region.w = ww;
@@ -1512,7 +1622,8 @@ impl ImprovedState {
         let (fx, fy) = (REFINE_MOVES as i32 + gx + 1, REFINE_MOVES as i32 + gy + 1);
         let fine_region = IRect::new(fu.x - fx, fu.y - fy, fu.w + 2 * fx, fu.h + 2 * fy).intersect(&bounds);
         let mut candidates = batch.windows.len() + fine.len();
-        let mut best1 = Self::best(self.score_parts(engine, frame, &fine, fine_region, &prior)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
+        let mut best1 = Self::best(self.score_parts(engine, frame, &fine, fine_region, &prior)?)
+            .ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
         // 3a'. local descent at 1 px from the best fine window (the cells' descriptors
         // change quickly with position, and a fine step above 1 px can straddle the
         // minimum): the 8 neighbours, moving while one is better, a few moves at most
@@ -1548,7 +1659,10 @@ impl ImprovedState {
             let w = (self.size.0 * s).max(self.min_size.0).round() as i32;
             let h = (self.size.1 * s).max(self.min_size.1).round() as i32;
             let r = window_at(&bounds, c1, w, h);
-            if (r.w, r.h) != (ww, wh) && (!self.use_parts || parts_fit(r.w, r.h, self.d, self.grid)) && min_window_ok(r.w, r.h, self.d) {
+            if (r.w, r.h) != (ww, wh)
+                && (!self.use_parts || parts_fit(r.w, r.h, self.d, self.grid))
+                && min_window_ok(r.w, r.h, self.d)
+            {
                 scaled.push((s, r));
             }
         }
@@ -1583,12 +1697,18 @@ impl ImprovedState {
         let old = self.centre;
         if a.state != super::TrackState::Lost {
             let s = best_scale.powf(ic.scale_lr);
-            self.size = ((self.size.0 * s).clamp(self.min_size.0, bounds.w as f64), (self.size.1 * s).clamp(self.min_size.1, bounds.h as f64));
+            self.size = (
+                (self.size.0 * s).clamp(self.min_size.0, bounds.w as f64),
+                (self.size.1 * s).clamp(self.min_size.1, bounds.h as f64),
+            );
         }
         self.centre = new_centre;
         if a.accept {
             let g = ic.velocity_gain;
-            self.velocity = (g * (new_centre.0 - old.0) + (1.0 - g) * self.velocity.0, g * (new_centre.1 - old.1) + (1.0 - g) * self.velocity.1);
+            self.velocity = (
+                g * (new_centre.0 - old.0) + (1.0 - g) * self.velocity.0,
+                g * (new_centre.1 - old.1) + (1.0 - g) * self.velocity.1,
+            );
             self.anchor_centre = new_centre;
         } else if a.state == super::TrackState::Lost {
             self.velocity = (0.0, 0.0);
@@ -1642,7 +1762,11 @@ mod tests {
         let (whole, own) = (GreyMap::new(&f, &f.bounds()), GreyMap::new(&f, &region));
         let view = whole.view(&region);
         for r in [IRect::new(7, 5, 16, 16), IRect::new(20, 9, 27, 29), IRect::new(30, 20, 8, 8)] {
-            assert_eq!(view.cell_means(&r).map(|c| c.map(f64::to_bits)), own.cell_means(&r).map(|c| c.map(f64::to_bits)), "{r:?}");
+            assert_eq!(
+                view.cell_means(&r).map(|c| c.map(f64::to_bits)),
+                own.cell_means(&r).map(|c| c.map(f64::to_bits)),
+                "{r:?}"
+            );
             assert!(view.cell_means(&r).is_some());
         }
         // outside the region: nothing, as with the region's own map (the whole map has it)
@@ -1718,7 +1842,8 @@ mod tests {
                     c
                 } else {
                     let m = covs.mean(k);
-                    let delta: Vec<f64> = (0..4).map(|i| if i == 1 || i == 2 { 0.0 } else { beta * (m[i] - st.mu0[k][i]) }).collect();
+                    let delta: Vec<f64> =
+                        (0..4).map(|i| if i == 1 || i == 2 { 0.0 } else { beta * (m[i] - st.mu0[k][i]) }).collect();
                     assert!(delta[0] != 0.0);
                     c.gaussian_embedding(&delta)
                 };
@@ -1726,7 +1851,10 @@ mod tests {
                 assert!(got.rel_frobenius(&want) < 1e-14, "beta {beta} part {k}");
                 // the model of a part scores the first frame's own part at zero
                 let c0 = st.part_covs(&mut eng, &frame, &[r], None).unwrap();
-                assert!(st.part_distance(&c0, k, &part_rects(&r, st.use_parts, st.grid)[k], k, &mut [0.0; PACKED_MAX]) < 1e-9);
+                assert!(
+                    st.part_distance(&c0, k, &part_rects(&r, st.use_parts, st.grid)[k], k, &mut [0.0; PACKED_MAX])
+                        < 1e-9
+                );
             }
         }
     }
@@ -1737,7 +1865,8 @@ mod tests {
         // descriptor the fine stage builds (X, Y normalised, ridge, means), for every
         // combination of means and ridge
         let set = FeatureSet::parse("R,X,Y,Ix").unwrap();
-        let rgb: Vec<u8> = (0..48 * 36).flat_map(|i| [(i * 7 % 251) as u8, (i * 13 % 241) as u8, (i * 3 % 239) as u8]).collect();
+        let rgb: Vec<u8> =
+            (0..48 * 36).flat_map(|i| [(i * 7 % 251) as u8, (i * 13 % 241) as u8, (i * 3 % 239) as u8]).collect();
         let frame = Frame::new(48, 36, rgb);
         let mut eng = crate::engine::CpuEngine::new();
         let r = IRect::new(6, 5, 20, 16);
@@ -1754,7 +1883,11 @@ mod tests {
             for (i, w) in wins.iter().enumerate() {
                 let want = st.part_distance(&covs, i, w, 0, &mut [0.0; PACKED_MAX]);
                 assert!(want > 1e-6, "window {w:?}: {want}");
-                assert!((got[i] - want).abs() <= 1e-9 * want, "mean_weight {beta}, ridge {ridge}, window {w:?}: coarse {} vs {want}", got[i]);
+                assert!(
+                    (got[i] - want).abs() <= 1e-9 * want,
+                    "mean_weight {beta}, ridge {ridge}, window {w:?}: coarse {} vs {want}",
+                    got[i]
+                );
             }
         }
     }
@@ -1802,7 +1935,13 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         // non-integer values (a likelihood's), so the order of additions shows
         let lik: Vec<f64> = (0..512).map(|_| rng.gen::<f64>()).collect();
-        for (fw, fh, region) in [(40u32, 30u32, IRect::new(3, 2, 31, 23)), (9, 7, IRect::new(0, 0, 9, 7)), (12, 4, IRect::new(1, 0, 10, 4)), (8, 3, IRect::new(2, 1, 5, 2)), (20, 20, IRect::new(4, 4, 0, 0))] {
+        for (fw, fh, region) in [
+            (40u32, 30u32, IRect::new(3, 2, 31, 23)),
+            (9, 7, IRect::new(0, 0, 9, 7)),
+            (12, 4, IRect::new(1, 0, 10, 4)),
+            (8, 3, IRect::new(2, 1, 5, 2)),
+            (20, 20, IRect::new(4, 4, 0, 0)),
+        ] {
             let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
             let value = |p: &[u8]| lik[colour_bin(p)];
             let got = PixelSums::new(&f, &region, value);
@@ -1815,7 +1954,11 @@ mod tests {
                     want[(y + 1) * (w + 1) + x + 1] = want[y * (w + 1) + x + 1] + acc;
                 }
             }
-            assert_eq!(got.sums.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{region:?}");
+            assert_eq!(
+                got.sums.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "{region:?}"
+            );
         }
     }
 
@@ -1823,7 +1966,16 @@ mod tests {
     fn downscale_equals_the_per_pixel_definition() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        for (fw, fh, k) in [(37u32, 23u32, 2u32), (40, 30, 3), (5, 9, 4), (3, 2, 5), (64, 48, 1), (150, 70, 7), (600, 130, 65), (330, 250, 2)] {
+        for (fw, fh, k) in [
+            (37u32, 23u32, 2u32),
+            (40, 30, 3),
+            (5, 9, 4),
+            (3, 2, 5),
+            (64, 48, 1),
+            (150, 70, 7),
+            (600, 130, 65),
+            (330, 250, 2),
+        ] {
             let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
             let g = downscale_with(&f, k, false);
             assert_eq!(downscale_with(&f, k, true).rgb, g.rgb);
@@ -1857,7 +2009,8 @@ mod tests {
             assert_eq!((g.width, g.height), (w, h));
             // the definition: the mean over [x s, (x+1) s) x [y s, (y+1) s), each source
             // pixel weighted by the area it shares with that square
-            let overlap = |i: u32, c: u32| (((c + 1) as f64).min((i + 1) as f64 * s) - (c as f64).max(i as f64 * s)).max(0.0);
+            let overlap =
+                |i: u32, c: u32| (((c + 1) as f64).min((i + 1) as f64 * s) - (c as f64).max(i as f64 * s)).max(0.0);
             for y in 0..h {
                 for x in 0..w {
                     let mut acc = [0f64; 3];
@@ -1874,7 +2027,12 @@ mod tests {
                     let got = g.pixel(x, y);
                     for c in 0..3 {
                         // f32 accumulation, rounded to u8: within half a grey level
-                        assert!((got[c] as f64 - want[c]).abs() <= 0.5 + 1e-3, "{fw}x{fh}/{s} at {x},{y}: {} vs {}", got[c], want[c]);
+                        assert!(
+                            (got[c] as f64 - want[c]).abs() <= 0.5 + 1e-3,
+                            "{fw}x{fh}/{s} at {x},{y}: {} vs {}",
+                            got[c],
+                            want[c]
+                        );
                     }
                 }
             }
@@ -1905,7 +2063,11 @@ mod tests {
         // a stored config from before real factors reads as whole factors
         let old: ImprovedConfig = serde_json::from_str(r#"{"work_side": 32.0}"#).unwrap();
         assert_eq!((old.work_step, old.work_min), (1.0, 0.0));
-        assert!(ImprovedConfig { work_step: 0.0, ..ic.clone() }.validate().unwrap_err().to_string().contains("work_step"));
+        assert!(ImprovedConfig { work_step: 0.0, ..ic.clone() }
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("work_step"));
     }
 
     #[test]
@@ -1949,7 +2111,11 @@ mod tests {
             let i = ((y as u32 * w + x as u32) * 3) as usize;
             let b = colour_bin(&f.rgb[i..i + 3]);
             let (p, q) = (cm.fg[b], cm.bg[b]);
-            if p + q > 0.0 { p / (p + q) } else { 0.5 }
+            if p + q > 0.0 {
+                p / (p + q)
+            } else {
+                0.5
+            }
         };
         for r in [IRect::new(10, 8, 20, 15), IRect::new(5, 3, 50, 34), IRect::new(30, 20, 7, 3)] {
             let mut s = 0.0;
@@ -1977,7 +2143,15 @@ mod tests {
         let old: ImprovedConfig = serde_json::from_str(r#"{"colour_weight": 0.5}"#).unwrap();
         assert_eq!(old.template_weight, 0.0);
         let now = ImprovedConfig::default();
-        assert_eq!(ImprovedConfig { template_weight: now.template_weight, work_min: now.work_min, work_step: now.work_step, ..old }, now);
+        assert_eq!(
+            ImprovedConfig {
+                template_weight: now.template_weight,
+                work_min: now.work_min,
+                work_step: now.work_step,
+                ..old
+            },
+            now
+        );
         assert!(now.template_weight > 0.0);
         let back: ImprovedConfig = serde_json::from_str(&serde_json::to_string(&now).unwrap()).unwrap();
         assert_eq!(back, now);
@@ -1993,9 +2167,19 @@ mod tests {
             let n = ((x * 13 + y * 7) % 11) as u8;
             if tgt.contains_rect(&IRect::new(x, y, 1, 1)) {
                 let (lx, ly) = (x - tgt.x, y - tgt.y);
-                if ly < 8 { [220, 200 - n, 190] } else if lx > 10 && ly > 16 { [250, 250, 250 - n] } else { [40 + n, 30, 20] }
+                if ly < 8 {
+                    [220, 200 - n, 190]
+                } else if lx > 10 && ly > 16 {
+                    [250, 250, 250 - n]
+                } else {
+                    [40 + n, 30, 20]
+                }
             } else if x >= 50 && x < 66 && y >= 8 && y < 32 {
-                if y - 8 >= 16 { [220, 200 - n, 190] } else { [40 + n, 30, 20] } // flipped layout
+                if y - 8 >= 16 {
+                    [220, 200 - n, 190]
+                } else {
+                    [40 + n, 30, 20]
+                } // flipped layout
             } else {
                 [100 + n, 110, 120 - n]
             }
@@ -2016,7 +2200,8 @@ mod tests {
         let mut want = Vec::new();
         for j in 0..g {
             for i in 0..g {
-                let (x0, x1, y0, y1) = (r.x + i * r.w / g, r.x + (i + 1) * r.w / g, r.y + j * r.h / g, r.y + (j + 1) * r.h / g);
+                let (x0, x1, y0, y1) =
+                    (r.x + i * r.w / g, r.x + (i + 1) * r.w / g, r.y + j * r.h / g, r.y + (j + 1) * r.h / g);
                 let mut s = 0.0;
                 for y in y0..y1 {
                     for x in x0..x1 {

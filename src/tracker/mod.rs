@@ -389,7 +389,13 @@ mod tests {
     use super::*;
 
     fn cfg() -> ImprovedConfig {
-        ImprovedConfig { accept_ratio: 1.5, lost_ratio: 3.0, recover_ratio: 1.5, ref_window: 5, ..ImprovedConfig::default() }
+        ImprovedConfig {
+            accept_ratio: 1.5,
+            lost_ratio: 3.0,
+            recover_ratio: 1.5,
+            ref_window: 5,
+            ..ImprovedConfig::default()
+        }
     }
 
     #[test]

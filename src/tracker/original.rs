@@ -112,7 +112,9 @@ pub fn candidate_windows(
     for (si, &s) in cfg.scales.iter().enumerate() {
         let (ww, wh) = sizes[si];
         let dup = cfg.scales.iter().enumerate().any(|(sj, &t)| {
-            sj != si && sizes[sj] == (ww, wh) && ((t - 1.0).abs() < (s - 1.0).abs() || ((t - 1.0).abs() == (s - 1.0).abs() && sj < si))
+            sj != si
+                && sizes[sj] == (ww, wh)
+                && ((t - 1.0).abs() < (s - 1.0).abs() || ((t - 1.0).abs() == (s - 1.0).abs() && sj < si))
         });
         if dup {
             continue;
@@ -187,7 +189,12 @@ pub(crate) struct OriginalStep {
 
 impl OriginalState {
     /// Builds the model from `init` on the first frame.
-    pub(crate) fn new(cfg: &TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame, init: BBox) -> Result<OriginalState> {
+    pub(crate) fn new(
+        cfg: &TrackerConfig,
+        engine: &mut dyn CovEngine,
+        frame: &Frame,
+        init: BBox,
+    ) -> Result<OriginalState> {
         let d = cfg.features.len();
         let r = validate_box(&init, frame, d)?;
         let batch = WindowBatch { region: r, windows: vec![r], sub: cfg.features };
@@ -207,7 +214,12 @@ impl OriginalState {
     }
 
     /// Tracks one frame.
-    pub(crate) fn step(&mut self, cfg: &TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame) -> Result<OriginalStep> {
+    pub(crate) fn step(
+        &mut self,
+        cfg: &TrackerConfig,
+        engine: &mut dyn CovEngine,
+        frame: &Frame,
+    ) -> Result<OriginalStep> {
         let d = cfg.features.len();
         let bounds = frame.bounds();
         let mut c = predict_centre(&self.centres, cfg.predict);
