@@ -383,3 +383,93 @@ mod mean_tests {
         assert!(log_euclidean_mean(&[a], &[0.0]).is_none());
     }
 }
+
+/// The covariance module's fixed-size kernels against the distances they implement.
+#[cfg(test)]
+mod kernel_tests {
+    use super::*;
+    use crate::covariance::*;
+    #[test]
+    fn gaussian_embedding_is_spd_and_affine_invariant_under_jbld() {
+        let c = SymMat::from_rows(&[vec![4.0, 1.0, 0.5], vec![1.0, 3.0, 0.2], vec![0.5, 0.2, 2.0]]);
+        let c2 = SymMat::from_rows(&[vec![3.0, 0.4, 0.1], vec![0.4, 5.0, 0.3], vec![0.1, 0.3, 1.0]]);
+        let (m, m2) = ([1.0, -2.0, 0.5], [0.3, 0.7, -1.0]);
+        let g = c.gaussian_embedding(&m);
+        assert_eq!(g.d, 4);
+        assert!(g.logdet().is_some());
+        // det G = det C (Schur complement)
+        assert!((g.logdet().unwrap() - c.logdet().unwrap()).abs() < 1e-12);
+        // an offset b of the features (mean + b, same covariance) leaves JBLD unchanged
+        let b = [10.0, -3.0, 7.0];
+        let sh = |m: &[f64; 3]| [m[0] + b[0], m[1] + b[1], m[2] + b[2]];
+        let jb = |a: &SymMat, b: &SymMat| distance(Metric::Jbld, a, b);
+        let d0 = jb(&g, &c2.gaussian_embedding(&m2));
+        let d1 = jb(&c.gaussian_embedding(&sh(&m)), &c2.gaussian_embedding(&sh(&m2)));
+        assert!(d0 > 0.01 && (d0 - d1).abs() < 1e-9 * d0, "{d0} {d1}");
+        // equal covariances, different means: the embedding tells them apart
+        assert!(jb(&c.gaussian_embedding(&m), &c.gaussian_embedding(&m2)) > 0.1);
+        assert!(jb(&c.gaussian_embedding(&m), &c.gaussian_embedding(&m)).abs() < 1e-12);
+    }
+
+    /// Window sums (`p` then packed `q`) of pixels' `d` features.
+    fn sums_of(px: &[Vec<f64>], d: usize) -> Vec<f64> {
+        let mut s = vec![0.0; d + d * (d + 1) / 2];
+        for f in px {
+            let mut k = d;
+            for i in 0..d {
+                s[i] += f[i];
+                for j in i..d {
+                    s[k] += f[i] * f[j];
+                    k += 1;
+                }
+            }
+        }
+        s
+    }
+
+    fn pair_matches_singles<const D: usize>() {
+        let mut seed = 12345u64;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let px = |rnd: &mut dyn FnMut() -> f64, n: usize, flat: bool| -> Vec<Vec<f64>> {
+            (0..n).map(|_| (0..D).map(|i| if flat { 7.0 } else { rnd() * 255.0 + i as f64 }).collect()).collect()
+        };
+        let ms = sums_of(&px(&mut rnd, 60, false), D);
+        let mut mc = vec![0.0; D * (D + 1) / 2];
+        packed_cov_from_sums::<D>(&ms[..D], &ms[D..], 60.0, &mut mc);
+        let ld_m = SymMat::from_upper(D, &mc).logdet_robust();
+        // ordinary windows, a flat one and a one-pixel one (only the regularisation
+        // keeps those two SPD, with a tiny determinant), in every pairing
+        let wins = [px(&mut rnd, 40, false), px(&mut rnd, 25, true), px(&mut rnd, 1, false), px(&mut rnd, 90, false)];
+        let mut sc = Scratch::default();
+        for a in &wins {
+            for b in &wins {
+                let (sa, sb) = (sums_of(a, D), sums_of(b, D));
+                let (na, nb) = (a.len() as f64, b.len() as f64);
+                sc.sums[..sa.len()].copy_from_slice(&sa);
+                let da = jbld_from_sums::<D>(na, &mc, ld_m, &mut sc);
+                sc.sums[..sb.len()].copy_from_slice(&sb);
+                let db = jbld_from_sums::<D>(nb, &mc, ld_m, &mut sc);
+                sc.sums[..sa.len()].copy_from_slice(&sa);
+                sc.sums2[..sb.len()].copy_from_slice(&sb);
+                let [pa, pb] = jbld_from_sums2::<D>([na, nb], &mc, ld_m, &mut sc);
+                assert_eq!((pa.to_bits(), pb.to_bits()), (da.to_bits(), db.to_bits()), "D={D}");
+                // and it is the divergence the general code computes
+                let mut ca = vec![0.0; D * (D + 1) / 2];
+                packed_cov_from_sums::<D>(&sa[..D], &sa[D..], na, &mut ca);
+                let r = distance(Metric::Jbld, &SymMat::from_upper(D, &ca), &SymMat::from_upper(D, &mc));
+                assert!(da.is_finite() && (da - r).abs() <= 1e-9 * (1.0 + r), "D={D}: {da} vs {r}");
+            }
+        }
+    }
+
+    #[test]
+    fn two_windows_at_once_give_each_windows_own_divergence() {
+        pair_matches_singles::<1>();
+        pair_matches_singles::<3>();
+        pair_matches_singles::<5>();
+        pair_matches_singles::<11>();
+    }
+}

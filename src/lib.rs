@@ -6,7 +6,6 @@
 //! and call [`runner::run_sequence`].
 
 pub mod backend;
-pub mod calibration;
 pub mod camera;
 pub mod cli;
 pub mod covariance;
@@ -14,6 +13,7 @@ pub mod distance;
 pub mod duo;
 pub mod engine;
 pub mod error;
+pub mod evaluate;
 pub mod features;
 pub mod geometry;
 pub mod gpu;

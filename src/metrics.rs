@@ -67,6 +67,21 @@ pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
     }
 }
 
+/// The median of `v` (0 for none): the middle value, or the mean of the two middle ones.
+pub fn median(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -37,7 +37,7 @@ impl Sequence {
     /// Opens an OTB folder, a plain folder of frames, or a video file.
     pub fn open(path: &Path) -> Result<Sequence> {
         if !path.exists() {
-            return Err(Error::file(path, None, "no such file or folder"));
+            return Err(Error::sequence(path, "no such file or folder"));
         }
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "sequence".into());
         if path.is_file() {
@@ -52,7 +52,7 @@ impl Sequence {
                     gt_path: None,
                 });
             }
-            return Err(Error::file(path, None, format!("not a sequence folder nor a video file (.{ext})")));
+            return Err(Error::sequence(path, format!("not a sequence folder nor a video file (.{ext})")));
         }
         let img_dir = if path.join("img").is_dir() { path.join("img") } else { path.to_path_buf() };
         let frames = list_frames(&img_dir)?;
@@ -68,7 +68,7 @@ impl Sequence {
             let boxes = parse_ground_truth(&gt)?;
             let n = seq.len().unwrap();
             if boxes.len() != n {
-                return Err(Error::file(
+                return Err(Error::ground_truth(
                     &gt,
                     None,
                     format!("{} ground-truth lines for {} frames in {}", boxes.len(), n, img_dir.display()),
@@ -86,7 +86,11 @@ impl Sequence {
         let boxes = parse_ground_truth(gt)?;
         if let Some(n) = self.len() {
             if boxes.len() != n {
-                return Err(Error::file(gt, None, format!("{} ground-truth lines for {} frames", boxes.len(), n)));
+                return Err(Error::ground_truth(
+                    gt,
+                    None,
+                    format!("{} ground-truth lines for {} frames", boxes.len(), n),
+                ));
             }
         }
         self.ground_truth = Some(boxes);
@@ -170,7 +174,7 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
         .filter(|p| p.is_file() && IMAGE_EXT.contains(&ext_of(p).as_str()))
         .collect();
     if v.is_empty() {
-        return Err(Error::file(dir, None, "no image frames (jpg, png, bmp, ppm) found"));
+        return Err(Error::sequence(dir, "no image frames (jpg, png, bmp, ppm) found"));
     }
     let num = |p: &PathBuf| p.file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse::<u64>().ok());
     if v.iter().all(|p| num(p).is_some()) {
@@ -178,9 +182,8 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
         for w in v.windows(2) {
             let (a, b) = (num(&w[0]).unwrap(), num(&w[1]).unwrap());
             if b != a + 1 {
-                return Err(Error::file(
+                return Err(Error::sequence(
                     dir,
-                    None,
                     format!("frame {} missing (after {})", a + 1, w[0].file_name().unwrap().to_string_lossy()),
                 ));
             }
@@ -193,7 +196,7 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Decodes an image file to RGB8, naming the file on failure.
 pub fn load_image(p: &Path) -> Result<Frame> {
-    let img = image::open(p).map_err(|e| Error::file(p, None, format!("cannot decode frame: {e}")))?;
+    let img = image::open(p).map_err(|e| Error::sequence(p, format!("cannot decode frame: {e}")))?;
     let rgb = img.into_rgb8();
     let (w, h) = rgb.dimensions();
     Ok(Frame::new(w, h, rgb.into_raw()))
@@ -213,12 +216,12 @@ pub fn parse_ground_truth_str(text: &str, p: &Path) -> Result<Vec<Option<BBox>>>
     for (ln, line) in lines[..last_nonempty].iter().enumerate() {
         let t = line.trim();
         if t.is_empty() {
-            return Err(Error::file(p, Some(ln + 1), "empty line"));
+            return Err(Error::ground_truth(p, Some(ln + 1), "empty line"));
         }
         let vals: Vec<&str> =
             t.split(|c: char| c == ',' || c == '\t' || c == ' ' || c == ';').filter(|s| !s.is_empty()).collect();
         if vals.len() != 4 {
-            return Err(Error::file(
+            return Err(Error::ground_truth(
                 p,
                 Some(ln + 1),
                 format!("expected 4 values x,y,w,h, found {} in '{t}'", vals.len()),
@@ -226,17 +229,19 @@ pub fn parse_ground_truth_str(text: &str, p: &Path) -> Result<Vec<Option<BBox>>>
         }
         let mut v = [0.0; 4];
         for (k, s) in vals.iter().enumerate() {
-            v[k] = s.parse::<f64>().map_err(|_| Error::file(p, Some(ln + 1), format!("unparsable value '{s}'")))?;
+            v[k] = s
+                .parse::<f64>()
+                .map_err(|_| Error::ground_truth(p, Some(ln + 1), format!("unparsable value '{s}'")))?;
         }
         if v.iter().any(|x| x.is_nan()) || v.iter().all(|&x| x == 0.0) {
             out.push(None);
             continue;
         }
         if v.iter().any(|x| !x.is_finite()) {
-            return Err(Error::file(p, Some(ln + 1), format!("non-finite value in '{t}'")));
+            return Err(Error::ground_truth(p, Some(ln + 1), format!("non-finite value in '{t}'")));
         }
         if v[2] <= 0.0 || v[3] <= 0.0 {
-            return Err(Error::file(p, Some(ln + 1), format!("box with non-positive size {}x{}", v[2], v[3])));
+            return Err(Error::ground_truth(p, Some(ln + 1), format!("box with non-positive size {}x{}", v[2], v[3])));
         }
         out.push(Some(BBox::new(v[0], v[1], v[2], v[3])));
     }
@@ -283,10 +288,7 @@ pub fn interpolate(sparse: &[Option<BBox>]) -> Result<Vec<BBox>> {
 }
 
 fn ffmpeg_missing(path: &Path, what: &str, e: std::io::Error) -> Error {
-    Error::file(
-        path,
-        None,
-        format!("decoding video needs the '{what}' executable on PATH ({e}); install ffmpeg (e.g. apt-get install ffmpeg) or extract the frames to a folder"),
+    Error::sequence(path, format!("decoding video needs the '{what}' executable on PATH ({e}); install ffmpeg (e.g. apt-get install ffmpeg) or extract the frames to a folder"),
     )
 }
 
@@ -307,18 +309,14 @@ fn probe_video(path: &Path) -> Result<(u32, u32, Option<usize>)> {
         .output()
         .map_err(|e| ffmpeg_missing(path, "ffprobe", e))?;
     if !out.status.success() {
-        return Err(Error::file(
-            path,
-            None,
-            format!("ffprobe failed: {}", String::from_utf8_lossy(&out.stderr).trim()),
-        ));
+        return Err(Error::sequence(path, format!("ffprobe failed: {}", String::from_utf8_lossy(&out.stderr).trim())));
     }
     let s = String::from_utf8_lossy(&out.stdout);
     let vals: Vec<&str> = s.trim().split(',').collect();
     let parse = |i: usize| vals.get(i).and_then(|v| v.trim().parse::<u64>().ok());
     match (parse(0), parse(1)) {
         (Some(w), Some(h)) if w > 0 && h > 0 => Ok((w as u32, h as u32, parse(2).map(|n| n as usize))),
-        _ => Err(Error::file(path, None, format!("ffprobe found no video stream (said '{}')", s.trim()))),
+        _ => Err(Error::sequence(path, format!("ffprobe found no video stream (said '{}')", s.trim()))),
     }
 }
 
@@ -389,9 +387,8 @@ impl FrameReader {
                                     if let Some(mut e) = child.stderr.take() {
                                         let _ = e.read_to_string(&mut err);
                                     }
-                                    let _ = tx.send(Err(Error::file(
+                                    let _ = tx.send(Err(Error::sequence(
                                         &path,
-                                        None,
                                         format!("ffmpeg failed at frame {}: {}", i + 1, err.trim()),
                                     )));
                                 }
@@ -399,9 +396,8 @@ impl FrameReader {
                             return;
                         }
                         if got < n {
-                            let _ = tx.send(Err(Error::file(
+                            let _ = tx.send(Err(Error::sequence(
                                 &path,
-                                None,
                                 format!("truncated frame {} ({got} of {n} bytes)", i + 1),
                             )));
                             let _ = child.kill();

@@ -1,7 +1,7 @@
 //! Calibration on synthetic cameras with noise: normalised DLT -> K, R, C; world point ->
 //! pan/tilt from the recovered pose; the look-up-table alternative.
 
-use covtrack::calibration::{decompose, dlt, rot, PanTiltLut, PtzPose};
+use covtrack::camera::geometry::{decompose, dlt, rot, PanTiltLut, PtzPose};
 use nalgebra::{Matrix3, Matrix3x4, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -93,7 +93,7 @@ fn dlt_recovers_k_r_c_with_noise() {
         let x = Vector3::new(rng.gen_range(-5.0..8.0), rng.gen_range(-6.0..0.0), rng.gen_range(0.0..10.0));
         let (pa, ta) = pose.world_to_pan_tilt(&x);
         let d = s.base * (x - s.c);
-        let (pt, tt) = covtrack::calibration::dir_to_pan_tilt(&d);
+        let (pt, tt) = covtrack::camera::geometry::dir_to_pan_tilt(&d);
         worst = worst.max((pa - pt).abs()).max((ta - tt).abs());
     }
     eprintln!("pose: worst pan/tilt error {worst:.3} deg");
@@ -120,7 +120,7 @@ fn dlt_rejects_bad_input() {
 #[test]
 fn lookup_table_interpolates_ground_points() {
     let s = synth(0.0, 0.0);
-    let truth = |x: &Vector3<f64>| covtrack::calibration::dir_to_pan_tilt(&(s.base * (x - s.c)));
+    let truth = |x: &Vector3<f64>| covtrack::camera::geometry::dir_to_pan_tilt(&(s.base * (x - s.c)));
     // records on a 1 m grid of the ground plane y = 0 (what an operator would collect)
     let mut lut = PanTiltLut::default();
     let mut rng = ChaCha8Rng::seed_from_u64(9);

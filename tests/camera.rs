@@ -4,8 +4,9 @@
 
 mod common;
 
-use covtrack::calibration::{self_calibrate_focal, settle, ZoomTable};
+use covtrack::camera::calibrate::{self_calibrate_focal, settle};
 use covtrack::camera::follow::{follow, FollowConfig, Init, Strategy};
+use covtrack::camera::geometry::ZoomTable;
 use covtrack::camera::master::{run_strict, Mapper};
 use covtrack::camera::sim::{self, Clock, Faults, SimConfig, World};
 use covtrack::camera::vapix::{Credentials, VapixCamera, VapixConfig};
@@ -115,7 +116,7 @@ fn vapix_client_against_simulator_with_digest_auth() {
     let (f0, _) = settle(&mut cam, 200).unwrap();
     cam.center(240.0, 60.0, 320, 240).unwrap();
     let (f1, _) = settle(&mut cam, 200).unwrap();
-    let (dx, dy, ncc) = covtrack::calibration::match_patch(&f0, &f1, (230, 50, 20), 120).unwrap();
+    let (dx, dy, ncc) = covtrack::camera::calibrate::match_patch(&f0, &f1, (230, 50, 20), 120).unwrap();
     assert!(
         ncc > 0.8 && (240.0 + dx - 159.5).abs() < 3.0 && (60.0 + dy - 119.5).abs() < 3.0,
         "centre moved pixel by ({dx},{dy}), ncc {ncc}"
@@ -124,7 +125,7 @@ fn vapix_client_against_simulator_with_digest_auth() {
     let before = cam.position().unwrap();
     cam.area_zoom(160.0, 120.0, 200.0, 320, 240).unwrap();
     let (_, az) = settle(&mut cam, 200).unwrap();
-    let mag = |z: f64| covtrack::calibration::magnification(z, 10.0);
+    let mag = |z: f64| covtrack::camera::geometry::magnification(z, 10.0);
     assert!((mag(az.zoom) / mag(before.zoom) - 2.0).abs() < 0.01, "{before:?} -> {az:?}");
     cam.move_dir("home").unwrap();
     assert!(cam.move_dir("sideways").is_err());
@@ -365,7 +366,7 @@ fn focal_self_calibration_against_simulator() {
 
 #[test]
 fn master_strict_aims_at_world_points() {
-    use covtrack::calibration::PtzPose;
+    use covtrack::camera::geometry::PtzPose;
     let h = sim::start(still_cfg(Faults::none()), "127.0.0.1:0").unwrap();
     let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
     // camera at the origin, base frame = world frame
@@ -462,7 +463,7 @@ fn cli_sim_follow_and_presets() {
 
 #[test]
 fn master_hybrid_hands_over_to_the_tracker() {
-    use covtrack::calibration::{Intrinsics, PtzPose};
+    use covtrack::camera::geometry::{Intrinsics, PtzPose};
     use covtrack::camera::master::run_hybrid;
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/Crossing");
     let mut cfg = seq_cfg(&p, Faults::default_faults(), 11);
@@ -471,7 +472,7 @@ fn master_hybrid_hands_over_to_the_tracker() {
     let wk = Intrinsics::from_hfov(cfg.world_hfov, 360, 240);
     let (cx, cy) = gt0.centre();
     let ray = wk.ray(cx - 1.0, cy - 1.0);
-    let (tp, tt) = covtrack::calibration::dir_to_pan_tilt(&ray);
+    let (tp, tt) = covtrack::camera::geometry::dir_to_pan_tilt(&ray);
     // looking 2.5 deg away: the target walks ~1 px per frame while the camera turns
     cfg.start = Some(PtzPosition { pan: tp + 2.0, tilt: tt + 1.5, zoom: 1.0 });
     let table = ZoomTable::from_zoom_law(cfg.hfov1, 360, 240, cfg.max_mag, 11);

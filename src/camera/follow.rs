@@ -8,8 +8,8 @@
 //! stops cleanly with a summary after too many consecutive errors, at the end of the
 //! stream or of the simulator's world sequence, or after `frames` frames.
 
-use super::{Camera, PtzPosition, Snapshot};
-use crate::calibration::{pan_tilt_to_pixel, pixel_to_relative, ZoomTable};
+use super::geometry::{pan_tilt_to_pixel, pixel_to_relative, ZoomTable};
+use super::ptz::{Camera, PtzPosition, Snapshot};
 use crate::engine::CpuEngine;
 use crate::error::{Error, Result};
 use crate::geometry::BBox;
@@ -293,7 +293,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                 }
                 match timed(&mut tm.track, || t.step(&mut engine, frame)) {
                     Ok(r) => r.bbox,
-                    Err(e) => return Err(Error::Other(format!("tracker failed at frame {}: {e}", frames + 1))),
+                    Err(e) => return Err(Error::Tracking(format!("tracker failed at frame {}: {e}", frames + 1))),
                 }
             }
         };
@@ -410,7 +410,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                             if outside { pixel_to_relative(&k, pos.pan, pos.tilt, cx, cy) } else { (0.0, 0.0) };
                         match timed(&mut tm.cam, || cam.relative(rp, rt, rz)) {
                             Ok(()) => {
-                                let dir = crate::calibration::pixel_to_pan_tilt(&k, pos.pan, pos.tilt, cx, cy);
+                                let dir = super::geometry::pixel_to_pan_tilt(&k, pos.pan, pos.tilt, cx, cy);
                                 pending = Some(Pending { dir, size: (bbox.w, bbox.h), fx: k.fx, last: pos, still: 0 });
                             }
                             Err(e) => {

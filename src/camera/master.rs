@@ -5,8 +5,8 @@
 //! target over to the visual tracker and follows it.
 
 use super::follow::{follow, FollowConfig, FollowReport, Init};
-use super::Camera;
-use crate::calibration::{PanTiltLut, PtzPose};
+use super::geometry::{PanTiltLut, PtzPose};
+use super::ptz::Camera;
 use crate::error::{Error, Result};
 use crate::geometry::BBox;
 use nalgebra::Vector3;
@@ -123,7 +123,7 @@ pub fn run_hybrid(
     let m = first.ok_or_else(|| Error::input(format!("{source}: no master point before the end of input")))?;
     let (p, t) = mapper.map(&Vector3::new(m.x, m.y, m.z))?;
     cam.absolute(Some(p), Some(t), None)?;
-    let (frame, _pos) = crate::calibration::settle(cam, 300)?;
+    let (frame, _pos) = super::calibrate::settle(cam, 300)?;
     let (w, h) = (m.w.unwrap_or(default_size.0), m.h.unwrap_or(default_size.1));
     let b = BBox::from_centre((frame.width as f64 + 1.0) / 2.0, (frame.height as f64 + 1.0) / 2.0, w, h);
     let r = follow(cam, Init::Box(b), cfg)?;

@@ -6,9 +6,8 @@
 //! config or `COVTRACK_CAMERA_USER` / `COVTRACK_CAMERA_PASSWORD`; they never appear in
 //! `Debug` output, errors or reports.
 
-use super::{
-    parse_limits, parse_position, parse_presets, Camera, FrameStream, PtzLimits, PtzPosition, SimTruth, Snapshot,
-};
+use super::ptz::{Camera, FrameStream, PtzLimits, PtzPosition, SimTruth, Snapshot};
+use super::reply::{parse_limits, parse_position, parse_presets};
 use crate::error::{Error, Result};
 use crate::features::Frame;
 use crate::geometry::BBox;
@@ -370,7 +369,7 @@ impl VapixCamera {
                         c if c >= 500 => format!("{c} server error"),
                         c => format!("HTTP {c}"),
                     };
-                    let detail = super::clip(body.trim(), 100);
+                    let detail = super::reply::clip(body.trim(), 100);
                     let e = Error::Camera(format!(
                         "{what}: {msg}{}",
                         if detail.is_empty() { String::new() } else { format!(" ('{detail}')") }
@@ -383,7 +382,7 @@ impl VapixCamera {
                 }
                 Err(ureq::Error::Transport(t)) => {
                     let kind = t.kind();
-                    let detail = t.message().map(|m| super::clip(m, 80)).unwrap_or_default();
+                    let detail = t.message().map(|m| super::reply::clip(m, 80)).unwrap_or_default();
                     let e = Error::Camera(format!(
                         "{what}: {} unreachable or not answering ({kind}{}) after {attempt} tr{}",
                         self.base,
@@ -404,7 +403,7 @@ impl VapixCamera {
         self.commands += 1;
         match self.get(&format!("/axis-cgi/com/ptz.cgi?camera={}&{query}", self.cfg.camera), idempotent, false)? {
             Reply::Text(t) => {
-                super::parse_kv(&t, query)?;
+                super::reply::parse_kv(&t, query)?;
                 Ok(())
             }
             Reply::Bytes(..) => Ok(()),
@@ -468,7 +467,7 @@ fn read_reply(resp: ureq::Response, binary: bool, what: &str) -> Result<Reply> {
             let t = String::from_utf8_lossy(&buf);
             return Err(Error::Camera(format!(
                 "{what}: expected an image, got '{ctype}' ('{}')",
-                super::clip(t.trim(), 80)
+                super::reply::clip(t.trim(), 80)
             )));
         }
         return Ok(Reply::Bytes(buf, truth));
@@ -664,7 +663,7 @@ fn check_preset_name(n: &str) -> Result<()> {
     if n.is_empty() || n.len() > 31 || !n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
         return Err(Error::input(format!(
             "preset name '{}' must be 1-31 characters of A-Z a-z 0-9 _ -",
-            super::clip(n, 40)
+            super::reply::clip(n, 40)
         )));
     }
     Ok(())

@@ -1582,7 +1582,7 @@ impl ImprovedState {
         // reference floor: 2% of the median coarse distance (background vs model)
         let finite: Vec<f64> = raw.iter().copied().filter(|d| d.is_finite()).collect();
         if !finite.is_empty() {
-            conf.set_floor(REF_FLOOR_FRAC * crate::tracker::eval::median(&finite));
+            conf.set_floor(REF_FLOOR_FRAC * crate::metrics::median(&finite));
         }
         let ds: Vec<f64> = raw.iter().zip(&batch.windows).map(|(d, w)| d * prior(w)).collect();
         let mut order: Vec<usize> = (0..ds.len()).filter(|&i| !ds[i].is_nan()).collect();

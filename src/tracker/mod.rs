@@ -11,7 +11,6 @@
 //! All covariance work goes through the [`CovEngine`], so both modes run on every backend.
 //! `eval.rs` holds the `eval-all` subcommand (per-sequence accuracy/speed table).
 
-pub mod eval;
 pub mod improved;
 pub mod original;
 

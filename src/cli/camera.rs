@@ -1,14 +1,14 @@
-//! CLI of the camera module: `camera-sim`, `follow` (with optional master input) and
-//! `presets-plan`. Wired into `crate::cli` as one flattened variant.
+//! `camera-sim`, `follow` (with optional master input) and `presets-plan`: the camera
+//! module's command line, wired into [`super::Cmd`] as one flattened variant.
 
-use super::follow::{follow, FollowConfig, FollowReport, Init, Strategy};
-use super::master::{run_hybrid, run_strict, tcp_input, Mapper};
-use super::presets::{draw_png, plan, PlanInput};
-use super::sim::{self, Clock, Faults, SimConfig, World};
-use super::vapix::{redact_url, Credentials, VapixCamera, VapixConfig};
-use super::PtzPosition;
-use crate::calibration::{PanTiltLut, PtzPose, ZoomTable};
-use crate::cli::{parse_box, TrackerOpts};
+use super::opts::{parse_box, TrackerOpts};
+use crate::camera::follow::{follow, FollowConfig, FollowReport, Init, Strategy};
+use crate::camera::geometry::{PanTiltLut, PtzPose, ZoomTable};
+use crate::camera::master::{run_hybrid, run_strict, tcp_input, Mapper};
+use crate::camera::presets::{draw_png, plan, PlanInput};
+use crate::camera::ptz::PtzPosition;
+use crate::camera::sim::{self, Clock, Faults, SimConfig, World};
+use crate::camera::vapix::{redact_url, Credentials, VapixCamera, VapixConfig};
 use crate::error::{Error, Result};
 use clap::{Args, Subcommand};
 use std::io::Write;
@@ -316,7 +316,7 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
         Some(p) => ZoomTable::load(p)?,
         None => {
             // the frame size comes from a first snapshot
-            let s = super::Camera::snapshot(&mut cam)
+            let s = crate::camera::ptz::Camera::snapshot(&mut cam)
                 .map_err(|e| Error::Camera(format!("{} ({})", e, redact_url(&a.camera))))?;
             ZoomTable::from_zoom_law(a.hfov, s.frame.width, s.frame.height, a.max_mag, 11)
         }

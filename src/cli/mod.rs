@@ -1,0 +1,81 @@
+//! The `covtrack` command line: argument parsing and the subcommands' glue. All the
+//! work is done by the library modules; this file only reads options, calls them and
+//! prints or writes their results.
+
+pub mod camera;
+pub mod eval;
+pub mod opts;
+pub mod track;
+
+pub use opts::{parse_box, SeqOpts, TrackerOpts};
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use track::{BenchArgs, InterpArgs, TrackArgs};
+
+#[derive(Parser)]
+#[command(name = "covtrack", version, about = "Region-covariance tracking, descriptor optimisation and PTZ control")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+pub enum Cmd {
+    /// Track a target through a sequence (OTB folder, folder of frames, or video file).
+    Track(TrackArgs),
+    /// Metrics of a results file against ground truth, as JSON.
+    Eval {
+        #[arg(long)]
+        gt: PathBuf,
+        #[arg(long)]
+        results: PathBuf,
+    },
+    /// Tracking throughput of the original work's Table 1 feature sets on a sequence.
+    Bench(BenchArgs),
+    /// Fill a sparse annotation (every k-th frame labelled) by linear interpolation.
+    AnnotateInterpolate(InterpArgs),
+    /// Print the feature catalogue (names, bits, meaning).
+    Features,
+    /// GPU figures: per-stage kernel times, windows/s, integral bandwidth vs buffer copy.
+    GpuBench(crate::gpu::bench::GpuBenchArgs),
+    /// Track several sequences and print a per-sequence accuracy/speed table.
+    EvalAll(eval::EvalAllArgs),
+    #[command(flatten)]
+    Opt(crate::optimiser::OptCmd),
+    #[command(flatten)]
+    Camera(camera::CameraCmd),
+}
+
+pub fn run(cli: Cli) -> crate::Result<()> {
+    match &cli.cmd {
+        Cmd::Track(a) => track::cmd_track(a),
+        Cmd::Eval { gt, results } => track::cmd_eval(gt, results),
+        Cmd::Bench(a) => track::cmd_bench(a),
+        Cmd::AnnotateInterpolate(a) => track::cmd_interp(a),
+        Cmd::Features => {
+            println!("{:<4} {:<5} description", "bit", "name");
+            for (i, f) in crate::features::Feature::ALL.iter().enumerate() {
+                println!("{:<4} {:<5} {}", i, f.name(), f.description());
+            }
+            Ok(())
+        }
+        Cmd::GpuBench(a) => crate::gpu::bench::run(a),
+        Cmd::EvalAll(a) => eval::cmd_eval_all(a),
+        Cmd::Opt(c) => crate::optimiser::run(c),
+        Cmd::Camera(c) => camera::run(c),
+    }
+}
+
+/// Entry point of the binary; returns the exit code.
+pub fn main() -> i32 {
+    let cli = Cli::parse();
+    crate::init_thread_pool();
+    match run(cli) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e}");
+            1
+        }
+    }
+}
