@@ -23,6 +23,9 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
 
+/// The frame type lives in the image layer; kept here so `features::Frame` still works.
+pub use crate::image::Frame;
+
 /// Upper bound on the number of features in one descriptor (room above the 11 built-in).
 pub const MAX_FEATURES: usize = 16;
 
@@ -241,39 +244,6 @@ impl TryFrom<String> for FeatureSet {
     type Error = Error;
     fn try_from(s: String) -> Result<Self> {
         FeatureSet::parse(&s)
-    }
-}
-
-/// An RGB frame, 8 bits per channel, interleaved, row-major.
-#[derive(Clone, Debug)]
-pub struct Frame {
-    pub width: u32,
-    pub height: u32,
-    pub rgb: Vec<u8>,
-}
-
-impl Frame {
-    pub fn new(width: u32, height: u32, rgb: Vec<u8>) -> Frame {
-        assert_eq!(rgb.len(), width as usize * height as usize * 3);
-        Frame { width, height, rgb }
-    }
-
-    #[inline]
-    pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
-        let i = (y as usize * self.width as usize + x as usize) * 3;
-        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
-    }
-
-    pub fn bounds(&self) -> IRect {
-        IRect::new(0, 0, self.width as i32, self.height as i32)
-    }
-
-    #[inline]
-    pub fn intensity(&self, x: i32, y: i32) -> f64 {
-        let xc = x.clamp(0, self.width as i32 - 1) as u32;
-        let yc = y.clamp(0, self.height as i32 - 1) as u32;
-        let [r, g, b] = self.pixel(xc, yc);
-        0.299 * r as f64 + 0.587 * g as f64 + 0.114 * b as f64
     }
 }
 

@@ -17,6 +17,7 @@ pub mod error;
 pub mod features;
 pub mod geometry;
 pub mod gpu;
+pub mod image;
 pub mod integral;
 pub mod metrics;
 pub mod optimiser;

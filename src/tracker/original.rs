@@ -6,12 +6,12 @@
 //! (smaller, same, larger) are compared with the model and the closest one wins.
 //! Ties go to the first candidate in scan order, so results do not depend on threads.
 
-use super::{Predict, TrackerConfig};
+use super::config::{Predict, TrackerConfig};
 use crate::distance::Model;
 use crate::engine::{CovEngine, WindowBatch};
 use crate::error::{Error, Result};
-use crate::features::Frame;
 use crate::geometry::{BBox, IRect};
+use crate::image::Frame;
 
 /// Predicts the next centre from past centres (oldest first).
 pub fn predict_centre(hist: &[(f64, f64)], p: Predict) -> (f64, f64) {
