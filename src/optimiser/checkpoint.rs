@@ -4,11 +4,12 @@
 //! reloads both and continues; the per-generation random streams depend only on the
 //! seed and the generation, so a resumed run ends exactly where an uninterrupted one does.
 
-use super::chromosome::Record;
-use super::psa::PsaState;
-use super::scoring::Cache;
+use super::algorithms::state::PsaState;
+use super::objectives::Record;
+use super::problem::StudyTiming;
+use super::scoring::cache::Cache;
+use super::settings::{Settings, Shard};
 use super::table;
-use super::Settings;
 use crate::error::{Error, Result};
 use crate::features::FeatureSet;
 use serde::{Deserialize, Serialize};
@@ -29,10 +30,10 @@ pub struct Checkpoint {
     pub finished: bool,
     /// the shard of an exhaustive run
     #[serde(default)]
-    pub shard: Option<super::exhaustive::Shard>,
+    pub shard: Option<Shard>,
     /// where the run's time went so far (a resumed run's summary adds to it)
     #[serde(default)]
-    pub timing: Option<super::scoring::StudyTiming>,
+    pub timing: Option<StudyTiming>,
 }
 
 pub fn save(dir: &Path, cp: &Checkpoint, cache: &Cache) -> Result<()> {

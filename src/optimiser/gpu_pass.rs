@@ -24,8 +24,9 @@
 //! grey maps come from the pass's [`FrameShared`] (kept by the sequence between passes,
 //! as in the CPU pass), the same pixels as a standalone tracker's.
 
-use super::scoring::{work_units, FrameShared, LoadedSeq, Track};
-use crate::engine::{CovEngine, PackedCovs, RawCovs, WindowBatch};
+use super::scoring::load::LoadedSeq;
+use super::scoring::pass::Track;
+use crate::engine::{work_units, CovEngine, FrameShared, PackedCovs, RawCovs, WindowBatch};
 use crate::error::{Error, Result};
 use crate::features::{FeatureSet, Frame};
 use crate::geometry::IRect;
@@ -79,6 +80,8 @@ struct Step {
 
 /// A tracker's engine in the pass: covariances from the coordinator, working frames and
 /// grey maps from the frame's [`FrameShared`], work counted as a standalone run counts it.
+/// Not a wrapper of another engine but the trackers' end of the pass's channel to the
+/// coordinator (which owns the backend's engine), so it stays with the pass.
 struct Coalesced {
     tx: Sender<Msg>,
     group: usize,
@@ -350,7 +353,8 @@ pub fn track_population_coalesced(
 mod tests {
     use super::*;
     use crate::engine::CpuEngine;
-    use crate::optimiser::scoring::{load_sequence, track_independent};
+    use crate::optimiser::scoring::load::load_sequence;
+    use crate::optimiser::scoring::pass::track_independent;
     use std::path::Path;
 
     fn crossing(frames: usize) -> LoadedSeq {

@@ -9,8 +9,9 @@
 //! DejaVu/Liberation paths that exists is used; without one, plots are drawn without
 //! text (a note says so once).
 
-use super::chromosome::{nondominated, Objectives, Record};
-use super::npga::Analysis;
+use super::algorithms::npga::Analysis;
+use super::indicators::nondominated;
+use super::objectives::{Objectives, Record};
 use super::table::features_field;
 use crate::error::{Error, Result};
 use plotters::prelude::*;
@@ -363,14 +364,14 @@ pub fn plot_front(
 mod tests {
     use super::*;
     use crate::features::FeatureSet;
-    use crate::optimiser::chromosome::{AccuracyKind, CostMode};
+    use crate::optimiser::objectives::{AccuracyKind, CostMode};
 
     #[test]
     fn budget_picks() {
         let rec = |bits: &str, work: f64, cle: f64| Record {
             set: FeatureSet::parse(bits).unwrap(),
             mct_ms: 0.0,
-            mct_src: crate::optimiser::chromosome::MctSource::Measured,
+            mct_src: crate::optimiser::objectives::MctSource::Measured,
             work,
             cle,
             p20: 0.0,

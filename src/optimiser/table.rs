@@ -3,7 +3,7 @@
 //! input). Floats are written in Rust's shortest round-trip form, so a table read back
 //! gives bit-identical records (`inf`/`NaN` included).
 
-use super::chromosome::{MctSource, Record};
+use super::objectives::{MctSource, Record};
 use crate::error::{Error, Result};
 use crate::features::FeatureSet;
 use std::collections::BTreeMap;

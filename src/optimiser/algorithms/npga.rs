@@ -18,8 +18,10 @@
 //!
 //! Termination by generations or by the quality-point criterion ([`quality_met`]).
 
-use super::chromosome::{dominates, n_genes, pareto_ranks, random_chromosome, repair};
+use super::ask_tell::{AskTell, Generation, Generational};
 use crate::features::FeatureSet;
+use crate::optimiser::chromosome::{n_genes, random_chromosome, repair};
+use crate::optimiser::indicators::{dominates, pareto_ranks};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -168,7 +170,8 @@ fn push_distinct(out: &mut Vec<FeatureSet>, c: FeatureSet, tries: &mut usize, rn
 
 /// The next population from the evaluated current one.
 pub fn next_generation(p: &NpgaParams, sets: &[FeatureSet], pts: &[[f64; 2]], rng: &mut ChaCha8Rng) -> Vec<FeatureSet> {
-    let n = p.population.min(super::chromosome::all_descriptors(super::chromosome::MIN_GENES).len());
+    let n =
+        p.population.min(crate::optimiser::chromosome::all_descriptors(crate::optimiser::chromosome::MIN_GENES).len());
     let an = analyse(pts, p.niche_radius);
     let order = fitness_order(sets, &an);
     let mut out: Vec<FeatureSet> = Vec::with_capacity(n);
@@ -249,6 +252,38 @@ pub fn next_generation(p: &NpgaParams, sets: &[FeatureSet], pts: &[[f64; 2]], rn
     out
 }
 
+/// The NPGA behind the ask/tell interface: the next generation comes from the
+/// evaluated population alone (no evaluations within a generation).
+pub struct Npga {
+    params: NpgaParams,
+    out: Vec<FeatureSet>,
+}
+
+impl Npga {
+    pub fn new(params: NpgaParams) -> Npga {
+        Npga { params, out: Vec::new() }
+    }
+}
+
+impl Generational for Npga {
+    fn begin(&mut self, g: Generation) {
+        let mut rng = g.rng;
+        self.out = next_generation(&self.params, g.pop, g.pts, &mut rng);
+    }
+
+    fn next_population(&mut self) -> Vec<FeatureSet> {
+        std::mem::take(&mut self.out)
+    }
+}
+
+impl AskTell for Npga {
+    fn ask(&mut self) -> Option<Vec<FeatureSet>> {
+        None
+    }
+
+    fn tell(&mut self, _pts: &[[f64; 2]]) {}
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -270,7 +305,7 @@ mod tests {
     #[test]
     fn generations_are_distinct_and_valid() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let sets = super::super::chromosome::random_population(20, &mut rng);
+        let sets = crate::optimiser::chromosome::random_population(20, &mut rng);
         let pts: Vec<[f64; 2]> = sets.iter().map(|s| [s.len() as f64, (s.0 % 7) as f64]).collect();
         for sel in 1..=3 {
             let p = NpgaParams { population: 20, elite: 5, selection: sel, ..Default::default() };

@@ -5,52 +5,42 @@
 //! come from the same settings and cover every descriptor exactly once, and writes the
 //! merged table, identical to a one-run table (bit for bit in counted cost mode).
 
-use super::chromosome::{all_descriptors, Record, MIN_GENES};
-use super::scoring::{Cache, Scorer};
-use super::{checkpoint, table, Settings};
+use super::ask_tell::AskTell;
 use crate::error::{Error, Result};
 use crate::features::FeatureSet;
+use crate::optimiser::checkpoint;
+use crate::optimiser::objectives::Record;
+use crate::optimiser::problem::Scorer;
+use crate::optimiser::scoring::cache::Cache;
+use crate::optimiser::settings::Settings;
+pub use crate::optimiser::settings::Shard;
+use crate::optimiser::table;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-/// `i/n` with `0 <= i < n`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Shard {
-    pub index: usize,
-    pub count: usize,
-}
-
-impl Shard {
-    pub fn parse(s: &str) -> Result<Shard> {
-        let bad = || Error::input(format!("--shard '{s}' must be i/n with 0 <= i < n (e.g. 0/4)"));
-        let (a, b) = s.split_once('/').ok_or_else(bad)?;
-        let index: usize = a.trim().parse().map_err(|_| bad())?;
-        let count: usize = b.trim().parse().map_err(|_| bad())?;
-        if count == 0 || index >= count {
-            return Err(bad());
-        }
-        Ok(Shard { index, count })
-    }
-
-    pub fn whole() -> Shard {
-        Shard { index: 0, count: 1 }
-    }
-
-    pub fn sets(&self) -> Vec<FeatureSet> {
-        all_descriptors(MIN_GENES)
-            .into_iter()
-            .enumerate()
-            .filter(|(i, _)| i % self.count == self.index)
-            .map(|(_, s)| s)
-            .collect()
-    }
-}
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ShardInfo {
     pub settings: Settings,
     pub shard: Shard,
     pub descriptors: usize,
+}
+
+/// The exhaustive enumeration behind the ask/tell interface: asks for the descriptors
+/// not evaluated yet, `chunk` at a time (one population pass each), in bit order.
+pub struct Exhaustive {
+    todo: Vec<FeatureSet>,
+    chunk: usize,
+    next: usize,
+}
+
+impl AskTell for Exhaustive {
+    fn ask(&mut self) -> Option<Vec<FeatureSet>> {
+        let c = self.todo.get(self.next..)?.iter().take(self.chunk).copied().collect::<Vec<_>>();
+        self.next += c.len();
+        (!c.is_empty()).then_some(c)
+    }
+
+    fn tell(&mut self, _pts: &[[f64; 2]]) {}
 }
 
 /// Scores the shard's descriptors in chunks (`chunk` per population pass), resuming
@@ -72,8 +62,10 @@ pub fn run(
     } else {
         indicatif::ProgressBar::hidden()
     };
-    for c in todo.chunks(chunk.max(1)) {
-        cache.evaluate(scorer, c, &mut |k| bar.inc(k))?;
+    let mut alg = Exhaustive { todo, chunk: chunk.max(1), next: 0 };
+    while let Some(c) = alg.ask() {
+        let recs = cache.evaluate(scorer, &c, &mut |k| bar.inc(k))?;
+        alg.tell(&recs.iter().map(|r| settings.objectives.point(r)).collect::<Vec<_>>());
         if let Some(dir) = out {
             let cp = checkpoint::Checkpoint {
                 version: checkpoint::VERSION,

@@ -1,154 +1,17 @@
-//! Backends: who computes the covariance of every candidate window of a frame.
-//! [`CovEngine`] is the one interface the tracker and the optimiser use; [`CpuEngine`]
-//! is the f64 reference (rayon over windows), the GPU engine lives in `gpu`.
-//!
-//! A frame's work is a list of [`WindowBatch`]es: each a region of interest (integral
-//! tensors are built over it for the union feature set) and windows inside it, with
-//! the sub-descriptor whose covariance is wanted (a principal sub-matrix of the union's).
+//! The f64 CPU reference engine ([`CpuEngine`], rayon over windows) and the pieces every
+//! CPU engine shares so their results are bit-identical: the row-band split of a
+//! frame's windows ([`bands`]), the one banded scoring function ([`score_banded`]), the
+//! per-window loops ([`batch_moments`], [`score_windows`]) and the lattice test
+//! ([`lattice_of`]).
 
-use crate::covariance::{Scratch, SymMat};
+use super::{CovEngine, PackedCovs, WindowBatch};
+use crate::covariance::Scratch;
 use crate::distance::Model;
 use crate::error::Result;
 use crate::features::{compute_features_from, compute_features_with, FeatureSet, FeatureStack, Frame};
 use crate::geometry::IRect;
 use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
 use rayon::prelude::*;
-
-/// Distance of every covariance of `covs` to `model`, in parallel, by the packed hot
-/// path the CPU engine's scoring uses too ([`Model::distance_packed`]: for JBLD a
-/// fixed-size LDL^T, no allocation).
-pub fn score_packed(covs: &PackedCovs, model: &Model) -> Vec<f64> {
-    let t = covs.d * (covs.d + 1) / 2;
-    covs.data.par_chunks(t.max(1)).map(|c| model.distance_packed(c)).collect()
-}
-
-/// Windows of one region, all evaluated for the sub-descriptor `sub`.
-#[derive(Clone, Debug)]
-pub struct WindowBatch {
-    /// Region over which integral tensors are built (frame coordinates, inside the
-    /// frame); X, Y count from its corner. (An engine may build them over a region
-    /// containing it instead where that gives the same values, as the GPU's does.)
-    pub region: IRect,
-    /// Candidate windows (frame coordinates, inside `region`).
-    pub windows: Vec<IRect>,
-    /// Features whose covariance is wanted (subset of the frame's feature set).
-    pub sub: FeatureSet,
-}
-
-/// Packed upper triangles (`d(d+1)/2` values per window) of one batch's covariances,
-/// and each window's feature means (`d` values per window, in feature units).
-#[derive(Clone, Debug, Default)]
-pub struct PackedCovs {
-    pub d: usize,
-    pub data: Vec<f64>,
-    pub means: Vec<f64>,
-}
-
-impl PackedCovs {
-    pub fn len(&self) -> usize {
-        let t = self.d * (self.d + 1) / 2;
-        if t == 0 {
-            0
-        } else {
-            self.data.len() / t
-        }
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-    pub fn get(&self, i: usize) -> SymMat {
-        let t = self.d * (self.d + 1) / 2;
-        SymMat::from_upper(self.d, &self.data[i * t..(i + 1) * t])
-    }
-    /// Feature means of window `i`.
-    pub fn mean(&self, i: usize) -> &[f64] {
-        &self.means[i * self.d..(i + 1) * self.d]
-    }
-}
-
-/// One batch's covariances as an engine's call left them: unpacked, or still the
-/// device's f32 results (shared by every batch of the call: window `i`'s `d(d+1)/2`
-/// covariance values then its `d` means, at `base + i * (d(d+1)/2 + d)`), unpacked by
-/// [`RawCovs::unpack`] on whichever thread needs them. The GPU population pass hands
-/// them out so that each tracker unpacks its own on its own thread, in parallel,
-/// instead of the coordinator unpacking every tracker's while all of them wait.
-pub enum RawCovs {
-    Packed(PackedCovs),
-    F32 { words: std::sync::Arc<Vec<u32>>, d: usize, base: usize, n: usize },
-}
-
-impl RawCovs {
-    /// The covariances and means in f64 (the f32 values widened: exact).
-    pub fn unpack(self) -> PackedCovs {
-        match self {
-            RawCovs::Packed(p) => p,
-            RawCovs::F32 { words, d, base, n } => {
-                let t = d * (d + 1) / 2;
-                let vals: &[f32] = bytemuck::cast_slice(&words[base..base + (t + d) * n]);
-                let mut data = Vec::with_capacity(t * n);
-                let mut means = Vec::with_capacity(d * n);
-                for w in vals.chunks_exact((t + d).max(1)) {
-                    data.extend(w[..t].iter().map(|&v| v as f64));
-                    means.extend(w[t..].iter().map(|&v| v as f64));
-                }
-                PackedCovs { d, data, means }
-            }
-        }
-    }
-}
-
-pub trait CovEngine: Send {
-    /// Backend name for reports (`cpu`, `gpu`).
-    fn backend(&self) -> &'static str;
-    /// Human-readable device description (adapter name, backend, device type).
-    fn device(&self) -> String;
-    /// Regularised covariances of every window of every batch; features are those of
-    /// `set` (each batch's `sub` must be a subset).
-    fn covariances(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<PackedCovs>>;
-
-    /// [`Self::covariances`], each batch's possibly left for the caller to unpack
-    /// ([`RawCovs`]; the default unpacks them all here).
-    fn covariances_raw(&mut self, frame: &Frame, set: FeatureSet, batches: &[WindowBatch]) -> Result<Vec<RawCovs>> {
-        Ok(self.covariances(frame, set, batches)?.into_iter().map(RawCovs::Packed).collect())
-    }
-
-    /// `frame` area-resampled down by `k` >= 1 (the improved tracker's working frame,
-    /// [`crate::tracker::improved::resample_with`]). Engines that see many trackers on
-    /// one frame (the optimiser's population pass) share it.
-    fn downscaled(&mut self, frame: &Frame, k: f64) -> std::sync::Arc<Frame> {
-        std::sync::Arc::new(crate::tracker::improved::resample_with(frame, k, false))
-    }
-
-    /// The grey map ([`crate::tracker::improved::GreyMap`]) of `region` of `frame`.
-    /// Its sums are exact integers, so a view of a map over a larger area gives the same
-    /// cell means: engines that see many trackers on one frame share one map of the
-    /// whole frame. Default: a map of `region`.
-    fn grey_map(&mut self, frame: &Frame, region: &IRect) -> crate::tracker::improved::GreyMap {
-        crate::tracker::improved::GreyMap::new(frame, region)
-    }
-
-    /// Starts (`true`) or ends (`false`) a run of calls that all pass the same frame
-    /// (the same pixels): within one, an engine may keep a region's feature images and
-    /// integral tensors from one call for the next with the same region and set. The
-    /// improved tracker brackets each frame's calls with it. Default: nothing kept.
-    fn same_frame(&mut self, on: bool) {
-        let _ = on;
-    }
-
-    /// Whether a tracker on this engine may split its per-window CPU work across the
-    /// machine's cores itself (`duo::fill`); `false` where the engine already runs many
-    /// trackers at once (the optimiser's population pass), which keep the cores busy.
-    fn split_windows(&self) -> bool {
-        true
-    }
-
-    /// Distance of every window of `batch` to `model`. The default computes the
-    /// covariances, then the distances on the CPU in parallel ([`score_packed`]).
-    fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
-        let covs = self.covariances(frame, set, std::slice::from_ref(batch))?.pop().unwrap();
-        Ok(score_packed(&covs, model))
-    }
-}
 
 /// The f64 CPU reference backend.
 #[derive(Default)]
@@ -377,6 +240,125 @@ pub fn score_windows(
     }
 }
 
+/// How an engine builds the integral tensors of one [`score_banded`] call (over the
+/// whole region, or the two bands of [`bands`]) and where it runs each band's scoring.
+pub trait BandTensors {
+    /// The tensors of `set` over `region` (Y counted from its top row).
+    fn whole(&mut self, region: IRect) -> &IntegralTensor;
+    /// Builds the two bands' tensors (`top` over the first band's rows, `bottom` over
+    /// the second's, Y counted from the top band's first row in both) and calls `a` with
+    /// the first band's split sums and `b` with the second band's tensor. `reach` is the
+    /// lowest bottom row of a first-band window (an engine whose first thread builds its
+    /// own copy of the second band's first rows builds those up to it).
+    fn split(
+        &mut self,
+        top: IRect,
+        bottom: IRect,
+        reach: i32,
+        a: &mut (dyn FnMut(SplitTensor) + Send),
+        b: &mut (dyn FnMut(&IntegralTensor) + Send),
+    );
+}
+
+/// Distances of every window of `batch` to `model`: in one region, or in the two row
+/// bands of [`bands`] (the first band's windows from [`SplitTensor`] sums), with the
+/// per-window loop of [`score_windows`] (rayon within a band where `par` says so for
+/// its window count). The one banded scoring function of every CPU engine (the
+/// reference engine and the population pass's), so their distances are bit-identical;
+/// the engines differ only in how they build the tensors ([`BandTensors`]).
+pub fn score_banded(
+    src: &mut dyn BandTensors,
+    set: FeatureSet,
+    batch: &WindowBatch,
+    model: &Model,
+    par: &dyn Fn(usize) -> bool,
+) -> Vec<f64> {
+    let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
+    let si = si.as_ref();
+    let Some([(ra, ia), (rb, ib)]) = bands(batch) else {
+        let par = par(batch.windows.len());
+        let it = src.whole(batch.region);
+        let mut out = vec![0.0; batch.windows.len()];
+        score_windows(Sums::One(it), &batch.windows, None, si, model, &mut out, par);
+        return out;
+    };
+    let (pa, pb) = (par(ia.len()), par(ib.len()));
+    let (mut oa, mut ob) = (vec![0.0; ia.len()], vec![0.0; ib.len()]);
+    let reach = ia.iter().map(|&i| batch.windows[i].y + batch.windows[i].h).max().unwrap_or(rb.y);
+    let windows = &batch.windows;
+    src.split(
+        ra,
+        rb,
+        reach,
+        &mut |st| score_windows(Sums::Split(st), windows, Some(&ia), si, model, &mut oa, pa),
+        &mut |it| score_windows(Sums::One(it), windows, Some(&ib), si, model, &mut ob, pb),
+    );
+    let mut out = vec![0.0; batch.windows.len()];
+    for (i, v) in ia.iter().zip(oa).chain(ib.iter().zip(ob)) {
+        out[*i] = v;
+    }
+    out
+}
+
+/// [`CpuEngine`]'s tensors for [`score_banded`].
+struct CpuBands<'a> {
+    eng: &'a mut CpuEngine,
+    frame: &'a Frame,
+    set: FeatureSet,
+}
+
+impl BandTensors for CpuBands<'_> {
+    fn whole(&mut self, region: IRect) -> &IntegralTensor {
+        self.eng.prepare(self.frame, region, self.set)
+    }
+
+    fn split(
+        &mut self,
+        ra: IRect,
+        rb: IRect,
+        reach: i32,
+        a: &mut (dyn FnMut(SplitTensor) + Send),
+        b: &mut (dyn FnMut(&IntegralTensor) + Send),
+    ) {
+        let (frame, set, eng) = (self.frame, self.set, &mut *self.eng);
+        // the bands overwrite the region tensor
+        eng.built = None;
+        // Y counts from the region's top row in both bands
+        let build = |st: &mut FeatureStack, it: &mut IntegralTensor, r: IRect| {
+            compute_features_from(frame, r, ra.y, set, st);
+            it.rebuild(st);
+        };
+        let (st2, it2) = &mut eng.band2;
+        let (st1, it1) = (&mut eng.stack, &mut eng.integral);
+        if eng.single_thread {
+            // no row built twice: the first band's windows read the second's tensor
+            build(st1, it1, ra);
+            build(st2, it2, rb);
+            a(SplitTensor { top: it1, bottom: it2 });
+            b(it2);
+        } else {
+            // each thread builds and reads only its own tensors (reading the other
+            // core's freshly written tensor, and having it invalidated again by the next
+            // frame's rebuild, made two threads slower than one): the first thread
+            // also builds the second band's rows its windows reach, which are the first
+            // rows of the second band's tensor (same origin, same additions, same bits)
+            let rc = IRect::new(rb.x, rb.y, rb.w, (reach - rb.y).clamp(1, rb.h));
+            let (st3, it3) = &mut eng.band3;
+            crate::duo::join(
+                || {
+                    build(st1, it1, ra);
+                    build(st3, it3, rc);
+                    a(SplitTensor { top: it1, bottom: it3 });
+                },
+                || {
+                    build(st2, it2, rb);
+                    b(it2);
+                },
+            );
+        }
+    }
+}
+
 /// The local corner columns and rows of `b`'s windows, when they are few enough for a
 /// lattice build ([`IntegralTensor::rebuild_lattice`]) to pay: at most an eighth of the
 /// region's corners (a coarse grid of windows). The lattice gives a full build's values
@@ -442,75 +424,9 @@ impl CovEngine for CpuEngine {
 
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {
         let d = batch.sub.len();
-        let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
-        let si = si.as_ref();
-        let par = |n: usize| !self.single_thread && n * d * d >= RAYON_WORK && rayon::current_num_threads() > 2;
-        let Some([(ra, ia), (rb, ib)]) = bands(batch) else {
-            let par = par(batch.windows.len());
-            self.prepare(frame, batch.region, set);
-            let mut out = vec![0.0; batch.windows.len()];
-            score_windows(Sums::One(&self.integral), &batch.windows, None, si, model, &mut out, par);
-            return Ok(out);
-        };
-        // the bands overwrite the region tensor
-        self.built = None;
-        let (pa, pb) = (par(ia.len()), par(ib.len()));
-        let (mut oa, mut ob) = (vec![0.0; ia.len()], vec![0.0; ib.len()]);
-        // Y counts from the region's top row in both bands
-        let build = |st: &mut FeatureStack, it: &mut IntegralTensor, r: IRect| {
-            compute_features_from(frame, r, ra.y, set, st);
-            it.rebuild(st);
-        };
-        let (st2, it2) = &mut self.band2;
-        let (st1, it1) = (&mut self.stack, &mut self.integral);
-        if self.single_thread {
-            // no row built twice: the first band's windows read the second's tensor
-            build(st1, it1, ra);
-            build(st2, it2, rb);
-            score_windows(
-                Sums::Split(SplitTensor { top: it1, bottom: it2 }),
-                &batch.windows,
-                Some(&ia),
-                si,
-                model,
-                &mut oa,
-                pa,
-            );
-            score_windows(Sums::One(it2), &batch.windows, Some(&ib), si, model, &mut ob, pb);
-        } else {
-            // each thread builds and reads only its own tensors (reading the other
-            // core's freshly written tensor, and having it invalidated again by the next
-            // frame's rebuild, made two threads slower than one): the first thread
-            // also builds the second band's rows its windows reach, which are the first
-            // rows of the second band's tensor (same origin, same additions, same bits)
-            let reach = ia.iter().map(|&i| batch.windows[i].y + batch.windows[i].h).max().unwrap_or(rb.y);
-            let rc = IRect::new(rb.x, rb.y, rb.w, (reach - rb.y).clamp(1, rb.h));
-            let (st3, it3) = &mut self.band3;
-            crate::duo::join(
-                || {
-                    build(st1, it1, ra);
-                    build(st3, it3, rc);
-                    score_windows(
-                        Sums::Split(SplitTensor { top: it1, bottom: it3 }),
-                        &batch.windows,
-                        Some(&ia),
-                        si,
-                        model,
-                        &mut oa,
-                        pa,
-                    );
-                },
-                || {
-                    build(st2, it2, rb);
-                    score_windows(Sums::One(it2), &batch.windows, Some(&ib), si, model, &mut ob, pb);
-                },
-            );
-        }
-        let mut out = vec![0.0; batch.windows.len()];
-        for (i, v) in ia.iter().zip(oa).chain(ib.iter().zip(ob)) {
-            out[*i] = v;
-        }
-        Ok(out)
+        let single = self.single_thread;
+        let par = |n: usize| !single && n * d * d >= RAYON_WORK && rayon::current_num_threads() > 2;
+        Ok(score_banded(&mut CpuBands { eng: self, frame, set }, set, batch, model, &par))
     }
 }
 
@@ -518,6 +434,7 @@ impl CovEngine for CpuEngine {
 mod tests {
     use super::*;
     use crate::distance::Metric;
+    use crate::engine::{CovEngine, WindowBatch};
     use crate::tracker::{candidate_windows, TrackerConfig};
     use rand::{Rng, SeedableRng};
 

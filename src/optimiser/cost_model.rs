@@ -2,8 +2,7 @@
 //! by a linear model fitted to the MCTs measured for the others.
 //!
 //! A study evaluates hundreds of genotypes, and measuring each one's standalone MCT
-//! (`scoring::measure_mct`: 24 timed tracker steps) was about a fifth of a lab-video
-//! run. The time of a step is close to additive in what the descriptor computes: a
+//! (`scoring::measure_mct`: 24 timed tracker steps) is a large share of a run. The time of a step is close to additive in what the descriptor computes: a
 //! cost per feature (its image), one per covariance entry (`d^2`), and one per unit of
 //! the counted work of its own track (search regions grow while a tracker is lost, so
 //! a poor descriptor searches more). So:
@@ -21,7 +20,7 @@
 //! measures the final front's members before it reports them
 //! (`Scorer::confirm`), so every reported front MCT is a measurement.
 
-use super::chromosome::{MctSource, Record};
+use super::objectives::{MctSource, Record};
 use crate::features::FeatureSet;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
