@@ -1,6 +1,6 @@
-// Library (no entry point), prepended to every kernel by `src/gpu/context.rs` and
-// `build.rs`: signed 64-bit integers emulated as vec2<u32>(lo, hi), two's complement,
-// wrapping (mod 2^64) like the u32/i32 arithmetic of WGSL. Wrapping is what makes the
+// Library (no entry point), part of every kernel's prelude (src/gpu/prelude.rs):
+// signed 64-bit integers emulated as vec2<u32>(lo, hi), two's complement, wrapping
+// (mod 2^64) like the u32/i32 arithmetic of WGSL. Wrapping is what makes the
 // integral tensors exact: any difference of corner sums that fits in 63 bits comes out
 // exact even when the corner sums themselves wrapped.
 
@@ -72,16 +72,3 @@ fn i64_to_f32(a: vec2<u32>) -> f32 {
     }
     return f32(a.y) * 4294967296.0 + f32(a.x);
 }
-
-// Record layouts shared with src/gpu/engine.rs (all arrays of u32).
-// info: [0] d (union features), [1] s = d + d(d+1)/2 sums per corner, [2] regions,
-//       [3] windows, [4..20] catalogue code of each union feature,
-//       [20 + 2k], [21 + 2k]: the features (i, j) of sum k (j = 0xffffffff for P_i).
-const META_CODES: u32 = 4u;
-const META_TERMS: u32 = 20u;
-// region record (8 u32): w, h, input base, feature base, integral base
-const REGION_STRIDE: u32 = 8u;
-// batch record (24 u32): region, d_sub, t_sub, output base, 16 union indices
-const BATCH_STRIDE: u32 = 24u;
-// window record (8 u32): x, y, w, h (region-local), batch, index inside batch
-const WINDOW_STRIDE: u32 = 8u;

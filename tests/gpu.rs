@@ -1,6 +1,7 @@
-//! GPU engine against its CPU twin (on lavapipe in CI): feature images, exact integral
-//! tensors, window covariances (bound `REL_FROBENIUS_BOUND` per window size), whole-frame
-//! parity, batching of sub-descriptors, errors, backend selection, tracking parity and
+//! GPU engine (on lavapipe in CI) against the exact CPU twin of each shader stage
+//! (`gpu::twin`, bit for bit on real frames) and the f64 CPU engine: feature images,
+//! exact integral tensors, window covariances (bound `REL_FROBENIUS_BOUND` per window
+//! size), whole-frame parity, batching of sub-descriptors, errors, backend selection, tracking parity and
 //! the optimiser's GPU population pass.
 //! Without an adapter every test prints a loud SKIP note, except under `CI=true`, where
 //! a missing adapter fails. All tests share the one process-wide device.
@@ -11,16 +12,12 @@ use covtrack::covariance::{covariance_direct, SymMat};
 use covtrack::engine::{CovEngine, CpuEngine, WindowBatch};
 use covtrack::features::{compute_features, Feature, FeatureSet, Frame};
 use covtrack::geometry::IRect;
-use covtrack::gpu::{feature_scale, GpuEngine, REL_FROBENIUS_BOUND};
+use covtrack::gpu::{feature_scale, twin, GpuEngine, Stage, MEAN_BOUND, REL_FROBENIUS_BOUND};
 use covtrack::runner::{run_sequence, RunOptions};
 use covtrack::sequence::Sequence;
 use covtrack::tracker::TrackerConfig;
 use covtrack::Error;
 use std::path::Path;
-
-/// Window means, GPU against CPU: fixed-point features (half a quantum per pixel at
-/// most) and f32 output, relative to max(1, |mean|).
-const MEAN_BOUND: f64 = 1e-5;
 
 fn gpu() -> Option<GpuEngine> {
     match GpuEngine::new() {
@@ -129,6 +126,79 @@ fn windows_of(region: IRect, sizes: &[(i32, i32)]) -> Vec<IRect> {
         }
     }
     v
+}
+
+/// The words of `stage` on the device for `plan`.
+fn stage_words(g: &mut GpuEngine, plan: &covtrack::gpu::Plan, stage: Stage) -> Vec<u32> {
+    g.execute(plan, stage).unwrap()
+}
+
+fn i64s(words: &[u32]) -> Vec<i64> {
+    words.chunks_exact(2).map(|p| (p[0] as u64 | (p[1] as u64) << 32) as i64).collect()
+}
+
+/// Each kernel against its CPU twin, bit for bit, on real frames: the twin of a stage
+/// gets the device's output of the stage before, so each stage is checked on its own;
+/// the whole twin pipeline equals the device's end to end.
+#[test]
+fn every_stage_equals_its_twin_bit_for_bit() {
+    let Some(mut g) = gpu() else { return };
+    let mut dir_off = (0usize, 0usize);
+    for fi in [0, 60, 119] {
+        let frame = crossing_frame(fi);
+        for (region, set) in [
+            (IRect::new(186, 125, 60, 100), "all"),
+            (frame.bounds(), "R,G,B,X,Y,Ix,Iy"),
+            (IRect::new(0, 0, 90, 70), "X,Y,Ixx,Iyy,Mag"),
+        ] {
+            let set = FeatureSet::parse(set).unwrap();
+            let r2 = IRect::new(region.x + 3, region.y + 5, region.w - 8, region.h - 6);
+            let batches = vec![
+                WindowBatch {
+                    region,
+                    windows: windows_of(region, &[(3, 3), (9, 8), (20, 31), (1000, 1000)]),
+                    sub: set,
+                },
+                WindowBatch {
+                    region: r2,
+                    windows: windows_of(r2, &[(6, 5)]),
+                    sub: FeatureSet(set.0 & set.0.wrapping_neg()),
+                },
+                WindowBatch { region: r2, windows: windows_of(r2, &[(11, 4)]), sub: set },
+            ];
+            let plan = g.plan(&frame, set, &batches).unwrap();
+            let what = format!("Crossing #{fi}, {set}");
+            // features: bit for bit except where the device's atan2 rounds Dir to the
+            // neighbouring quantum
+            let feats: Vec<i32> = stage_words(&mut g, &plan, Stage::Features).iter().map(|&v| v as i32).collect();
+            let tf = twin::features(&plan);
+            let (w, h) = (region.w as usize, region.h as usize);
+            for (k, f) in set.features().into_iter().enumerate() {
+                for (n, (a, b)) in feats[k * w * h..(k + 1) * w * h].iter().zip(&tf[k * w * h..]).enumerate() {
+                    if f == Feature::Dir {
+                        assert!((a - b).abs() <= 1, "{what}: Dir at pixel {n}: device {a}, twin {b}");
+                        dir_off.0 += (a != b) as usize;
+                        dir_off.1 += 1;
+                    } else {
+                        assert_eq!(a, b, "{what}: {} at pixel {n}", f.name());
+                    }
+                }
+            }
+            let cols = i64s(&stage_words(&mut g, &plan, Stage::ScanCols));
+            assert!(cols == twin::scan_cols(&plan, &feats), "{what}: scan_cols differs from its twin");
+            let integ = i64s(&stage_words(&mut g, &plan, Stage::ScanRows));
+            assert!(integ == twin::scan_rows(&plan, &cols), "{what}: scan_rows differs from its twin");
+            let out = stage_words(&mut g, &plan, Stage::WindowCov);
+            let tw: Vec<u32> = twin::window_cov(&plan, &integ).iter().map(|v| v.to_bits()).collect();
+            let diff = out.iter().zip(&tw).filter(|(a, b)| a != b).count();
+            assert!(out == tw, "{what}: window_cov: {diff} of {} values differ from its twin", out.len());
+            if !set.contains(Feature::Dir) {
+                let all: Vec<u32> = twin::covariances(&plan).iter().map(|v| v.to_bits()).collect();
+                assert!(out == all, "{what}: the twin pipeline differs from the device's");
+            }
+        }
+    }
+    eprintln!("stage twins: bit for bit; Dir: {} of {} pixels one quantum off (device atan2)", dir_off.0, dir_off.1);
 }
 
 fn direct(frame: &Frame, region: IRect, w: &IRect, set: FeatureSet) -> SymMat {

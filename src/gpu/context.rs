@@ -1,23 +1,15 @@
 //! The process-wide GPU context: instance, adapter, device, queue and the four compiled
-//! compute pipelines, created once (on first use) and shared by every [`GpuEngine`]
-//! (one device per process, hence per test binary). Device loss and uncaptured errors
+//! compute pipelines (each kernel assembled by [`super::prelude`] with the catalogue
+//! rendered from `src/features.rs`), created once (on first use) and shared by every
+//! [`GpuEngine`] (one device per process, hence per test binary). Device loss and uncaptured errors
 //! are recorded here and turned into [`Error::Gpu`] by the next call, never a panic.
 //!
 //! [`GpuEngine`]: super::GpuEngine
 
+use super::layout::render_catalogue;
+use super::prelude::{assemble, KERNELS};
 use crate::error::{Error, Result};
 use std::sync::{Arc, Mutex, OnceLock};
-
-/// WGSL helper library prepended to every kernel (validated the same way by `build.rs`).
-const LIB_I64: &str = include_str!("../../shaders/lib_i64.wgsl");
-
-/// Kernels: (file name, source).
-pub const KERNELS: [(&str, &str); 4] = [
-    ("features.wgsl", include_str!("../../shaders/features.wgsl")),
-    ("scan_cols.wgsl", include_str!("../../shaders/scan_cols.wgsl")),
-    ("scan_rows.wgsl", include_str!("../../shaders/scan_rows.wgsl")),
-    ("window_cov.wgsl", include_str!("../../shaders/window_cov.wgsl")),
-];
 
 pub struct GpuContext {
     pub instance: wgpu::Instance,
@@ -26,7 +18,7 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
-    /// pipelines in the order of [`KERNELS`]
+    /// pipelines in the order of [`KERNELS`](super::prelude::KERNELS)
     pub pipelines: Vec<wgpu::ComputePipeline>,
     lost: Arc<Mutex<Option<String>>>,
     uncaptured: Arc<Mutex<Option<String>>>,
@@ -120,12 +112,13 @@ impl GpuContext {
                 g.get_or_insert_with(|| e.to_string());
             }
         }));
+        let catalogue = render_catalogue();
         let mut pipelines = Vec::new();
         for (name, src) in KERNELS {
             let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
             let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(name),
-                source: wgpu::ShaderSource::Wgsl(format!("{LIB_I64}{src}").into()),
+                source: wgpu::ShaderSource::Wgsl(assemble(&catalogue, name, src).source.into()),
             });
             let p = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(name),

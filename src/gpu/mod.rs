@@ -7,7 +7,14 @@
 //!   Backends come from `WGPU_BACKEND` (`Backends::from_env`), the adapter from
 //!   `WGPU_ADAPTER_NAME` / `WGPU_POWER_PREF`; a GL adapter (wgpu's silent fallback when
 //!   Vulkan is missing) is reported as such.
+//! * [`layout`]: the host/device contract: `#[repr(C)]` records mirrored by
+//!   `shaders/layout.wgsl`, fixed-point scales, catalogue constants rendered for WGSL.
+//! * [`prelude`]: the one assembly of a kernel's source (catalogue, layout, `lib_i64`,
+//!   kernel), shared by `build.rs` and [`context`].
+//! * [`plan`]: [`Plan`], a call's checked inputs, records and buffer sizes.
 //! * [`engine`]: [`GpuEngine`], the [`crate::engine::CovEngine`] implementation.
+//! * [`twin`]: an exact CPU twin of each kernel (same integer arithmetic, same f32
+//!   steps), compared with the kernels bit for bit and with the f64 CPU engine.
 //! * [`bench`]: `covtrack gpu-bench`, per-stage timings and bandwidth figures.
 //!
 //! ## Per frame (one submission, one readback)
@@ -46,7 +53,8 @@
 //! 554 000 pixels (more than a whole 640x480 frame). The result differs from the CPU f64
 //! reference by the f32 rounding of the last steps and the Mag/Dir rounding: relative
 //! Frobenius error below [`REL_FROBENIUS_BOUND`] for every window size (tested on 3x3 to
-//! full-region windows in `tests/gpu.rs`), with no growth with region or window size.
+//! full-region windows in `tests/gpu.rs` and, without a device, for the twins in
+//! [`twin`]), with no growth with region or window size.
 //!
 //! Targets (cannot be measured in this project, which has no real GPU; figures below are
 //! lavapipe): 640x480, 11 features, step 1, 3 scales at >= 2000 frames/s end to end; the
@@ -57,23 +65,13 @@
 pub mod bench;
 pub mod context;
 pub mod engine;
+pub mod layout;
+pub mod plan;
+pub mod prelude;
+pub mod twin;
 
 pub use context::{adapter_available, GpuContext};
-pub use engine::GpuEngine;
-
-/// Bound on the relative Frobenius error of a GPU window covariance against the CPU f64
-/// reference (`SymMat::rel_frobenius`), any window size.
-pub const REL_FROBENIUS_BOUND: f64 = 1e-5;
-
-use crate::features::Feature;
-
-/// Fixed-point scale `S` of a feature on the GPU (`q = S f`).
-pub fn feature_scale(f: Feature) -> f64 {
-    match f {
-        Feature::Ix | Feature::Iy => 8000.0,
-        Feature::Ixx | Feature::Iyy => 4000.0,
-        Feature::Mag => 16000.0,
-        Feature::Dir => 2097152.0,
-        _ => 1.0,
-    }
-}
+pub use engine::{GpuEngine, Stage};
+pub use layout::feature_scale;
+pub use plan::{Plan, MAX_WINDOW_PIXELS};
+pub use twin::{MEAN_BOUND, REL_FROBENIUS_BOUND};
