@@ -5,7 +5,8 @@
 //! tracker (`improved_*`). Run: `cargo bench --bench tracking`. Criterion's "thrpt" is
 //! frames/s.
 use covtrack::engine::CpuEngine;
-use covtrack::features::{FeatureSet, Frame};
+use covtrack::features::FeatureSet;
+use covtrack::image::Frame;
 use covtrack::sequence::Sequence;
 use covtrack::tracker::{Mode, Tracker, TrackerConfig};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};

@@ -2,7 +2,8 @@
 // distances). cargo run --release --example phases -- SEQ FEATURES
 use covtrack::covariance::Scratch;
 use covtrack::distance::{Metric, Model};
-use covtrack::features::{compute_features_into, FeatureSet, FeatureStack, Frame};
+use covtrack::features::{compute_features_into, FeatureSet, FeatureStack};
+use covtrack::image::Frame;
 use covtrack::integral::IntegralTensor;
 use covtrack::sequence::Sequence;
 use covtrack::tracker::{candidate_windows, TrackerConfig};

@@ -4,7 +4,8 @@
 // SINGLE=1: the engine single-threaded, a steadier figure on a noisy VM; SET=NAME=VALUE,..:
 // tracker genes as `--set`)
 use covtrack::engine::CpuEngine;
-use covtrack::features::{FeatureSet, Frame};
+use covtrack::features::FeatureSet;
+use covtrack::image::Frame;
 use covtrack::sequence::Sequence;
 use covtrack::tracker::{Mode, Tracker, TrackerConfig};
 fn main() {

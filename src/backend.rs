@@ -6,8 +6,9 @@
 use crate::distance::Model;
 use crate::engine::{score_packed, CovEngine, CpuEngine, EngineWrapper, PackedCovs, RawCovs, WindowBatch};
 use crate::error::Result;
-use crate::features::{FeatureSet, Frame};
+use crate::features::FeatureSet;
 use crate::gpu::GpuEngine;
+use crate::image::Frame;
 use std::str::FromStr;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]

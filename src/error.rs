@@ -49,8 +49,6 @@ pub enum Error {
     /// Writing an output (JSON, JPEG, PNG) failed.
     #[error("{0}")]
     Output(String),
-    #[error("{0}")]
-    Other(String), // TEMPORARY: removed once every use is typed
 }
 
 impl Error {

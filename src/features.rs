@@ -11,11 +11,15 @@
 //! * `Mag = sqrt(Ix^2 + Iy^2)`, `Dir = atan2(|Iy|, |Ix|)` in `[0, pi/2]`;
 //! * `X`, `Y` are region-local pixel coordinates (column/row offset from the region's
 //!   top-left corner). Covariance is translation invariant, so this changes no
-//!   descriptor but keeps integral sums small (the f32 GPU path depends on it).
+//!   descriptor but keeps integral sums small.
 //!
 //! To add a feature (depth, a Gabor response, ...): add a [`Feature`] variant, its entry
 //! in [`Feature::ALL`] and [`Feature::name`], and its computation in
-//! [`compute_features`]. The tracker, optimiser and reports need no change.
+//! [`compute_features`]. The tracker, optimiser and reports need no change. The GPU needs
+//! its fixed-point scale (`gpu::layout::feature_scale`, a match the compiler checks is
+//! complete), a case in `shaders/features.wgsl`, and the regenerated constants of
+//! `shaders/catalogue.wgsl` (`UPDATE_CATALOGUE=1 cargo test --lib gpu::layout`; a test
+//! fails while the checked-in file differs from the catalogue).
 
 use crate::error::{Error, Result};
 use crate::geometry::IRect;
@@ -23,8 +27,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
 
-/// The frame type lives in the image layer; kept here so `features::Frame` still works.
-pub use crate::image::Frame;
+use crate::image::Frame;
 
 /// Upper bound on the number of features in one descriptor (room above the 11 built-in).
 pub const MAX_FEATURES: usize = 16;

@@ -2,8 +2,8 @@
 //! ground-truth box (red) drawn on them.
 
 use crate::error::{Error, Result};
-use crate::features::Frame;
 use crate::geometry::BBox;
+use crate::image::Frame;
 use std::path::Path;
 
 fn draw_rect(img: &mut image::RgbImage, b: &BBox, colour: [u8; 3], thickness: i32) {

@@ -81,7 +81,7 @@ pub struct RunOptions<'a> {
     /// initial box (else the first ground-truth box)
     pub init: Option<BBox>,
     /// called after each frame with (index, frame, result box)
-    pub on_frame: Option<&'a mut dyn FnMut(usize, &crate::features::Frame, &BBox) -> Result<()>>,
+    pub on_frame: Option<&'a mut dyn FnMut(usize, &crate::image::Frame, &BBox) -> Result<()>>,
     pub progress: bool,
     /// decode [`PRELOAD_BLOCK`] frames at a time, between stretches of tracking,
     /// instead of on a thread alongside it (benchmarks: no decoder competes for the

@@ -5,8 +5,8 @@
 //! thread (frames are streamed, never all held in memory).
 
 use crate::error::{Error, Result};
-use crate::features::Frame;
 use crate::geometry::BBox;
+use crate::image::Frame;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};

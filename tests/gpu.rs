@@ -10,9 +10,10 @@ mod common;
 
 use covtrack::covariance::{covariance_direct, SymMat};
 use covtrack::engine::{CovEngine, CpuEngine, WindowBatch};
-use covtrack::features::{compute_features, Feature, FeatureSet, Frame};
+use covtrack::features::{compute_features, Feature, FeatureSet};
 use covtrack::geometry::IRect;
 use covtrack::gpu::{feature_scale, twin, GpuEngine, Stage, MEAN_BOUND, REL_FROBENIUS_BOUND};
+use covtrack::image::Frame;
 use covtrack::runner::{run_sequence, RunOptions};
 use covtrack::sequence::Sequence;
 use covtrack::tracker::TrackerConfig;
@@ -143,7 +144,9 @@ fn i64s(words: &[u32]) -> Vec<i64> {
 #[test]
 fn every_stage_equals_its_twin_bit_for_bit() {
     let Some(mut g) = gpu() else { return };
+    const DIR_QUANTA: i32 = 64;
     let mut dir_off = (0usize, 0usize);
+    let mut dir_worst = 0i32;
     for fi in [0, 60, 119] {
         let frame = crossing_frame(fi);
         for (region, set) in [
@@ -176,7 +179,11 @@ fn every_stage_equals_its_twin_bit_for_bit() {
             for (k, f) in set.features().into_iter().enumerate() {
                 for (n, (a, b)) in feats[k * w * h..(k + 1) * w * h].iter().zip(&tf[k * w * h..]).enumerate() {
                     if f == Feature::Dir {
-                        assert!((a - b).abs() <= 1, "{what}: Dir at pixel {n}: device {a}, twin {b}");
+                        // WGSL leaves atan2's accuracy to the device (Vulkan allows thousands
+                        // of ulps); lavapipe's is within a few f32 ulps of Rust's, a quantum
+                        // being 2^-21 rad (about 4 ulps at pi/2): allowed DIR_QUANTA quanta
+                        assert!((a - b).abs() <= DIR_QUANTA, "{what}: Dir at pixel {n}: device {a}, twin {b}");
+                        dir_worst = dir_worst.max((a - b).abs());
                         dir_off.0 += (a != b) as usize;
                         dir_off.1 += 1;
                     } else {
@@ -198,7 +205,10 @@ fn every_stage_equals_its_twin_bit_for_bit() {
             }
         }
     }
-    eprintln!("stage twins: bit for bit; Dir: {} of {} pixels one quantum off (device atan2)", dir_off.0, dir_off.1);
+    eprintln!(
+        "stage twins: bit for bit; Dir: {} of {} pixels off, at most {dir_worst} quanta (device atan2)",
+        dir_off.0, dir_off.1
+    );
 }
 
 fn direct(frame: &Frame, region: IRect, w: &IRect, set: FeatureSet) -> SymMat {

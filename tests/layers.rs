@@ -54,10 +54,34 @@ fn files(dir: &Path, root: &Path, out: &mut BTreeMap<Vec<String>, String>) {
     }
 }
 
-/// Code without comments and string literals (doc links and messages are not imports).
+/// Code without comments, string literals (doc links and messages are not imports) and
+/// `#[cfg(test)]` items (a unit test may drive its module through the layers above).
 fn code_only(src: &str) -> String {
     let mut out = String::new();
+    let mut skipping = false;
+    let mut depth = 0i64;
+    let mut opened = false;
     for line in src.lines() {
+        if !skipping && line.starts_with("#[cfg(test)]") {
+            (skipping, depth, opened) = (true, 0, false);
+        }
+        if skipping {
+            for c in line.chars() {
+                match c {
+                    '{' => {
+                        depth += 1;
+                        opened = true;
+                    }
+                    '}' => depth -= 1,
+                    _ => {}
+                }
+            }
+            if (opened && depth <= 0) || (!opened && line.trim_end().ends_with(';')) {
+                skipping = false;
+            }
+            out.push('\n');
+            continue;
+        }
         let mut s = String::new();
         let mut in_str = false;
         let mut prev = ' ';
@@ -286,4 +310,5 @@ fn the_checker_sees_imports() {
     assert!(s.contains(&"engine::cpu::CpuEngine".to_string()), "{s:?}");
     assert!(s.contains(&"tracker::Tracker::new".to_string()), "{s:?}");
     assert_eq!(code_only("let a = \"crate::x\"; // crate::y\n"), "let a = ; \n");
+    assert_eq!(code_only("#[cfg(test)]\nmod tests {\n    use crate::cli;\n}\nfn f() {}\n").trim(), "fn f() {}");
 }

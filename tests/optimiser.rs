@@ -4,12 +4,14 @@ mod common;
 
 use covtrack::engine::CpuEngine;
 use covtrack::features::FeatureSet;
-use covtrack::optimiser::chromosome::{
-    all_descriptors, AccuracyKind, CostMode, MctSource, Objectives, Record, MIN_GENES,
-};
-use covtrack::optimiser::npga::NpgaParams;
-use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population, Cache, Scorer, Study};
-use covtrack::optimiser::{checkpoint, exhaustive, run_ga, table, Algorithm, GaOptions, Settings};
+use covtrack::optimiser::algorithms::exhaustive;
+use covtrack::optimiser::algorithms::npga::NpgaParams;
+use covtrack::optimiser::chromosome::{all_descriptors, MIN_GENES};
+use covtrack::optimiser::objectives::{AccuracyKind, CostMode, MctSource, Objectives, Record};
+use covtrack::optimiser::problem::Scorer;
+use covtrack::optimiser::scoring::{load_sequence, track_independent, track_population, Cache};
+use covtrack::optimiser::study::Study;
+use covtrack::optimiser::{checkpoint, run_ga, table, Algorithm, GaOptions, Settings};
 use covtrack::tracker::TrackerConfig;
 use std::path::{Path, PathBuf};
 
@@ -311,7 +313,7 @@ fn comparison_on_a_table() {
         counted(),
         &tpath,
     );
-    let (rows, exact_hv, _rp, nfront) = covtrack::optimiser::compare(&s, 2).unwrap();
+    let (rows, exact_hv, _rp, nfront) = covtrack::optimiser::compare::compare(&s, 2).unwrap();
     assert!(nfront >= 1 && exact_hv > 0.0);
     assert_eq!(rows.len(), 8);
     for r in &rows {
@@ -323,8 +325,11 @@ fn comparison_on_a_table() {
     }
     // the exhaustive search over the same table is the exact front: HV fraction 1
     let all_found = Synthetic.score(&all_descriptors(MIN_GENES), &mut |_| {}).unwrap();
-    let rp = covtrack::optimiser::table_reference(&all_found, &counted());
-    assert!((covtrack::optimiser::front_hypervolume(&all_found, &counted(), rp) - exact_hv).abs() < 1e-9 * exact_hv);
+    let rp = covtrack::optimiser::indicators::table_reference(&all_found, &counted());
+    assert!(
+        (covtrack::optimiser::indicators::front_hypervolume(&all_found, &counted(), rp) - exact_hv).abs()
+            < 1e-9 * exact_hv
+    );
 }
 
 #[test]

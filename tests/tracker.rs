@@ -5,8 +5,8 @@
 mod common;
 
 use covtrack::engine::CpuEngine;
-use covtrack::features::Frame;
 use covtrack::geometry::BBox;
+use covtrack::image::Frame;
 use covtrack::runner::{run_sequence, RunOptions};
 use covtrack::sequence::Sequence;
 use covtrack::tracker::{Mode, TrackState, Tracker, TrackerConfig};

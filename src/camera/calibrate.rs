@@ -5,7 +5,7 @@
 use super::geometry::{pan_tilt_to_pixel, pixel_to_pan_tilt, Intrinsics, ZoomTable};
 use super::ptz::{Camera, PtzPosition};
 use crate::error::{Error, Result};
-use crate::features::Frame;
+use crate::image::Frame;
 use serde::{Deserialize, Serialize};
 
 /// One focal-length estimate from panning.

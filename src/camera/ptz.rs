@@ -7,8 +7,8 @@
 //! Continuous speeds are VAPIX speeds in -100..=100.
 
 use crate::error::Result;
-use crate::features::Frame;
 use crate::geometry::BBox;
+use crate::image::Frame;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 

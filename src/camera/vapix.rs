@@ -9,8 +9,8 @@
 use super::ptz::{Camera, FrameStream, PtzLimits, PtzPosition, SimTruth, Snapshot};
 use super::reply::{parse_limits, parse_position, parse_presets};
 use crate::error::{Error, Result};
-use crate::features::Frame;
 use crate::geometry::BBox;
+use crate::image::Frame;
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read};
 use std::time::Duration;

@@ -4,6 +4,8 @@
 
 pub mod camera;
 pub mod eval;
+pub mod gpu;
+pub mod optimise;
 pub mod opts;
 pub mod track;
 
@@ -38,11 +40,11 @@ pub enum Cmd {
     /// Print the feature catalogue (names, bits, meaning).
     Features,
     /// GPU figures: per-stage kernel times, windows/s, integral bandwidth vs buffer copy.
-    GpuBench(crate::gpu::bench::GpuBenchArgs),
+    GpuBench(gpu::GpuBenchArgs),
     /// Track several sequences and print a per-sequence accuracy/speed table.
     EvalAll(eval::EvalAllArgs),
     #[command(flatten)]
-    Opt(crate::optimiser::OptCmd),
+    Opt(optimise::OptCmd),
     #[command(flatten)]
     Camera(camera::CameraCmd),
 }
@@ -60,9 +62,9 @@ pub fn run(cli: Cli) -> crate::Result<()> {
             }
             Ok(())
         }
-        Cmd::GpuBench(a) => crate::gpu::bench::run(a),
+        Cmd::GpuBench(a) => gpu::cmd_gpu_bench(a),
         Cmd::EvalAll(a) => eval::cmd_eval_all(a),
-        Cmd::Opt(c) => crate::optimiser::run(c),
+        Cmd::Opt(c) => optimise::run(c),
         Cmd::Camera(c) => camera::run(c),
     }
 }

@@ -82,7 +82,7 @@ pub fn cmd_track(a: &TrackArgs) -> Result<()> {
     }
     let gt = seq.ground_truth.clone();
     let overlay_dir = a.overlay.clone();
-    let mut cb = |i: usize, f: &crate::features::Frame, b: &BBox| -> Result<()> {
+    let mut cb = |i: usize, f: &crate::image::Frame, b: &BBox| -> Result<()> {
         if let Some(dir) = &overlay_dir {
             let g = gt.as_ref().and_then(|g| g.get(i).copied().flatten());
             crate::overlay::write_overlay(dir, i, f, b, g.as_ref())?;

@@ -166,7 +166,8 @@ fn gather_pixels<const D: usize>(idx: &[usize], row: &[f64], dw: usize, o: &mut 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::features::{compute_features_from, Frame};
+    use crate::features::compute_features_from;
+    use crate::image::Frame;
 
     #[test]
     fn rows_from_planes_equal_rows_from_pixel_images() {

@@ -6,7 +6,8 @@ use super::wrap::EngineWrapper;
 use super::{CovEngine, PackedCovs, RawCovs, WindowBatch};
 use crate::distance::Model;
 use crate::error::Result;
-use crate::features::{FeatureSet, Frame};
+use crate::features::FeatureSet;
+use crate::image::Frame;
 
 /// Counted work of scoring `windows` windows of `d` features over a region of
 /// `region_px` pixels.

@@ -8,8 +8,9 @@ use super::{CovEngine, PackedCovs, WindowBatch};
 use crate::covariance::Scratch;
 use crate::distance::Model;
 use crate::error::Result;
-use crate::features::{compute_features_from, compute_features_with, FeatureSet, FeatureStack, Frame};
+use crate::features::{compute_features_from, compute_features_with, FeatureSet, FeatureStack};
 use crate::geometry::IRect;
+use crate::image::Frame;
 use crate::integral::{IntegralTensor, SplitTensor, SubIndex};
 use rayon::prelude::*;
 
@@ -419,7 +420,7 @@ impl CovEngine for CpuEngine {
     }
 
     fn downscaled(&mut self, frame: &Frame, k: f64) -> std::sync::Arc<Frame> {
-        std::sync::Arc::new(crate::tracker::improved::resample_with(frame, k, !self.single_thread))
+        std::sync::Arc::new(crate::image::resample_with(frame, k, !self.single_thread))
     }
 
     fn score(&mut self, frame: &Frame, set: FeatureSet, batch: &WindowBatch, model: &Model) -> Result<Vec<f64>> {

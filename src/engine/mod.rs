@@ -27,8 +27,9 @@ pub use wrap::EngineWrapper;
 use crate::covariance::SymMat;
 use crate::distance::Model;
 use crate::error::Result;
-use crate::features::{FeatureSet, Frame};
+use crate::features::FeatureSet;
 use crate::geometry::IRect;
+use crate::image::Frame;
 use rayon::prelude::*;
 
 /// Distance of every covariance of `covs` to `model`, in parallel, by the packed hot
@@ -134,18 +135,18 @@ pub trait CovEngine: Send {
     }
 
     /// `frame` area-resampled down by `k` >= 1 (the improved tracker's working frame,
-    /// [`crate::tracker::improved::resample_with`]). Engines that see many trackers on
+    /// [`crate::image::resample_with`]). Engines that see many trackers on
     /// one frame (the optimiser's population pass) share it.
     fn downscaled(&mut self, frame: &Frame, k: f64) -> std::sync::Arc<Frame> {
-        std::sync::Arc::new(crate::tracker::improved::resample_with(frame, k, false))
+        std::sync::Arc::new(crate::image::resample_with(frame, k, false))
     }
 
-    /// The grey map ([`crate::tracker::improved::GreyMap`]) of `region` of `frame`.
+    /// The grey map ([`crate::image::GreyMap`]) of `region` of `frame`.
     /// Its sums are exact integers, so a view of a map over a larger area gives the same
     /// cell means: engines that see many trackers on one frame share one map of the
     /// whole frame. Default: a map of `region`.
-    fn grey_map(&mut self, frame: &Frame, region: &IRect) -> crate::tracker::improved::GreyMap {
-        crate::tracker::improved::GreyMap::new(frame, region)
+    fn grey_map(&mut self, frame: &Frame, region: &IRect) -> crate::image::GreyMap {
+        crate::image::GreyMap::new(frame, region)
     }
 
     /// Starts (`true`) or ends (`false`) a run of calls that all pass the same frame

@@ -7,8 +7,8 @@
 use super::columns::PlanarStack;
 use super::wrap::EngineWrapper;
 use super::CovEngine;
-use crate::features::Frame;
-use crate::tracker::improved::GreyMap;
+use crate::image::Frame;
+use crate::image::GreyMap;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};

@@ -20,10 +20,11 @@ use super::prep::FramePrep;
 use super::{CovEngine, PackedCovs, WindowBatch};
 use crate::distance::Model;
 use crate::error::Result;
-use crate::features::{compute_features_from, Feature, FeatureSet, FeatureStack, Frame};
+use crate::features::{compute_features_from, Feature, FeatureSet, FeatureStack};
 use crate::geometry::IRect;
+use crate::image::Frame;
+use crate::image::GreyMap;
 use crate::integral::{IntegralTensor, SplitTensor};
-use crate::tracker::improved::GreyMap;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -162,7 +163,7 @@ impl FrameShared {
         if let Some(f) = self.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
             return f.clone();
         }
-        let f = Arc::new(crate::tracker::improved::resample_with(frame, k, false));
+        let f = Arc::new(crate::image::resample_with(frame, k, false));
         if let Some(p) = &self.prep {
             if p.reserve(f.rgb.len()) {
                 let mut m = p.scaled.lock().unwrap_or_else(|e| e.into_inner());

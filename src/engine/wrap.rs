@@ -10,9 +10,10 @@
 use super::{CovEngine, PackedCovs, RawCovs, WindowBatch};
 use crate::distance::Model;
 use crate::error::Result;
-use crate::features::{FeatureSet, Frame};
+use crate::features::FeatureSet;
 use crate::geometry::IRect;
-use crate::tracker::improved::GreyMap;
+use crate::image::Frame;
+use crate::image::GreyMap;
 use std::sync::Arc;
 
 /// An engine that wraps another: [`Self::inner`] is the engine calls go to, and every

@@ -1,4 +1,4 @@
-//! `covtrack gpu-bench`: GPU figures per feature set and region size on a synthetic
+//! GPU figures (`covtrack gpu-bench`) per feature set and region size on a synthetic
 //! frame: per-stage kernel times, upload/readback, windows/s, end-to-end frames/s, and
 //! the achieved bandwidth of the integral pass as a fraction of a plain device buffer
 //! copy. (Tracking throughput per backend is `covtrack bench --backend gpu`.)
@@ -6,28 +6,25 @@
 use super::engine::{GpuEngine, StageTimes};
 use crate::engine::{CovEngine, WindowBatch};
 use crate::error::{Error, Result};
-use crate::features::{FeatureSet, Frame};
+use crate::features::FeatureSet;
 use crate::geometry::IRect;
+use crate::image::Frame;
 use std::time::{Duration, Instant};
 
-#[derive(clap::Args, Clone)]
-pub struct GpuBenchArgs {
+/// What `gpu-bench` measures: frame size `WxH`, region sides, grid step, repetitions
+/// (the best is reported), Table 1 set names (all when `None`), JSON output.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
     /// Frame size WxH (synthetic, deterministic noise + gradients).
-    #[arg(long, default_value = "640x480")]
     pub frame: String,
     /// Region sides in px (square search regions = 2x the box), comma separated.
-    #[arg(long, default_value = "64,128,256")]
     pub regions: String,
     /// Candidate grid step, px.
-    #[arg(long, default_value_t = 1)]
     pub step: u32,
     /// Repetitions per case (best is reported).
-    #[arg(long, default_value_t = 3)]
     pub repeat: usize,
     /// Only these feature sets (Table 1 names, comma separated); default all five.
-    #[arg(long)]
     pub sets: Option<String>,
-    #[arg(long)]
     pub json: Option<std::path::PathBuf>,
 }
 
@@ -91,7 +88,7 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
-pub fn run(a: &GpuBenchArgs) -> Result<()> {
+pub fn run(a: &BenchOptions) -> Result<()> {
     let (fw, fh) = a
         .frame
         .split_once('x')
@@ -194,7 +191,7 @@ pub fn run(a: &GpuBenchArgs) -> Result<()> {
     }
     println!("(stage times: each stage submitted and awaited alone; e2e: one submission incl. upload and readback)");
     if let Some(p) = &a.json {
-        let s = serde_json::to_string_pretty(&rows).map_err(|e| Error::Other(e.to_string()))?;
+        let s = serde_json::to_string_pretty(&rows)?;
         std::fs::write(p, s).map_err(|e| Error::io(p, e))?;
     }
     Ok(())

@@ -7,8 +7,9 @@ use super::layout::{feature_scale, WG_1D, WG_2D};
 use super::plan::{Plan, WG_LIMIT};
 use crate::engine::{CovEngine, PackedCovs, RawCovs, WindowBatch};
 use crate::error::{Error, Result};
-use crate::features::{FeatureSet, Frame};
+use crate::features::FeatureSet;
 use crate::geometry::IRect;
+use crate::image::Frame;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 

@@ -8,8 +8,9 @@
 use super::layout::{out_stride, BatchRec, InfoHeader, RegionRec, Term, WindowRec, NO_FEATURE, WG_1D};
 use crate::engine::WindowBatch;
 use crate::error::{Error, Result};
-use crate::features::{FeatureSet, Frame, MAX_FEATURES};
+use crate::features::{FeatureSet, MAX_FEATURES};
 use crate::geometry::IRect;
+use crate::image::Frame;
 
 /// Largest window (pixels) whose centred sums provably fit in 63 bits (see `mod.rs`).
 pub const MAX_WINDOW_PIXELS: i64 = 554_000;

@@ -254,8 +254,9 @@ pub fn unpack(plan: &Plan, out: &[f32]) -> Vec<PackedCovs> {
 mod tests {
     use super::*;
     use crate::engine::{CovEngine, CpuEngine, WindowBatch};
-    use crate::features::{compute_features, FeatureSet, Frame};
+    use crate::features::{compute_features, FeatureSet};
     use crate::geometry::IRect;
+    use crate::image::Frame;
 
     fn crossing(i: usize) -> Frame {
         let p = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing"));
@@ -288,7 +289,12 @@ mod tests {
             let q = features(&plan(&frame, set, std::slice::from_ref(&b)));
             let cpu = compute_features(&frame, region, set);
             let (w, h) = (region.w as usize, region.h as usize);
-            for (k, f) in set.features().into_iter().enumerate() {
+            let fs = set.features();
+            let (kx, ky) = (
+                fs.iter().position(|&f| f == Feature::Ix).unwrap(),
+                fs.iter().position(|&f| f == Feature::Iy).unwrap(),
+            );
+            for (k, f) in fs.into_iter().enumerate() {
                 // exact features exactly; Mag, Dir within half a quantum and f32 rounding
                 let tol = match f {
                     Feature::Mag => 1e-4,
@@ -299,6 +305,14 @@ mod tests {
                     for x in 0..w {
                         let t = q[k * w * h + y * w + x] as f64 / feature_scale(f);
                         let c = cpu.pixel(x, y)[k];
+                        // where the f64 gradient is below half a fixed-point quantum (rounding
+                        // noise of a flat patch) its direction is noise too: the f64 engine
+                        // reads atan2 of the noise, the fixed-point twin (and device) 0
+                        let (gx, gy) = (cpu.pixel(x, y)[kx], cpu.pixel(x, y)[ky]);
+                        let half = 0.5 / feature_scale(Feature::Ix);
+                        if f == Feature::Dir && gx.abs() < half && gy.abs() < half {
+                            continue;
+                        }
                         assert!((t - c).abs() <= tol, "{} at ({x},{y}) of {region:?}: twin {t} f64 {c}", f.name());
                     }
                 }
@@ -336,9 +350,13 @@ mod tests {
     #[test]
     fn twin_covariances_within_bound_of_the_f64_engine() {
         let mut cpu = CpuEngine::new();
+        // Dir is left out here: on a flat patch the f64 gradient is rounding noise with a
+        // direction (atan2 of two ~1e-14 values, often pi/4) where the fixed-point gradient
+        // is 0 and so is its Dir; the features test compares Dir wherever it is defined
+        let no_dir = FeatureSet(FeatureSet::all().0 & !FeatureSet::parse("Dir").unwrap().0);
         for (fi, region) in [(0, IRect::new(186, 125, 60, 100)), (60, IRect::new(0, 0, 360, 240))] {
             let frame = crossing(fi);
-            let set = FeatureSet::all();
+            let set = no_dir;
             let r2 = IRect::new(region.x + 5, region.y + 7, region.w - 9, region.h - 11);
             let batches = vec![
                 WindowBatch {
@@ -349,7 +367,7 @@ mod tests {
                 WindowBatch {
                     region: r2,
                     windows: windows_of(r2, &[(6, 5), (20, 12)]),
-                    sub: FeatureSet::parse("X,Y,Mag,Dir").unwrap(),
+                    sub: FeatureSet::parse("X,Y,Mag").unwrap(),
                 },
                 WindowBatch {
                     region,

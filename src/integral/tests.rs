@@ -12,7 +12,8 @@ use super::tensor::{upper_index, IntegralTensor, SplitTensor, SubIndex};
 
 #[test]
 fn a_region_cut_in_two_gives_every_windows_sums() {
-    use crate::features::{compute_features_from, compute_features_into, Frame};
+    use crate::features::{compute_features_from, compute_features_into};
+    use crate::image::Frame;
     let (fw, fh) = (48u32, 40u32);
     let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
     let f = Frame::new(fw, fh, rgb);
@@ -59,7 +60,8 @@ fn a_region_cut_in_two_gives_every_windows_sums() {
 
 #[test]
 fn lattice_build_gives_the_full_builds_corners_bit_for_bit() {
-    use crate::features::{compute_features_into, Frame};
+    use crate::features::compute_features_into;
+    use crate::image::Frame;
     let (fw, fh) = (90u32, 70u32);
     let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
     let f = Frame::new(fw, fh, rgb);
@@ -147,7 +149,8 @@ fn lattice_build_gives_the_full_builds_corners_bit_for_bit() {
 
 #[test]
 fn planes_read_in_place_give_the_stacks_build_bit_for_bit() {
-    use crate::features::{compute_features_from, Feature, Frame};
+    use crate::features::{compute_features_from, Feature};
+    use crate::image::Frame;
     let (fw, fh) = (400u32, 300u32);
     let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
     let f = Frame::new(fw, fh, rgb);
@@ -216,7 +219,8 @@ fn planes_read_in_place_give_the_stacks_build_bit_for_bit() {
 #[test]
 #[should_panic]
 fn a_corner_off_the_lattice_is_not_read() {
-    use crate::features::{compute_features_into, Frame};
+    use crate::features::compute_features_into;
+    use crate::image::Frame;
     let f = Frame::new(20, 20, vec![7; 20 * 20 * 3]);
     let region = IRect::new(0, 0, 20, 20);
     let set = FeatureSet::parse("R,G").unwrap();
@@ -230,7 +234,8 @@ fn a_corner_off_the_lattice_is_not_read() {
 
 #[test]
 fn two_thread_build_gives_the_one_thread_values() {
-    use crate::features::{compute_features_into, Frame};
+    use crate::features::compute_features_into;
+    use crate::image::Frame;
     let (fw, fh) = (90u32, 70u32);
     let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| ((i * 7919 + i / 97) % 253) as u8).collect();
     let f = Frame::new(fw, fh, rgb);
@@ -292,7 +297,8 @@ fn the_avx2_row_kernel_gives_the_baseline_bits() {
     check::<16, 152>();
 }
 use crate::covariance::covariance_direct;
-use crate::features::{compute_features, Frame};
+use crate::features::compute_features;
+use crate::image::Frame;
 
 fn noise_frame(w: u32, h: u32, seed: u64) -> Frame {
     let mut s = seed;

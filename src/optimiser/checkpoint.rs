@@ -40,7 +40,7 @@ pub fn save(dir: &Path, cp: &Checkpoint, cache: &Cache) -> Result<()> {
     table::write(&dir.join("cache.csv"), &cache.records())?;
     let p = dir.join("checkpoint.json");
     let tmp = dir.join("checkpoint.json.tmp");
-    let s = serde_json::to_string_pretty(cp).map_err(|e| Error::Other(e.to_string()))?;
+    let s = serde_json::to_string_pretty(cp)?;
     std::fs::write(&tmp, s).map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, &p).map_err(|e| Error::io(&p, e))
 }
@@ -49,9 +49,9 @@ pub fn load(dir: &Path) -> Result<(Checkpoint, Cache)> {
     let p = dir.join("checkpoint.json");
     let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
     let cp: Checkpoint =
-        serde_json::from_str(&text).map_err(|e| Error::file(&p, Some(e.line()), format!("not a checkpoint: {e}")))?;
+        serde_json::from_str(&text).map_err(|e| Error::checkpoint(&p, format!("not a checkpoint: {e}")))?;
     if cp.version != VERSION {
-        return Err(Error::file(&p, None, format!("checkpoint version {} (this build reads {VERSION})", cp.version)));
+        return Err(Error::checkpoint(&p, format!("checkpoint version {} (this build reads {VERSION})", cp.version)));
     }
     let recs: Vec<Record> = table::read(&dir.join("cache.csv"))?;
     let mut cache = Cache::default();

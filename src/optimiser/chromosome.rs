@@ -51,8 +51,6 @@ pub fn random_population(n: usize, rng: &mut impl Rng) -> Vec<FeatureSet> {
 }
 
 // compatibility re-exports of items that moved to `objectives` and `indicators`
-pub use super::indicators::{dominates, hypervolume, nondominated, pareto_ranks};
-pub use super::objectives::{AccuracyKind, CostMode, MctSource, Objectives, Record};
 
 #[cfg(test)]
 mod tests {

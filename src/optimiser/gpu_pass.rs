@@ -28,9 +28,10 @@ use super::scoring::load::LoadedSeq;
 use super::scoring::pass::Track;
 use crate::engine::{work_units, CovEngine, FrameShared, PackedCovs, RawCovs, WindowBatch};
 use crate::error::{Error, Result};
-use crate::features::{FeatureSet, Frame};
+use crate::features::FeatureSet;
 use crate::geometry::IRect;
-use crate::tracker::improved::GreyMap;
+use crate::image::Frame;
+use crate::image::GreyMap;
 use crate::tracker::{Tracker, TrackerConfig};
 use std::sync::mpsc::{channel, sync_channel, Receiver, Sender, SyncSender};
 use std::sync::Arc;
@@ -130,7 +131,7 @@ impl CovEngine for Coalesced {
 fn copy_err(e: &Error) -> Error {
     match e {
         Error::Gpu(s) => Error::Gpu(s.clone()),
-        e => Error::Other(e.to_string()),
+        e => Error::Tracking(e.to_string()),
     }
 }
 
@@ -275,7 +276,7 @@ pub fn track_population_coalesced(
                         track.work = eng.map_or(0.0, |e| e.work) / (n.max(2) - 1) as f64;
                         Ok(track)
                     })
-                    .map_err(|e| Error::Other(format!("population pass: starting a tracker thread: {e}")))?,
+                    .map_err(|e| Error::Tracking(format!("population pass: starting a tracker thread: {e}")))?,
             );
         }
         drop(tx);

@@ -11,12 +11,11 @@
 //! ([`indicators`]: dominance, fronts, hypervolume). Around them: [`chromosome`]
 //! (genotypes), [`settings`], [`driver`] (the generational loop), [`optimise`] (a run
 //! end to end), [`compare`] (comparison mode), [`summary`] and [`report`] (reports),
-//! [`table`] (objectives CSV), [`checkpoint`], and [`command`] (the command line).
+//! [`table`] (objectives CSV), and [`checkpoint`]. The command line is `crate::cli::optimise`.
 
 pub mod algorithms;
 pub mod checkpoint;
 pub mod chromosome;
-pub mod command;
 pub mod compare;
 pub mod cost_model;
 pub mod driver;
@@ -32,14 +31,5 @@ pub mod study;
 pub mod summary;
 pub mod table;
 
-pub use command::{run, OptCmd};
 pub use driver::{run_ga, GaOptions, GaOutcome};
 pub use settings::{Algorithm, Settings};
-
-// compatibility re-exports of the paths before the split (the lead removes them)
-pub use algorithms::{exhaustive, gen_rng, npga, nsga2, psa};
-pub use command::{cmd_merge, cmd_optimize, MergeArgs, OptimizeArgs};
-pub use compare::{compare, CompareRow};
-pub use cost_model as calibrate;
-pub use indicators::{evaluations_to_find, front_hypervolume, table_reference};
-pub use optimise::confirm_front;

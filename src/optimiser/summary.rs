@@ -29,7 +29,7 @@ pub struct ReportOptions {
 }
 
 pub fn write_json<T: Serialize>(p: &Path, v: &T) -> Result<()> {
-    let s = serde_json::to_string_pretty(v).map_err(|e| Error::Other(e.to_string()))?;
+    let s = serde_json::to_string_pretty(v)?;
     std::fs::write(p, s).map_err(|e| Error::io(p, e))
 }
 

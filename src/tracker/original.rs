@@ -228,7 +228,7 @@ impl OriginalState {
         let (region, windows, scales) = candidate_windows(&bounds, c, self.size, cfg, d);
         let batch = WindowBatch { region, windows, sub: cfg.features };
         let ds = engine.score(frame, cfg.features, &batch, &self.model)?;
-        let (bi, bd) = argmin(&ds).ok_or_else(|| Error::Other("no candidate window could be scored".into()))?;
+        let (bi, bd) = argmin(&ds).ok_or_else(|| Error::Tracking("no candidate window could be scored".into()))?;
         let win = batch.windows[bi];
         // keep the unrounded size of the winning scale
         let (sw, sh) = (self.size.0 * scales[bi], self.size.1 * scales[bi]);

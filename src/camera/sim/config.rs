@@ -4,8 +4,8 @@
 use crate::camera::geometry::{magnification, Intrinsics};
 use crate::camera::ptz::{PtzLimits, PtzPosition};
 use crate::error::{Error, Result};
-use crate::features::Frame;
 use crate::geometry::BBox;
+use crate::image::Frame;
 use crate::sequence::{load_image, Sequence};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

@@ -4,8 +4,8 @@
 use crate::camera::geometry::{pixel_to_pan_tilt, rot};
 use crate::camera::ptz::PtzPosition;
 use crate::error::{Error, Result};
-use crate::features::Frame;
 use crate::geometry::BBox;
+use crate::image::Frame;
 use crate::sequence::load_image;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};

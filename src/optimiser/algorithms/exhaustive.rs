@@ -88,8 +88,7 @@ pub fn run(
         table::write(&dir.join("objectives.csv"), &recs)?;
         let info = ShardInfo { settings: settings.clone(), shard, descriptors: recs.len() };
         let p = dir.join("shard.json");
-        std::fs::write(&p, serde_json::to_string_pretty(&info).map_err(|e| Error::Other(e.to_string()))?)
-            .map_err(|e| Error::io(&p, e))?;
+        std::fs::write(&p, serde_json::to_string_pretty(&info)?).map_err(|e| Error::io(&p, e))?;
     }
     Ok(recs)
 }

@@ -3,8 +3,8 @@
 
 use crate::engine::prep::PrepStore;
 use crate::error::{Error, Result};
-use crate::features::Frame;
 use crate::geometry::BBox;
+use crate::image::Frame;
 use crate::sequence::Sequence;
 use std::path::{Path, PathBuf};
 
@@ -27,16 +27,17 @@ pub fn load_sequence(path: &Path, frames: Option<usize>) -> Result<LoadedSeq> {
         seq.truncate(0, frames);
     }
     let gt = seq.ground_truth.clone().ok_or_else(|| {
-        Error::file(path, None, "the optimiser needs ground truth (groundtruth_rect.txt) to score descriptors")
+        Error::ground_truth(path, None, "the optimiser needs ground truth (groundtruth_rect.txt) to score descriptors")
     })?;
-    let init = seq.initial_box().ok_or_else(|| Error::file(path, None, "the first frame has no ground-truth box"))?;
+    let init =
+        seq.initial_box().ok_or_else(|| Error::ground_truth(path, None, "the first frame has no ground-truth box"))?;
     let mut out = Vec::new();
     // decoded on every core, a block at a time (the study holds them all anyway)
     for f in seq.block_reader(64)? {
         out.push(f?.frame);
     }
     if out.len() < 2 {
-        return Err(Error::file(path, None, format!("{} frame(s): need at least 2 to track", out.len())));
+        return Err(Error::sequence(path, format!("{} frame(s): need at least 2 to track", out.len())));
     }
     let n = out.len().min(gt.len());
     out.truncate(n);

@@ -1,12 +1,12 @@
 //! Settings of the improved tracker ([`ImprovedConfig`]) with their defaults and checks,
-//! and the table of optimisable settings ([`GENES`]) through which the optimiser and
-//! `--set NAME=VALUE` change them by name.
+//! and the table of named settings ([`GENES`]) through which `--set NAME=VALUE` changes
+//! them (the optimiser varies the descriptor's feature bits; these stay fixed per run).
 
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
 /// Settings of the improved mode (and of the confidence / lost state, used by both
-/// modes). Every numeric field is a gene the optimiser may vary: see [`GENES`].
+/// modes). Every numeric field can be set by name: see [`GENES`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ImprovedConfig {

@@ -72,7 +72,6 @@ mod search;
 pub(crate) mod state;
 
 /// Image operations that lived here before `crate::image`; kept so old paths still work.
-pub use crate::image::{downscale_with, resample_with, GreyMap, PixelSums, TEMPLATE_GRID};
 pub use appearance::{ColourModel, LikelihoodMap, TemplateModel};
 pub use config::{Gene, GeneKind, ImprovedConfig, GENES, MAX_GRID};
 pub use parts::{combine_parts, part_rects, part_rects_fixed, parts_fit, scale_xy, working_factor, xy_indices, Parts};

@@ -335,9 +335,9 @@ impl ImprovedState {
         let covs = engine
             .covariances(frame, self.set, std::slice::from_ref(batch))?
             .pop()
-            .ok_or_else(|| Error::Other("backend returned no covariances".into()))?;
+            .ok_or_else(|| Error::Tracking("backend returned no covariances".into()))?;
         if covs.len() != batch.windows.len() || covs.means.len() != covs.len() * covs.d {
-            return Err(Error::Other(format!(
+            return Err(Error::Tracking(format!(
                 "backend returned {} covariances for {} windows",
                 covs.len(),
                 batch.windows.len()
@@ -603,7 +603,8 @@ impl ImprovedState {
         // every window from here on is scored over the fine region's tensors
         let (fine, fine_region) = search.fine_windows(&tops);
         let mut score = |wins: &[IRect]| self.score_parts(engine, frame, wins, fine_region, &prior);
-        let best1 = Self::best(score(&fine)?).ok_or_else(|| Error::Other("no fine window could be scored".into()))?;
+        let best1 =
+            Self::best(score(&fine)?).ok_or_else(|| Error::Tracking("no fine window could be scored".into()))?;
         let (best1, n_near) = self.descend(&search, &fine, best1, &mut score)?;
         // 3b. scales at the best position
         let (best, best_scale, n_scaled) = self.scale_search(ic, &search, best1, &mut score)?;
@@ -738,7 +739,7 @@ impl ImprovedState {
             }
         }
         if tops.is_empty() {
-            return Err(Error::Other("no candidate window could be scored".into()));
+            return Err(Error::Tracking("no candidate window could be scored".into()));
         }
         Ok(tops)
     }

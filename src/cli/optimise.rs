@@ -1,7 +1,6 @@
-//! The optimiser's command line (`covtrack optimize`, `covtrack merge`): the clap
-//! types and the glue that turns them into [`Settings`] and [`RunOptions`] and calls
-//! the library ([`optimise`], [`merge_shards`]). Self-contained, so it can move to
-//! the CLI layer as it is.
+//! `covtrack optimize` and `covtrack merge`: the clap types and the glue that turns them
+//! into [`Settings`] and [`RunOptions`] and calls the library ([`optimise`],
+//! [`merge_shards`]).
 
 use crate::backend::Backend;
 use crate::engine::prep::{set_prep_budget, DEFAULT_PREP_BUDGET};
