@@ -174,8 +174,8 @@ fn main() {
         n_all += n;
     }
     print!("ALL       ");
-    for k in 0..cfgs.len() {
-        print!(" {:.3}", tot[k] as f64 / n_all as f64);
+    for t in tot.iter().take(cfgs.len()) {
+        print!(" {:.3}", *t as f64 / n_all as f64);
     }
     println!("   ({})", a[2]);
 }

@@ -60,6 +60,7 @@ impl SymMat {
     pub fn from_rows(rows: &[Vec<f64>]) -> SymMat {
         let d = rows.len();
         let mut m = SymMat::zeros(d);
+        #[allow(clippy::needless_range_loop)]
         for i in 0..d {
             for j in 0..d {
                 m.a[i * d + j] = rows[i][j];
@@ -249,24 +250,6 @@ pub fn covariance_direct(samples: &[&[f64]]) -> SymMat {
     }
     c
 }
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn logdet_matches_nalgebra_and_flat_is_finite() {
-        let m = SymMat::from_rows(&[vec![4.0, 1.0, 0.5], vec![1.0, 3.0, 0.2], vec![0.5, 0.2, 2.0]]);
-        let ld = m.logdet().unwrap();
-        let det = m.to_dmatrix().determinant();
-        assert!((ld - det.ln()).abs() < 1e-12);
-        let mut z = SymMat::zeros(4);
-        assert!(z.logdet().is_none());
-        z.regularise();
-        assert!(z.logdet().unwrap().is_finite());
-        let neg = SymMat::from_rows(&[vec![1.0, 2.0], vec![2.0, 1.0]]);
-        assert!(neg.logdet_robust().is_finite());
-    }
-}
 
 /// Calls `$f::<D>($args)` for the runtime dimension `$d` (1..=16), so hot loops are
 /// compiled for each fixed `D` (unrolled, no heap, no bounds checks).
@@ -384,6 +367,7 @@ fn fill_lanes<const D: usize, const L: usize, const N: usize>(
     out: &mut [[[f64; L]; N]; N],
 ) {
     let mut k = 0;
+    #[allow(clippy::needless_range_loop)]
     for i in 0..D {
         for j in i..D {
             let v = c[k];
@@ -467,6 +451,7 @@ fn ldl_factor<const D: usize, const L: usize, const N: usize>(m: &mut [[[f64; L]
             r[l] = 1.0 / s[l];
         }
         dd[j] = s;
+        #[allow(clippy::needless_range_loop)]
         for i in j + 1..D {
             let mut t = m[i][j];
             for k in 0..j {
@@ -524,4 +509,22 @@ pub fn jbld_packed<const D: usize>(c: &[f64], m: &[f64], ld_m: f64) -> f64 {
     fill_lanes::<D, 2, D>(c, m, 0, &mut l2);
     let f = ldl_factor::<D, 2, D>(&mut l2);
     jbld_finish::<D, 2>(&f, 0, c, m, ld_m)
+}
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logdet_matches_nalgebra_and_flat_is_finite() {
+        let m = SymMat::from_rows(&[vec![4.0, 1.0, 0.5], vec![1.0, 3.0, 0.2], vec![0.5, 0.2, 2.0]]);
+        let ld = m.logdet().unwrap();
+        let det = m.to_dmatrix().determinant();
+        assert!((ld - det.ln()).abs() < 1e-12);
+        let mut z = SymMat::zeros(4);
+        assert!(z.logdet().is_none());
+        z.regularise();
+        assert!(z.logdet().unwrap().is_finite());
+        let neg = SymMat::from_rows(&[vec![1.0, 2.0], vec![2.0, 1.0]]);
+        assert!(neg.logdet_robust().is_finite());
+    }
 }

@@ -5,6 +5,7 @@
 //! * `logeuclid`: `||log A - log B||_F` (Arsigny et al.); the model's log is cached.
 //! * `airm`: affine-invariant Riemannian metric (Förstner/Pennec),
 //!   `sqrt(sum ln^2 lambda_i(B^-1/2 A B^-1/2))`; the model's Cholesky inverse is cached.
+//!
 //! All are symmetric, zero on equal inputs and never NaN on regularised inputs.
 
 use crate::covariance::{

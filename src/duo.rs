@@ -94,7 +94,7 @@ fn helper_loop(sh: &'static Shared) {
             }
             std::hint::spin_loop();
             n = n.wrapping_add(1);
-            if n % 64 == 0 && last.elapsed() > SPIN {
+            if n.is_multiple_of(64) && last.elapsed() > SPIN {
                 break;
             }
         }
@@ -135,7 +135,7 @@ where
         while sh.state.load(Acquire) != DONE {
             std::hint::spin_loop();
             spins = spins.wrapping_add(1);
-            if spins % 4096 == 0 {
+            if spins.is_multiple_of(4096) {
                 std::thread::yield_now();
             }
         }
@@ -153,7 +153,7 @@ where
 /// Splits `data` (made of `unit`-sized pieces) into two halves at a unit boundary and
 /// calls `f(first_unit, half)` on each, the second half on the helper.
 pub fn split<T: Send>(data: &mut [T], unit: usize, f: impl Fn(usize, &mut [T]) + Sync) {
-    let units = if unit == 0 { 0 } else { data.len() / unit };
+    let units = data.len().checked_div(unit).unwrap_or(0);
     let mid = units / 2;
     let (lo, hi) = data.split_at_mut(mid * unit);
     let f = &f;

@@ -80,11 +80,11 @@ pub fn evaluate_sequence(
         sub.truncate(start, None);
         let mut best = None;
         for _ in 0..repeat.max(1) {
-            let r = run_sequence(&sub, &cfg, &mut *engine, RunOptions { preload: true, ..Default::default() })?;
+            let r = run_sequence(&sub, cfg, &mut *engine, RunOptions { preload: true, ..Default::default() })?;
             if let Some(e) = &r.error {
                 return Err(Error::Tracking(format!("{} (from frame {}): {e}", p.display(), start + 1)));
             }
-            if best.as_ref().map_or(true, |b: &crate::runner::TrackReport| r.fps > b.fps) {
+            if best.as_ref().is_none_or(|b: &crate::runner::TrackReport| r.fps > b.fps) {
                 best = Some(r);
             }
         }

@@ -56,7 +56,7 @@ pub fn downscale_with(frame: &Frame, k: u32, two_threads: bool) -> Frame {
     // x / n by a multiply and shift (a division per channel would dominate the loop):
     // with m = ceil(2^32 / n), floor(x m / 2^32) = floor(x / n) for x < 2^32 / n, and
     // x <= 255 n + n / 2 here, so for n < 4096
-    let m = ((1u64 << 32) + n as u64 - 1) / n as u64;
+    let m = (1u64 << 32).div_ceil(n as u64);
     let div = |x: u32| if n < 4096 { ((x as u64 * m) >> 32) as u8 } else { (x / n) as u8 };
     let rows = |first: usize, part: &mut [u8]| {
         let mut acc = vec![0u32; fw * 3];

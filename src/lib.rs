@@ -5,6 +5,10 @@
 //! [`tracker::TrackerConfig`], pick a backend ([`engine::CpuEngine`] or the GPU engine),
 //! and call [`runner::run_sequence`].
 
+// Validations are written `!(x > 0.0)` on purpose: the negated comparison is true for NaN,
+// so a NaN setting is refused with the same message as an out-of-range one.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+
 pub mod backend;
 pub mod camera;
 pub mod cli;

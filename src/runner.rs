@@ -81,6 +81,7 @@ pub struct RunOptions<'a> {
     /// initial box (else the first ground-truth box)
     pub init: Option<BBox>,
     /// called after each frame with (index, frame, result box)
+    #[allow(clippy::type_complexity)]
     pub on_frame: Option<&'a mut dyn FnMut(usize, &crate::image::Frame, &BBox) -> Result<()>>,
     pub progress: bool,
     /// decode [`PRELOAD_BLOCK`] frames at a time, between stretches of tracking,
@@ -187,7 +188,7 @@ pub fn run_sequence(
         let boxes: Vec<Option<BBox>> = per_frame.iter().map(|r| Some(r.bbox)).collect();
         evaluate(&boxes, &gt[..boxes.len().min(gt.len())])
     });
-    let complete = error.is_none() && seq.len().map_or(true, |n| n == per_frame.len());
+    let complete = error.is_none() && seq.len().is_none_or(|n| n == per_frame.len());
     Ok(TrackReport {
         sequence: seq.name.clone(),
         features: cfg.features.to_string(),

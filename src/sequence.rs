@@ -99,6 +99,7 @@ impl Sequence {
     }
 
     /// Number of frames, when known without decoding.
+    #[allow(clippy::len_without_is_empty)]
     pub fn len(&self) -> Option<usize> {
         match &self.source {
             FrameSource::Images(v) => Some(v.len()),
@@ -218,8 +219,7 @@ pub fn parse_ground_truth_str(text: &str, p: &Path) -> Result<Vec<Option<BBox>>>
         if t.is_empty() {
             return Err(Error::ground_truth(p, Some(ln + 1), "empty line"));
         }
-        let vals: Vec<&str> =
-            t.split(|c: char| c == ',' || c == '\t' || c == ' ' || c == ';').filter(|s| !s.is_empty()).collect();
+        let vals: Vec<&str> = t.split([',', '\t', ' ', ';']).filter(|s| !s.is_empty()).collect();
         if vals.len() != 4 {
             return Err(Error::ground_truth(
                 p,

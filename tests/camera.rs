@@ -106,11 +106,11 @@ fn vapix_client_against_simulator_with_digest_auth() {
     cam.preset_goto("door").unwrap();
     let (_, g) = settle(&mut cam, 200).unwrap();
     assert!((g.pan - q2.pan).abs() < 1e-3, "preset recalled {g:?} vs {q2:?}");
-    let e = cam.preset_goto("nosuch").err().expect("an error").to_string();
+    let e = cam.preset_goto("nosuch").expect_err("an error").to_string();
     assert!(e.contains("no preset named 'nosuch'"), "{e}");
     cam.preset_remove("door").unwrap();
     assert!(cam.preset_list().unwrap().is_empty());
-    assert!(cam.preset_set("bad name!").err().expect("an error").to_string().contains("preset name"));
+    assert!(cam.preset_set("bad name!").expect_err("an error").to_string().contains("preset name"));
     // center: the clicked pixel ends up in the middle
     cam.absolute(Some(0.0), Some(0.0), Some(1.0)).unwrap();
     let (f0, _) = settle(&mut cam, 200).unwrap();
@@ -147,17 +147,17 @@ fn refused_auth_and_basic_only_when_offered() {
     cfg.auth = Some(("operator".into(), PASSWORD.into()));
     let h = sim::start(cfg.clone(), "127.0.0.1:0").unwrap();
     let mut bad = VapixCamera::new(&h.url(), VapixConfig { credentials: creds("wrong-guess-pw"), ..quick() }).unwrap();
-    let e = bad.position().err().expect("an error").to_string();
+    let e = bad.position().expect_err("an error").to_string();
     assert!(e.contains("401") && e.contains("refused") && !e.contains("wrong-guess-pw"), "{e}");
     // credentials in the URL: used, and never echoed
     let url = h.url().replace("http://", "http://operator:wrong-guess-pw@");
     let mut bad2 = VapixCamera::new(&url, quick()).unwrap();
-    let e = bad2.snapshot().err().expect("an error").to_string();
+    let e = bad2.snapshot().expect_err("an error").to_string();
     assert!(e.contains("401") && !e.contains("wrong-guess-pw"), "{e}");
     assert!(!format!("{bad2:?}").contains("wrong-guess-pw"));
     let mut none = VapixCamera::new(&h.url(), VapixConfig { credentials: None, ..quick() }).unwrap();
     if std::env::var_os("COVTRACK_CAMERA_USER").is_none() {
-        let e = none.position().err().expect("an error").to_string();
+        let e = none.position().expect_err("an error").to_string();
         assert!(e.contains("needs credentials"), "{e}");
     }
     let url = h.url().replace("http://", &format!("http://operator:{PASSWORD}@"));
@@ -177,7 +177,7 @@ fn unreachable_slow_truncated_garbled_and_missing() {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let mut cam = VapixCamera::new(&format!("http://127.0.0.1:{port}"), quick()).unwrap();
     let t = Instant::now();
-    let e = cam.position().err().expect("an error").to_string();
+    let e = cam.position().expect_err("an error").to_string();
     assert!(e.contains("unreachable") && e.contains("2 tries"), "{e}");
     assert!(t.elapsed() < Duration::from_secs(5));
     // slow: replies take 3 s, the client waits 0.8 s per read, 2 tries
@@ -186,7 +186,7 @@ fn unreachable_slow_truncated_garbled_and_missing() {
     let h = sim::start(still_cfg(f), "127.0.0.1:0").unwrap();
     let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
     let t = Instant::now();
-    let e = cam.position().err().expect("an error").to_string();
+    let e = cam.position().expect_err("an error").to_string();
     assert!(e.contains("not answering") || e.contains("too slow"), "{e}");
     assert!(t.elapsed() < Duration::from_secs(5), "waited {:?}", t.elapsed());
     // truncated images
@@ -204,11 +204,11 @@ fn unreachable_slow_truncated_garbled_and_missing() {
     f.garble_position = true;
     let h = sim::start(still_cfg(f), "127.0.0.1:0").unwrap();
     let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
-    let e = cam.position().err().expect("an error").to_string();
+    let e = cam.position().expect_err("an error").to_string();
     assert!(e.contains("query=position") && e.contains("not a number"), "{e}");
     // wrong path: 404
     let mut cam = VapixCamera::new(&format!("{}/nope", h.url()), quick()).unwrap();
-    let e = cam.limits().err().expect("an error").to_string();
+    let e = cam.limits().expect_err("an error").to_string();
     assert!(e.contains("404"), "{e}");
 }
 

@@ -240,6 +240,7 @@ fn window_covariances_within_bound_for_every_size() {
         assert_eq!(gc.len(), windows.len());
         for (si, &(ww, wh)) in sizes.iter().enumerate() {
             let mut worst = 0.0f64;
+            #[allow(clippy::needless_range_loop)]
             for k in si * 4..si * 4 + 4 {
                 let e = gc.get(k).rel_frobenius(&cc.get(k));
                 worst = worst.max(e);

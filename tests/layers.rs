@@ -253,6 +253,7 @@ fn imports_point_down_the_layers_and_files_form_no_circle() {
     let n = names.len();
     let (mut index, mut low, mut on) = (vec![usize::MAX; n], vec![0; n], vec![false; n]);
     let (mut stack, mut next, mut circles) = (Vec::new(), 0, Vec::new());
+    #[allow(clippy::too_many_arguments)]
     fn visit(
         v: usize,
         adj: &[Vec<usize>],

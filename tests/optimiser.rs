@@ -141,7 +141,7 @@ impl Scorer for Synthetic {
                     cle: 1.0 + (h % 1000) as f64 / 7.0,
                     p20: 0.5,
                     auc: (h % 997) as f64 / 997.0,
-                    collapsed: h % 3 == 0,
+                    collapsed: h.is_multiple_of(3),
                     final_area_ratio: 0.1 * (h % 13) as f64,
                 }
             })

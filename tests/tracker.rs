@@ -273,14 +273,8 @@ fn model_update_follows_gradual_appearance_change() {
     // the updated model stops following; the descriptor's means make the darkening
     // itself a large change, which the covariance alone barely saw.)
     eprintln!("distances fixed {:.2?}\nupdated {:.2?}", dists[0], dists[1]);
-    for t in 1..24 {
-        assert!(
-            dists[1][t] <= dists[0][t] * 1.001,
-            "frame {}: updated model {} farther than fixed {}",
-            t + 1,
-            dists[1][t],
-            dists[0][t]
-        );
+    for (t, (upd, fixed)) in dists[1].iter().zip(&dists[0]).enumerate().take(24).skip(1) {
+        assert!(*upd <= fixed * 1.001, "frame {}: updated model {upd} farther than fixed {fixed}", t + 1);
     }
     assert!(dists[1][11] < 0.8 * dists[0][11], "frame 12: updated {} vs fixed {}", dists[1][11], dists[0][11]);
 }

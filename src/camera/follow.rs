@@ -327,7 +327,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
         let (cx, cy) = (cx - 1.0, cy - 1.0);
         match cfg.strategy {
             Strategy::Servo => {
-                if cfg.position_every > 0 && frames % cfg.position_every == 0 {
+                if cfg.position_every > 0 && frames.is_multiple_of(cfg.position_every) {
                     if let Ok(q) = timed(&mut tm.cam, || cam.position()) {
                         pos = q;
                     }

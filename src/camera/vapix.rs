@@ -141,6 +141,7 @@ pub fn parse_auth_params(s: &str) -> BTreeMap<String, String> {
             continue;
         }
         i += 1; // '='
+        #[allow(clippy::needless_late_init)]
         let val;
         if i < b.len() && b[i] == b'"' {
             i += 1;
@@ -173,6 +174,7 @@ fn hex_md5(s: &str) -> String {
 }
 
 /// RFC 2617/7616 digest response (MD5; with qop=auth when `qop` is given).
+#[allow(clippy::too_many_arguments)]
 pub fn digest_response(
     user: &str,
     realm: &str,

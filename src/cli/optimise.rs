@@ -18,6 +18,7 @@ use clap::{Args, Subcommand};
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant)]
 pub enum OptCmd {
     /// Choose the descriptor's features: NPGA (default), NSGA-II, Pareto simulated
     /// annealing, random search, or the exact front by exhaustive scoring.

@@ -139,7 +139,7 @@ impl SeqOpts {
 
 pub fn parse_box(s: &str) -> Result<BBox> {
     let v: Vec<f64> = s
-        .split(|c| c == ',' || c == ' ')
+        .split([',', ' '])
         .filter(|p| !p.is_empty())
         .map(|p| p.trim().parse::<f64>().map_err(|_| Error::input(format!("bad box value '{p}' in '{s}'"))))
         .collect::<Result<_>>()?;

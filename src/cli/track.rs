@@ -166,7 +166,7 @@ pub fn cmd_bench(a: &BenchArgs) -> Result<()> {
                 engine.as_mut(),
                 RunOptions { init, decoded: Some(&decoded), ..Default::default() },
             )?;
-            if best.as_ref().map_or(true, |b| r.fps > b.fps) {
+            if best.as_ref().is_none_or(|b| r.fps > b.fps) {
                 best = Some(r);
             }
         }

@@ -64,12 +64,7 @@ pub struct PackedCovs {
 
 impl PackedCovs {
     pub fn len(&self) -> usize {
-        let t = self.d * (self.d + 1) / 2;
-        if t == 0 {
-            0
-        } else {
-            self.data.len() / t
-        }
+        self.data.len().checked_div(self.d * (self.d + 1) / 2).unwrap_or(0)
     }
     pub fn is_empty(&self) -> bool {
         self.len() == 0

@@ -39,6 +39,7 @@ pub fn set_prep_budget(bytes: usize) {
 #[derive(Default)]
 pub struct FramePrep {
     /// keyed by frame size (`None`: being computed)
+    #[allow(clippy::type_complexity)]
     pub(super) whole: Mutex<HashMap<(u32, u32), Option<Arc<PlanarStack>>>>,
     /// keyed by the factor's bits
     pub(super) scaled: Mutex<HashMap<u64, Arc<Frame>>>,

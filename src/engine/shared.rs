@@ -46,10 +46,12 @@ pub struct FrameShared {
     prep: Option<Arc<FramePrep>>,
     /// the union less X, Y over the whole frame, per frame size, for this pass only
     /// (`None`: being computed)
+    #[allow(clippy::type_complexity)]
     whole: Mutex<HashMap<(u32, u32), Option<Arc<PlanarStack>>>>,
     /// keyed by region and the size of the frame it is in (trackers may work on the
     /// frame downscaled by different factors)
     /// (and the row Y counts from)
+    #[allow(clippy::type_complexity)]
     map: Mutex<HashMap<(IRect, i32, u32, u32), Vec<Arc<FeatureStack>>>>,
     /// the frame resampled down by each factor asked for (keyed by the factor's bits),
     /// when the sequence keeps none

@@ -159,8 +159,10 @@ mod tests {
     use super::*;
     use std::mem::{offset_of, size_of};
 
-    /// (WGSL struct, its size, [(member, offset)]) of every record.
-    fn records() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
+    /// A record as the test sees it: (WGSL struct, its size, [(member, offset)]).
+    type Record = (&'static str, usize, Vec<(&'static str, usize)>);
+
+    fn records() -> Vec<Record> {
         macro_rules! rec {
             ($wgsl:literal, $t:ty, [$($f:ident),*]) => {
                 ($wgsl, size_of::<$t>(), vec![$((stringify!($f), offset_of!($t, $f))),*])

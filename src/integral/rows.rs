@@ -251,6 +251,7 @@ pub(super) fn fused_pixel<const D: usize, const S: usize>(
         let mut k = D;
         for i in 0..D {
             let fi = f[i];
+            #[allow(clippy::needless_range_loop)]
             for j in i..D {
                 v[k] = fi * f[j];
                 k += 1;
@@ -278,6 +279,7 @@ pub(super) fn accumulate_pixel<const D: usize>(acc: &mut [f64], f: &[f64; D]) {
     let mut k = D;
     for i in 0..D {
         let fi = f[i];
+        #[allow(clippy::needless_range_loop)]
         for j in i..D {
             acc[k] += fi * f[j];
             k += 1;
@@ -308,7 +310,7 @@ pub(super) fn lattice_row<const D: usize, const S: usize>(
         x = c;
         let v: &mut [f64; S] = v.try_into().unwrap();
         for k in 0..S {
-            v[k] = acc[k] + v[k];
+            v[k] += acc[k];
         }
     }
     for f in feat[(x - x0) * D..].chunks_exact(D) {
@@ -362,7 +364,7 @@ pub(super) fn lattice_row_planes<const D: usize, const S: usize>(
         x = c;
         let v: &mut [f64; S] = v.try_into().unwrap();
         for k in 0..S {
-            v[k] = acc[k] + v[k];
+            v[k] += acc[k];
         }
     }
 }

@@ -35,7 +35,7 @@ impl<const S: usize> HandOver<S> {
             std::hint::spin_loop();
             // should both threads ever share one core, let the left half run
             spins = spins.wrapping_add(1);
-            if spins % 4096 == 0 {
+            if spins.is_multiple_of(4096) {
                 std::thread::yield_now();
             }
         }

@@ -278,8 +278,8 @@ impl IntegralTensor {
     ) -> usize {
         let (w, h) = (region.w as usize, region.h as usize);
         let s = d + d * (d + 1) / 2;
-        debug_assert!(cols.windows(2).all(|p| p[0] < p[1]) && cols.last().map_or(true, |&c| c <= w));
-        debug_assert!(rows.windows(2).all(|p| p[0] < p[1]) && rows.last().map_or(true, |&r| r <= h));
+        debug_assert!(cols.windows(2).all(|p| p[0] < p[1]) && cols.last().is_none_or(|&c| c <= w));
+        debug_assert!(rows.windows(2).all(|p| p[0] < p[1]) && rows.last().is_none_or(|&r| r <= h));
         self.w = w;
         self.h = h;
         self.d = d;

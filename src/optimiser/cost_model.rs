@@ -111,7 +111,7 @@ impl Calibration {
 
     /// Whether the `i`-th genotype scored (0-based) is measured.
     pub fn measures(&self, i: usize) -> bool {
-        i < self.params.first || (i - self.params.first) % self.params.every.max(1) == 0
+        i < self.params.first || (i - self.params.first).is_multiple_of(self.params.every.max(1))
     }
 
     /// Takes the measurements among `recs` (a resumed study's cache, in evaluation

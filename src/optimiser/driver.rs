@@ -86,7 +86,7 @@ pub fn run_ga(s: &Settings, scorer: &mut dyn Scorer, o: GaOptions) -> Result<GaO
             bar.inc(1);
             bar.set_message(format!("{} ({} evaluations)", s.algorithm.name(), cache.order.len()));
         }
-        let quality = s.quality.map_or(false, |q| quality_met(&an, q));
+        let quality = s.quality.is_some_and(|q| quality_met(&an, q));
         let done = gen + 1 >= s.generations || quality;
         if !skip_eval {
             if let Some(dir) = o.out {

@@ -164,7 +164,7 @@ pub fn confirm_front(s: &Settings, scorer: &mut dyn Scorer, cache: &mut Cache, a
 /// Combines the outputs of exhaustive shard runs `dirs` into `out` (table, shard
 /// description, front, plot unless `!plots`).
 pub fn merge_shards(dirs: &[PathBuf], out: &Path, plots: bool) -> Result<()> {
-    let (s, recs) = exhaustive::merge(&dirs)?;
+    let (s, recs) = exhaustive::merge(dirs)?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     table::write(&out.join("objectives.csv"), &recs)?;
     let info =

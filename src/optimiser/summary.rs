@@ -55,6 +55,7 @@ const MCT_MODEL_NOTE: &str = "MCT = calibrated cost model: a linear model (const
 const MCT_NOTE: &str = "MCT = standalone per-frame tracking time on the chosen backend: median over repeats of the mean step time at frames sampled evenly over each sequence, the tracker set on the descriptor's own previous box; measured one descriptor at a time and cached per genotype";
 
 /// Writes the final reports and prints the front and the picks.
+#[allow(clippy::too_many_arguments)]
 pub fn finish(
     s: &Settings,
     all: &[Record],

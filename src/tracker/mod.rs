@@ -49,6 +49,7 @@ pub struct StepResult {
 }
 
 #[derive(Clone)]
+#[allow(clippy::large_enum_variant)]
 enum Inner {
     Original(original::OriginalState),
     Improved(Box<improved::state::ImprovedState>),

@@ -151,7 +151,7 @@ pub fn candidate_windows(
                 windows.push(IRect::new(ox + i * step, oy + j * step, ww, wh));
             }
         }
-        win_scales.extend(std::iter::repeat(s).take((nx * ny) as usize));
+        win_scales.extend(std::iter::repeat_n(s, (nx * ny) as usize));
     }
     (span.unwrap(), windows, win_scales)
 }
@@ -163,7 +163,7 @@ pub fn argmin(ds: &[f64]) -> Option<(usize, f64)> {
         if d.is_nan() {
             continue;
         }
-        if best.map_or(true, |(_, b)| d < b) {
+        if best.is_none_or(|(_, b)| d < b) {
             best = Some((i, d));
         }
     }

@@ -295,6 +295,7 @@ impl State {
     }
 
     /// Renders the next image as JPEG with its truth headers.
+    #[allow(clippy::type_complexity)]
     pub(super) fn image(&mut self) -> Result<(Vec<u8>, Vec<(String, String)>)> {
         let i = self.next_image_time();
         let (f, target) = self.render(i)?;

@@ -17,6 +17,7 @@ pub fn crowding(pts: &[[f64; 2]], ranks: &[usize]) -> Vec<f64> {
     let maxr = ranks.iter().copied().max().unwrap_or(0);
     for r in 1..=maxr {
         let f: Vec<usize> = (0..n).filter(|&i| ranks[i] == r).collect();
+        #[allow(clippy::needless_range_loop)]
         for k in 0..2 {
             let mut s = f.clone();
             s.sort_by(|&a, &b| pts[a][k].total_cmp(&pts[b][k]).then(a.cmp(&b)));

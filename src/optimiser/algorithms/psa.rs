@@ -112,11 +112,12 @@ impl AskTell for Psa {
                     continue;
                 }
                 let d = ((pts[i][0] - pts[j][0]) / sc[0]).powi(2) + ((pts[i][1] - pts[j][1]) / sc[1]).powi(2);
-                if best.map_or(true, |(_, b)| d < b) {
+                if best.is_none_or(|(_, b)| d < b) {
                     best = Some((j, d));
                 }
             }
             if let Some((j, _)) = best {
+                #[allow(clippy::needless_range_loop)]
                 for k in 0..2 {
                     if pts[i][k] <= pts[j][k] {
                         st.weights[i][k] *= 1.05;

@@ -220,7 +220,7 @@ mod tests {
                 } else {
                     [40 + n, 30, 20]
                 }
-            } else if x >= 50 && x < 66 && y >= 8 && y < 32 {
+            } else if (50..66).contains(&x) && (8..32).contains(&y) {
                 if y - 8 >= 16 {
                     [220, 200 - n, 190]
                 } else {

@@ -42,19 +42,19 @@
 //!    different sizes are comparable (X's variance otherwise grows with w^2 and pins
 //!    the scale).
 //! 10. **Working resolution** (`work_side`, `work_min`, `work_step`): the tracker works
-//!    on the frame area-resampled down by a real factor, chosen on the first frame so the
-//!    box's geometric-mean side is about `work_side` px but its short side not below
-//!    `work_min` (so the 3 x 3 cells keep 8 px across a thin target), rounded down to a
-//!    multiple of `work_step` (1: whole factors only, the exact box filter). A frame's
-//!    cost is about proportional to the search region's pixels, so a large box costs
-//!    about as much as one of `work_side` px.
+//!     on the frame area-resampled down by a real factor, chosen on the first frame so the
+//!     box's geometric-mean side is about `work_side` px but its short side not below
+//!     `work_min` (so the 3 x 3 cells keep 8 px across a thin target), rounded down to a
+//!     multiple of `work_step` (1: whole factors only, the exact box filter). A frame's
+//!     cost is about proportional to the search region's pixels, so a large box costs
+//!     about as much as one of `work_side` px.
 //! 11. **Two regions**: the coarse grid's windows are read from integral tensors over
-//!    the search region, which CPU engines build only at the grid's corners
-//!    ([`crate::engine::lattice_of`]); the fine windows, the descent and the scales from
-//!    tensors over the fine windows' neighbourhood (their reach: `REFINE_MOVES` px and
-//!    the largest scale's growth), a small fraction of the region. The fine sums count
-//!    from that neighbourhood's corner, so they may differ from the region's in the
-//!    last bits.
+//!     the search region, which CPU engines build only at the grid's corners
+//!     ([`crate::engine::lattice_of`]); the fine windows, the descent and the scales from
+//!     tensors over the fine windows' neighbourhood (their reach: `REFINE_MOVES` px and
+//!     the largest scale's growth), a small fraction of the region. The fine sums count
+//!     from that neighbourhood's corner, so they may differ from the region's in the
+//!     last bits.
 //!
 //! All covariances come from the [`CovEngine`] (`score` for the coarse grid of a
 //! covariance-only descriptor without ridge, else `covariances`), so the mode runs on

@@ -549,7 +549,7 @@ impl ImprovedState {
             if s.cost.is_nan() {
                 continue;
             }
-            if best.as_ref().map_or(true, |b| s.cost < b.cost) {
+            if best.as_ref().is_none_or(|b| s.cost < b.cost) {
                 best = Some(s);
             }
         }
@@ -799,7 +799,7 @@ impl ImprovedState {
             if k == m && ic.scale_steps % 2 == 1 {
                 continue; // scale 1 is best1 itself
             }
-            let s = ic.scale_ratio.powf((k - m) as f64 - if ic.scale_steps % 2 == 0 { 0.5 } else { 0.0 });
+            let s = ic.scale_ratio.powf((k - m) as f64 - if ic.scale_steps.is_multiple_of(2) { 0.5 } else { 0.0 });
             let w = (self.size.0 * s).max(self.min_size.0).round() as i32;
             let h = (self.size.1 * s).max(self.min_size.1).round() as i32;
             let r = window_at(bounds, c1, w, h);
@@ -889,7 +889,7 @@ impl ImprovedState {
             }
             let n = self.recent.len() as f64;
             let mut w = vec![ic.anchor_weight];
-            w.extend(std::iter::repeat((1.0 - ic.anchor_weight) / n).take(self.recent.len()));
+            w.extend(std::iter::repeat_n((1.0 - ic.anchor_weight) / n, self.recent.len()));
             for k in 0..self.models.len() {
                 let mut logs: Vec<&DMatrix<f64>> = vec![&self.anchor_logs[k]];
                 logs.extend(self.recent.iter().map(|r| &r[k]));
