@@ -160,6 +160,38 @@ pub fn resample_with(frame: &Frame, s: f64, two_threads: bool) -> Frame {
     Frame::new(w as u32, h as u32, rgb)
 }
 
+/// Bilinear resampling of the part `region` of `frame` enlarged by `1 / s` (`s` <= 1:
+/// the improved tracker's working frame for a small target, made only over the region
+/// it searches, so a large frame costs no more than its search region). `region` is in
+/// enlarged coordinates: output pixel (i, j) samples the source at
+/// `((region.x + i + 0.5) s - 0.5, (region.y + j + 0.5) s - 0.5)`, clamped to the frame,
+/// so pixel centres map onto pixel centres as in [`resample_with`]. The output is
+/// `region.w x region.h` (at least 1 x 1).
+pub fn enlarge_region(frame: &Frame, s: f64, region: &IRect) -> Frame {
+    let (fw, fh) = (frame.width as usize, frame.height as usize);
+    let (w, h) = (region.w.max(1) as usize, region.h.max(1) as usize);
+    let tap = |o: i32, i: usize, len: usize| {
+        let v = ((o as f64 + i as f64 + 0.5) * s - 0.5).clamp(0.0, (len - 1) as f64);
+        let i0 = (v.floor() as usize).min(len - 1);
+        let i1 = (i0 + 1).min(len - 1);
+        (i0, i1, (v - i0 as f64) as f32)
+    };
+    let xs: Vec<(usize, usize, f32)> = (0..w).map(|i| tap(region.x, i, fw)).collect();
+    let mut rgb = vec![0u8; w * h * 3];
+    for (j, out) in rgb.chunks_exact_mut(w * 3).enumerate() {
+        let (y0, y1, fy) = tap(region.y, j, fh);
+        let (r0, r1) = (&frame.rgb[y0 * fw * 3..(y0 + 1) * fw * 3], &frame.rgb[y1 * fw * 3..(y1 + 1) * fw * 3]);
+        for (o, &(x0, x1, fx)) in out.chunks_exact_mut(3).zip(&xs) {
+            for c in 0..3 {
+                let top = r0[x0 * 3 + c] as f32 * (1.0 - fx) + r0[x1 * 3 + c] as f32 * fx;
+                let bot = r1[x0 * 3 + c] as f32 * (1.0 - fx) + r1[x1 * 3 + c] as f32 * fx;
+                o[c] = (top * (1.0 - fy) + bot * fy + 0.5).clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    Frame::new(w as u32, h as u32, rgb)
+}
+
 /// Per output index 0..n: the first source index and the weights of the source
 /// pixels [i s, (i+1) s) overlaps (summing to 1), clamped to the `len` source pixels.
 fn area_taps(n: usize, len: usize, s: f64) -> Vec<(usize, Vec<f32>)> {
@@ -355,6 +387,31 @@ pub fn normalise(v: &mut [f64]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn enlarged_regions_crop_at_scale_one_and_interpolate_a_ramp() {
+        // scale 1: the region's pixels themselves
+        let rgb: Vec<u8> = (0..30 * 20 * 3).map(|i| (i * 37 % 251) as u8).collect();
+        let f = Frame::new(30, 20, rgb);
+        let r = IRect::new(4, 3, 11, 7);
+        let crop = enlarge_region(&f, 1.0, &r);
+        assert_eq!((crop.width, crop.height), (11, 7));
+        for (j, i) in [(0, 0), (3, 5), (6, 10)] {
+            assert_eq!(crop.pixel(i, j), f.pixel(i + 4, j + 3));
+        }
+        // twice as large: a horizontal ramp 10 x (column) stays a ramp of half the slope
+        let ramp: Vec<u8> = (0..20 * 4).flat_map(|i| [(10 * (i % 20)) as u8; 3]).collect();
+        let f = Frame::new(20, 4, ramp);
+        let e = enlarge_region(&f, 0.5, &IRect::new(6, 0, 20, 8));
+        // output column i samples source x = (6 + i + 0.5) / 2 - 0.5
+        for i in 0..20u32 {
+            let x = (6.0 + i as f64 + 0.5) * 0.5 - 0.5;
+            assert_eq!(e.pixel(i, 3)[0], (10.0 * x + 0.5) as u8, "column {i}");
+        }
+        // outside the frame: clamped to its edge
+        let edge = enlarge_region(&f, 0.5, &IRect::new(-4, -4, 3, 3));
+        assert_eq!(edge.pixel(0, 0), f.pixel(0, 0));
+    }
 
     #[test]
     fn a_view_of_a_whole_frame_grey_map_reads_as_a_map_of_its_region() {

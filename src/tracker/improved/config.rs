@@ -72,6 +72,12 @@ pub struct ImprovedConfig {
     /// (written when factors were whole), it reads as 1, so that run replays as it ran.
     #[serde(default = "whole_factors")]
     pub work_step: f64,
+    /// largest enlargement of a small target's frame (1: never enlarged): a box whose
+    /// geometric-mean side is below `work_side` is worked on enlarged up to this factor
+    /// (bilinear, over the search region only), so a 10 px target still has pixels enough
+    /// for its parts and derivatives. Absent from a stored config, it reads as 1.
+    #[serde(default = "whole_factors")]
+    pub work_up: f64,
     /// a changed size must beat the current one by this fraction of its cost
     pub scale_penalty: f64,
     /// and a larger one by this much more: a window a little larger than the target
@@ -84,6 +90,13 @@ pub struct ImprovedConfig {
     pub colour_weight: f64,
     /// rate at which the colour histograms follow accepted frames, 0..=1
     pub colour_lr: f64,
+    /// width of the ring around a window, as a fraction of its sides, against which the
+    /// colour term contrasts it: L becomes `(1 + mean inside - mean in the ring) / 2`.
+    /// The mean alone is highest for a window in the target's core, so it pulls the box
+    /// smaller; the contrast falls when the window is too small (target in the ring) or
+    /// too large (background inside). 0: the mean alone (absent from a stored config: 0).
+    #[serde(default)]
+    pub colour_ring: f64,
     /// weight of the template term: costs are multiplied by `1 + this x (1 - NCC) / 2`,
     /// NCC the normalised cross-correlation of the window's grid of cell intensities with
     /// the target's (0: off). Absent from a stored config (one written before the term
@@ -123,10 +136,12 @@ impl Default for ImprovedConfig {
             work_side: 32.0,
             work_min: 24.0,
             work_step: 1.0 / 16.0,
+            work_up: 1.0,
             scale_penalty: 0.01,
             grow_penalty: 0.02,
             colour_weight: 0.5,
             colour_lr: 0.04,
+            colour_ring: 0.0,
             template_weight: 1.0,
             template_lr: 0.01,
         }
@@ -179,10 +194,12 @@ pub const GENES: &[Gene] = &[
     Gene { name: "work_side", kind: GeneKind::Real, min: 0.0, max: 128.0 },
     Gene { name: "work_min", kind: GeneKind::Real, min: 0.0, max: 64.0 },
     Gene { name: "work_step", kind: GeneKind::Real, min: 0.0625, max: 1.0 },
+    Gene { name: "work_up", kind: GeneKind::Real, min: 1.0, max: 4.0 },
     Gene { name: "scale_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
     Gene { name: "grow_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
     Gene { name: "colour_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
     Gene { name: "colour_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
+    Gene { name: "colour_ring", kind: GeneKind::Real, min: 0.0, max: 1.0 },
     Gene { name: "template_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
     Gene { name: "template_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
 ];
@@ -224,10 +241,12 @@ impl ImprovedConfig {
             "work_side" => s.work_side = v,
             "work_min" => s.work_min = v,
             "work_step" => s.work_step = v,
+            "work_up" => s.work_up = v,
             "scale_penalty" => s.scale_penalty = v,
             "grow_penalty" => s.grow_penalty = v,
             "colour_weight" => s.colour_weight = v,
             "colour_lr" => s.colour_lr = v,
+            "colour_ring" => s.colour_ring = v,
             "template_weight" => s.template_weight = v,
             "template_lr" => s.template_lr = v,
             _ => {
@@ -300,6 +319,12 @@ impl ImprovedConfig {
         if !(self.work_step > 0.0 && self.work_step <= 1.0) {
             return bad("work_step", self.work_step, "must be in (0, 1]");
         }
+        if !(self.work_up >= 1.0 && self.work_up <= MAX_WORK_UP) {
+            return bad("work_up", self.work_up, &format!("must be in 1..={MAX_WORK_UP}"));
+        }
+        if !(self.colour_ring >= 0.0 && self.colour_ring <= 1.0) {
+            return bad("colour_ring", self.colour_ring, "must be in 0..=1");
+        }
         if !(self.search_scale >= 1.0) || !self.search_scale.is_finite() {
             return bad("search_scale", self.search_scale, "must be a finite number >= 1");
         }
@@ -322,6 +347,9 @@ impl ImprovedConfig {
         Ok(())
     }
 }
+
+/// Largest enlargement of a small target's frame (`work_up`).
+pub const MAX_WORK_UP: f64 = 4.0;
 
 /// Largest part grid (`grid` x `grid` cells).
 pub const MAX_GRID: usize = 4;
@@ -358,6 +386,8 @@ mod tests {
                 template_weight: now.template_weight,
                 work_min: now.work_min,
                 work_step: now.work_step,
+                work_up: now.work_up,
+                colour_ring: now.colour_ring,
                 ..old
             },
             now

@@ -82,6 +82,11 @@ pub fn working_factor(w: f64, h: f64, ic: &ImprovedConfig) -> f64 {
         f = f.min(w.min(h) / ic.work_min);
     }
     let q = ic.work_step;
+    if f < 1.0 && ic.work_up > 1.0 {
+        // enlarged: by 1/f, at most `work_up`, rounded down to a multiple of 1/4
+        let u = ((1.0 / f).min(ic.work_up) * 4.0 + 1e-9).floor() / 4.0;
+        return if u > 1.0 { 1.0 / u } else { 1.0 };
+    }
     ((f / q + 1e-9).floor() * q).max(1.0)
 }
 

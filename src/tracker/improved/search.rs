@@ -65,6 +65,19 @@ pub(super) struct Search {
 }
 
 impl Search {
+    /// Moves the plan into the coordinates of `crop` (which holds the batch's region):
+    /// its windows and region shifted by the crop's corner, its bounds the crop's size
+    /// (the enlarged working frame is made only over the crop).
+    pub(super) fn localise(&mut self, crop: &IRect) {
+        let (dx, dy) = (crop.x, crop.y);
+        self.bounds = IRect::new(0, 0, crop.w, crop.h);
+        let r = &mut self.batch.region;
+        (r.x, r.y) = (r.x - dx, r.y - dy);
+        for w in &mut self.batch.windows {
+            (w.x, w.y) = (w.x - dx, w.y - dy);
+        }
+    }
+
     /// The fine stage's windows: positions `fs` px apart within half a coarse step of
     /// each coarse maximum in `tops`, sorted and without repeats; and the region the rest
     /// of the frame's windows lie in (these, the descent's reach and the scales' growth).

@@ -17,7 +17,7 @@ use crate::engine::{CovEngine, PackedCovs, WindowBatch};
 use crate::error::{Error, Result};
 use crate::features::{FeatureSet, MAX_FEATURES};
 use crate::geometry::{BBox, IRect};
-use crate::image::{Frame, GreyMap};
+use crate::image::{enlarge_region, Frame, GreyMap};
 use crate::metrics::median;
 use crate::tracker::confidence::{Assessment, Confidence, TrackState};
 use crate::tracker::config::TrackerConfig;
@@ -43,6 +43,13 @@ impl Default for PartScratch {
 
 thread_local! {
     static PART_SCRATCH: std::cell::RefCell<Box<PartScratch>> = std::cell::RefCell::new(Box::default());
+}
+
+/// Bounds of the working frame of `full` at factor `k` (area-resampled down for `k` > 1,
+/// as [`crate::image::resample_with`] sizes it; enlarged for `k` < 1).
+fn work_bounds(full: &Frame, k: f64) -> IRect {
+    let (w, h) = ((full.width as f64 / k).floor().max(1.0), (full.height as f64 / k).floor().max(1.0));
+    IRect::new(0, 0, w as i32, h as i32)
 }
 
 /// Fraction of the median coarse distance below which the confidence reference never
@@ -122,6 +129,8 @@ struct Prior<'a> {
     size: (f64, f64),
     colour: Option<LikelihoodMap>,
     colour_weight: f64,
+    /// the colour term contrasts a window with a ring this wide (0: its mean alone)
+    colour_ring: f64,
     template: Option<&'a TemplateModel>,
     grey: Option<GreyMap>,
     template_weight: f64,
@@ -136,7 +145,8 @@ impl Prior<'_> {
         let c = rect_centre(r);
         let mut p = 1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2));
         if let Some(m) = &self.colour {
-            p *= 1.0 + self.colour_weight * (1.0 - m.mean(r));
+            let l = if self.colour_ring > 0.0 { m.contrast(r, self.colour_ring) } else { m.mean(r) };
+            p *= 1.0 + self.colour_weight * (1.0 - l);
         }
         if let (Some(t), Some(g)) = (self.template, &self.grey) {
             p *= 1.0 + self.template_weight * (1.0 - t.ncc(g, r)) / 2.0;
@@ -224,11 +234,26 @@ impl ImprovedState {
         while k > 1.0 && ic.parts && !parts_fit((r0.w as f64 / k) as i32, (r0.h as f64 / k) as i32, d, ic.grid) {
             k = (k - ic.work_step).max(1.0);
         }
-        let scaled = engine.downscaled(full, k);
-        let frame: &Frame = &scaled;
         let kf = k;
-        let winit = BBox::new((r0.x as f64) / kf + 1.0, (r0.y as f64) / kf + 1.0, r0.w as f64 / kf, r0.h as f64 / kf);
+        // an enlarged frame is made over the box and one box around it (the colour ring)
+        let (scaled, origin) = if k < 1.0 {
+            let (x, y) = ((r0.x as f64 / kf).floor() as i32, (r0.y as f64 / kf).floor() as i32);
+            let (w, h) = ((r0.w as f64 / kf).ceil() as i32, (r0.h as f64 / kf).ceil() as i32);
+            let crop = IRect::new(x - w, y - h, 3 * w, 3 * h).intersect(&work_bounds(full, k));
+            (std::sync::Arc::new(enlarge_region(full, k, &crop)), (crop.x as f64, crop.y as f64))
+        } else {
+            (engine.downscaled(full, k), (0.0, 0.0))
+        };
+        let frame: &Frame = &scaled;
+        let winit = BBox::new(
+            (r0.x as f64) / kf + 1.0 - origin.0,
+            (r0.y as f64) / kf + 1.0 - origin.1,
+            r0.w as f64 / kf,
+            r0.h as f64 / kf,
+        );
         let r = validate_box(&winit, frame, d)?;
+        let centre = rect_centre(&r);
+        let centre = (centre.0 + origin.0, centre.1 + origin.1);
         let use_parts = ic.parts && parts_fit(r.w, r.h, d, ic.grid);
         let xy = if ic.normalise_xy { xy_indices(set) } else { (None, None) };
         let np = part_rects(&r, use_parts, ic.grid).len();
@@ -248,8 +273,8 @@ impl ImprovedState {
             models: Vec::new(),
             size: (r.w as f64, r.h as f64),
             min_size: (0.0, 0.0),
-            centre: rect_centre(&r),
-            anchor_centre: rect_centre(&r),
+            centre,
+            anchor_centre: centre,
             velocity: (0.0, 0.0),
             k,
             colour: (ic.colour_weight > 0.0).then(|| ColourModel::new(frame, &r)),
@@ -582,20 +607,29 @@ impl ImprovedState {
         full: &Frame,
     ) -> Result<ImprovedStep> {
         let ic = &cfg.improved;
-        let scaled_frame;
-        let frame = if self.k > 1.0 {
-            scaled_frame = engine.downscaled(full, self.k);
-            &*scaled_frame
-        } else {
-            full
-        };
-        let bounds = frame.bounds();
+        // the working frame's bounds (the frame area-resampled down, or enlarged)
+        let bounds = work_bounds(full, self.k);
         // fine step in working pixels (a downscaled frame is searched at 1 px)
         let fs = ((cfg.step.max(1) as f64 / self.k).round() as i32).max(1);
         let lost = conf.lost_frames;
         // 1. prediction and search region
         let pred = self.predict(lost, &bounds);
-        let search = self.search_plan(cfg, lost, pred, bounds, fs);
+        let mut search = self.search_plan(cfg, lost, pred, bounds, fs);
+        // the working frame: an enlarged one only over the search region (and the local
+        // descent's reach), the search moved into its coordinates
+        let (held, origin) = if self.k < 1.0 {
+            let reg = search.batch.region;
+            let m = REFINE_MOVES as i32 + 1;
+            let crop = IRect::new(reg.x - m, reg.y - m, reg.w + 2 * m, reg.h + 2 * m).intersect(&bounds);
+            search.localise(&crop);
+            (Some(std::sync::Arc::new(enlarge_region(full, self.k, &crop))), (crop.x, crop.y))
+        } else if self.k > 1.0 {
+            (Some(engine.downscaled(full, self.k)), (0, 0))
+        } else {
+            (None, (0, 0))
+        };
+        let frame: &Frame = held.as_deref().unwrap_or(full);
+        let pred = (pred.0 - origin.0 as f64, pred.1 - origin.1 as f64);
         let prior = self.prior(ic, engine, frame, pred, &search.batch.region);
         // 2. coarse grid, whole-box model at this window size
         let tops = self.coarse_search(ic, conf, engine, frame, &search, &prior)?;
@@ -612,7 +646,8 @@ impl ImprovedState {
         // 4. confidence, state, model update
         let grey_map = prior.grey;
         let a = conf.assess(best.dist);
-        self.follow(ic, &a, &best.win, best_scale, &bounds);
+        let win = best.win;
+        self.follow(ic, &a, &IRect::new(win.x + origin.0, win.y + origin.1, win.w, win.h), best_scale, &bounds);
         let updated = self.update_models(cfg, &a, &best, frame, grey_map.as_ref());
         // the box in full-frame coordinates (the centre is now the winner's)
         let kf = self.k;
@@ -700,6 +735,7 @@ impl ImprovedState {
             size: (self.size.0.max(1.0), self.size.1.max(1.0)),
             colour,
             colour_weight: ic.colour_weight,
+            colour_ring: ic.colour_ring,
             template: self.template.as_ref(),
             grey,
             template_weight: ic.template_weight,
