@@ -294,3 +294,76 @@ fn bad_settings_give_clear_errors() {
     assert!(!st.status.success());
     assert!(String::from_utf8_lossy(&st.stderr).contains("top_k=abc"));
 }
+
+/// A `w x h` frame: a smooth gradient background and a textured `tw x th` target (two
+/// colours in 2 px stripes over a checker) with its top-left at `pos`; sensor noise.
+fn synth_sized(w: u32, h: u32, pos: (i32, i32), (tw, th): (i32, i32), seed: u32) -> Frame {
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    for y in 0..h as i32 {
+        for x in 0..w as i32 {
+            let i = ((y as u32 * w + x as u32) * 3) as usize;
+            let mut px = [(40 + x / 8) as u8, (60 + y / 8) as u8, 90u8];
+            let (tx, ty) = (x - pos.0, y - pos.1);
+            if (0..tw).contains(&tx) && (0..th).contains(&ty) {
+                px = if ((tx / 2) + (ty / 2)) % 2 == 0 { [230, 40, 30] } else { [250, 230, 40] };
+            }
+            let n = ((x as u32).wrapping_mul(73_856_093)
+                ^ (y as u32).wrapping_mul(19_349_663)
+                ^ seed.wrapping_mul(83_492_791))
+                % 9;
+            for c in px.iter_mut() {
+                *c = (*c as i32 + n as i32 - 4).clamp(0, 255) as u8;
+            }
+            rgb[i..i + 3].copy_from_slice(&px);
+        }
+    }
+    Frame::new(w, h, rgb)
+}
+
+#[test]
+fn tiny_targets_are_tracked_on_an_enlarged_crop() {
+    // a 9 x 10 px target crossing a 640 x 360 frame (1.5 px/frame right, 0.5 down): worked
+    // on enlarged (work_up 3) over the search region only, the boxes still come back in
+    // full-frame coordinates and stay on it
+    let pos = |t: i32| (200 + 3 * t / 2, 150 + t / 2);
+    let mut e = CpuEngine::new();
+    let mut cfg = TrackerConfig::default();
+    cfg.improved.set_gene("work_up", 3.0).unwrap();
+    let init = BBox::new(201.0, 151.0, 9.0, 10.0);
+    let mut tr = Tracker::new(cfg, &mut e, &synth_sized(640, 360, pos(0), (9, 10), 0), init).unwrap();
+    let mut worst: f64 = 0.0;
+    for t in 1..40 {
+        tr.step(&mut e, &synth_sized(640, 360, pos(t), (9, 10), t as u32)).unwrap();
+        let (cx, cy) = tr.bbox.centre();
+        let (gx, gy) = BBox::new(pos(t).0 as f64 + 1.0, pos(t).1 as f64 + 1.0, 9.0, 10.0).centre();
+        worst = worst.max((cx - gx).hypot(cy - gy));
+    }
+    assert!(worst < 2.5, "largest centre error {worst:.2} px");
+    assert!((tr.bbox.w - 9.0).abs() < 3.0 && (tr.bbox.h - 10.0).abs() < 3.0, "box {:?}", tr.bbox);
+}
+
+#[test]
+fn aspect_changes_are_followed_when_tried() {
+    // a target that widens and flattens (24 x 32 to 36 x 21 over 40 frames, as a figure
+    // that crouches): with aspect changes tried the box's shape follows, without them it
+    // cannot (both sides scale together)
+    let size = |t: i32| (24 + 3 * t / 10, 32 - 11 * t / 40);
+    let run = |aspect: f64| {
+        let mut e = CpuEngine::new();
+        let mut cfg = TrackerConfig::default();
+        cfg.improved.set_gene("aspect_ratio", aspect).unwrap();
+        let at = |t: i32| (100 - size(t).0 / 2, 80 - size(t).1 / 2);
+        let s0 = size(0);
+        let init = BBox::new(at(0).0 as f64 + 1.0, at(0).1 as f64 + 1.0, s0.0 as f64, s0.1 as f64);
+        let mut tr = Tracker::new(cfg, &mut e, &synth_sized(200, 160, at(0), s0, 0), init).unwrap();
+        for t in 1..=40 {
+            tr.step(&mut e, &synth_sized(200, 160, at(t), size(t), t as u32)).unwrap();
+        }
+        tr.bbox.w / tr.bbox.h
+    };
+    let want = size(40).0 as f64 / size(40).1 as f64;
+    let (with, without) = (run(1.06), run(1.0));
+    eprintln!("aspect w/h: truth {want:.2}, tried {with:.2}, not tried {without:.2}");
+    assert!((without - 0.75).abs() < 0.02, "without aspect changes the shape stays: {without:.3}");
+    assert!((with - want).abs() < (without - want).abs() - 0.3, "tried {with:.2} vs not {without:.2}, truth {want:.2}");
+}

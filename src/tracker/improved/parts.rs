@@ -202,8 +202,16 @@ mod tests {
         // a thin box: the side rule says 1.40, its 21 px short side at most 1.05
         assert_eq!(working_factor(21.0, 95.0, &ic), 1.0);
         assert_eq!(working_factor(30.0, 95.0, &ic), 1.5);
-        // never up, and 0 is full size
+        // never up unless work_up allows it, and 0 is full size
         assert_eq!(working_factor(10.0, 12.0, &ic), 1.0);
+        // enlarged: 10 x 12 (side 10.95, short side 10 -> 0.5) by 2 = 1 / 0.5; by at most
+        // work_up (3: 32 / 10.95 = 2.92 rounds down to 2.75 when the short side allows it)
+        let up = ImprovedConfig { work_up: 3.0, ..ic.clone() };
+        assert_eq!(working_factor(10.0, 12.0, &up), 0.5);
+        assert_eq!(working_factor(10.0, 12.0, &ImprovedConfig { work_min: 0.0, ..up.clone() }), 1.0 / 2.75);
+        assert_eq!(working_factor(4.0, 4.0, &up), 1.0 / 3.0);
+        // a box within a quarter of the side is not enlarged
+        assert_eq!(working_factor(30.0, 30.0, &ImprovedConfig { work_min: 0.0, ..up.clone() }), 1.0);
         assert_eq!(working_factor(500.0, 500.0, &ImprovedConfig { work_side: 0.0, ..ic.clone() }), 1.0);
         // whole factors (work_step 1) as before real factors existed: floor(side / 32)
         let whole = ImprovedConfig { work_step: 1.0, work_min: 0.0, ..ic.clone() };

@@ -52,6 +52,11 @@ fn work_bounds(full: &Frame, k: f64) -> IRect {
     IRect::new(0, 0, w as i32, h as i32)
 }
 
+/// Accepted frames whose distances to the first frame's descriptor the drift gate's
+/// median is taken over, and how many it needs before it refuses any.
+const GATE_WINDOW: usize = 50;
+const GATE_WARMUP: usize = 3;
+
 /// Fraction of the median coarse distance below which the confidence reference never
 /// falls.
 const REF_FLOOR_FRAC: f64 = 0.02;
@@ -103,6 +108,12 @@ pub(crate) struct ImprovedState {
     colour: Option<ColourModel>,
     /// grid of cell intensities of the target (with `template_weight` > 0)
     template: Option<TemplateModel>,
+    /// the first frame's whole-box model (the drift gate's, with `anchor_gate` > 0)
+    anchor_whole: Option<Model>,
+    /// the winners' distances to it on recent accepted frames
+    anchor_hist: VecDeque<f64>,
+    /// frames in a row the drift gate refused
+    gate_refusals: usize,
     pub(crate) bbox: BBox,
 }
 
@@ -279,6 +290,9 @@ impl ImprovedState {
             k,
             colour: (ic.colour_weight > 0.0).then(|| ColourModel::new(frame, &r)),
             template: if ic.template_weight > 0.0 { TemplateModel::new(frame, &r) } else { None },
+            anchor_whole: None,
+            anchor_hist: VecDeque::new(),
+            gate_refusals: 0,
             bbox: BBox::from_irect(&r0),
         };
         // smallest size: parts (if used) stay valid windows, and at most 4x shrinkage
@@ -297,6 +311,9 @@ impl ImprovedState {
             let c = st.descriptor(&covs, k, pr, k);
             st.anchor_logs.push(spd_log(&c));
             st.models.push(Model::new(cfg.metric, c));
+        }
+        if ic.anchor_gate > 0.0 {
+            st.anchor_whole = Some(st.models[0].clone());
         }
         Ok(st)
     }
@@ -645,7 +662,10 @@ impl ImprovedState {
         let candidates = search.batch.windows.len() + fine.len() + n_near + n_scaled;
         // 4. confidence, state, model update
         let grey_map = prior.grey;
-        let a = conf.assess(best.dist);
+        let mut a = conf.assess(best.dist);
+        if a.accept && !self.drift_gate(ic, &best) {
+            a.accept = false;
+        }
         let win = best.win;
         self.follow(ic, &a, &IRect::new(win.x + origin.0, win.y + origin.1, win.w, win.h), best_scale, &bounds);
         let updated = self.update_models(cfg, &a, &best, frame, grey_map.as_ref());
@@ -818,7 +838,8 @@ impl ImprovedState {
 
     /// Scales at the best position: `scale_steps` sizes around the current one (ratio
     /// `scale_ratio`); a change of size has to earn its place (`scale_penalty`, and
-    /// `grow_penalty` more for a larger one). Returns the winner, its scale and the
+    /// `grow_penalty` more for a larger one), and with `aspect_ratio` > 1 two changes of
+    /// shape (`scale_penalty`). Returns the winner, its (width, height) factors and the
     /// windows scored.
     fn scale_search(
         &self,
@@ -826,34 +847,46 @@ impl ImprovedState {
         search: &Search,
         best1: Scored,
         score: &mut dyn FnMut(&[IRect]) -> Result<Vec<Scored>>,
-    ) -> Result<(Scored, f64, usize)> {
+    ) -> Result<(Scored, (f64, f64), usize)> {
         let (bounds, ww, wh) = (&search.bounds, search.ww, search.wh);
         let c1 = rect_centre(&best1.win);
         let m = (ic.scale_steps.max(1) as i32 - 1) / 2;
-        let mut scaled: Vec<(f64, IRect)> = Vec::new();
+        // (width factor, height factor) and window
+        let mut sizes: Vec<(f64, f64)> = Vec::new();
         for k in 0..ic.scale_steps.max(1) as i32 {
             if k == m && ic.scale_steps % 2 == 1 {
                 continue; // scale 1 is best1 itself
             }
             let s = ic.scale_ratio.powf((k - m) as f64 - if ic.scale_steps.is_multiple_of(2) { 0.5 } else { 0.0 });
-            let w = (self.size.0 * s).max(self.min_size.0).round() as i32;
-            let h = (self.size.1 * s).max(self.min_size.1).round() as i32;
+            sizes.push((s, s));
+        }
+        if ic.aspect_ratio > 1.0 {
+            sizes.push((ic.aspect_ratio, 1.0 / ic.aspect_ratio));
+            sizes.push((1.0 / ic.aspect_ratio, ic.aspect_ratio));
+        }
+        let mut scaled: Vec<((f64, f64), IRect)> = Vec::new();
+        for (sx, sy) in sizes {
+            let w = (self.size.0 * sx).max(self.min_size.0).round() as i32;
+            let h = (self.size.1 * sy).max(self.min_size.1).round() as i32;
             let r = window_at(bounds, c1, w, h);
             if (r.w, r.h) != (ww, wh)
                 && (!self.use_parts || parts_fit(r.w, r.h, self.d, self.grid))
                 && min_window_ok(r.w, r.h, self.d)
             {
-                scaled.push((s, r));
+                scaled.push(((sx, sy), r));
             }
         }
         let mut best = best1;
-        let mut best_scale = 1.0;
+        let mut best_scale = (1.0, 1.0);
         let mut candidates = 0;
         if !scaled.is_empty() {
-            let size_cost = |s: f64| {
-                1.0 + if s > 1.0 {
+            // a change of area pays the scale penalty (a larger one the growth penalty
+            // too); a change of shape alone, the scale penalty
+            let size_cost = |(sx, sy): (f64, f64)| {
+                let a = sx * sy;
+                1.0 + if a > 1.0 + 1e-9 {
                     ic.scale_penalty + ic.grow_penalty
-                } else if s < 1.0 {
+                } else if a < 1.0 - 1e-9 || sx != sy {
                     ic.scale_penalty
                 } else {
                     0.0
@@ -874,17 +907,44 @@ impl ImprovedState {
         Ok((best, best_scale, candidates))
     }
 
+    /// The drift gate (`anchor_gate`): whether the winner `best` is close enough to the
+    /// first frame's whole-box descriptor, against the median of that distance over the
+    /// recent accepted frames (the first `GATE_WARMUP` always pass; after `lost_timeout`
+    /// refusals in a row the median is rebuilt, as the confidence reference is, so a
+    /// target whose appearance has changed for good is taken in again).
+    fn drift_gate(&mut self, ic: &ImprovedConfig, best: &Scored) -> bool {
+        let Some(m) = &self.anchor_whole else { return true };
+        let d = m.distance(&self.descriptor(&best.src, best.first, &best.win, 0));
+        let ok = d.is_finite()
+            && (self.anchor_hist.len() < GATE_WARMUP
+                || d <= ic.anchor_gate * median(self.anchor_hist.make_contiguous()));
+        if ok {
+            self.gate_refusals = 0;
+            self.anchor_hist.push_back(d);
+            while self.anchor_hist.len() > GATE_WINDOW {
+                self.anchor_hist.pop_front();
+            }
+        } else {
+            self.gate_refusals += 1;
+            if ic.lost_timeout > 0 && self.gate_refusals >= ic.lost_timeout {
+                self.anchor_hist.clear();
+                self.gate_refusals = 0;
+            }
+        }
+        ok
+    }
+
     /// Size, centre and motion after the frame's assessment `a`: the size follows the
     /// winning scale (rate `scale_lr`) unless lost; the velocity is smoothed
     /// (`velocity_gain`) on accepted frames, halved on others and dropped while lost.
-    fn follow(&mut self, ic: &ImprovedConfig, a: &Assessment, win: &IRect, best_scale: f64, bounds: &IRect) {
+    fn follow(&mut self, ic: &ImprovedConfig, a: &Assessment, win: &IRect, best_scale: (f64, f64), bounds: &IRect) {
         let new_centre = rect_centre(win);
         let old = self.centre;
         if a.state != TrackState::Lost {
-            let s = best_scale.powf(ic.scale_lr);
+            let (sx, sy) = (best_scale.0.powf(ic.scale_lr), best_scale.1.powf(ic.scale_lr));
             self.size = (
-                (self.size.0 * s).clamp(self.min_size.0, bounds.w as f64),
-                (self.size.1 * s).clamp(self.min_size.1, bounds.h as f64),
+                (self.size.0 * sx).clamp(self.min_size.0, bounds.w as f64),
+                (self.size.1 * sy).clamp(self.min_size.1, bounds.h as f64),
             );
         }
         self.centre = new_centre;
