@@ -1,8 +1,10 @@
 //! Accuracy metrics as the OTB toolkits compute them: centre location error (centre =
 //! `x + (w-1)/2`), precision at 20 px (fraction of frames with error <= 20), success
 //! AUC (mean over IoU thresholds 0, 0.05, ..., 1 of the fraction of frames with
-//! IoU > t), plus the original work's "accuracy" (mean centre distance, px). Frames
-//! without a label are skipped.
+//! IoU > t), TrackingNet's normalised precision (the centre error divided per axis by the
+//! ground-truth box's width and height, its AUC over thresholds 0, 0.01, ..., 0.5 of the
+//! fraction of frames within t), plus the original work's "accuracy" (mean centre
+//! distance, px). Frames without a label are skipped.
 
 use crate::geometry::BBox;
 use serde::{Deserialize, Serialize};
@@ -16,12 +18,29 @@ pub struct Metrics {
     pub precision_at_20: f64,
     pub success_auc: f64,
     pub mean_iou: f64,
+    /// TrackingNet's normalised precision AUC, see [`norm_centre_error`] (0 in reports
+    /// written before it existed)
+    #[serde(default)]
+    pub norm_precision_auc: f64,
 }
 
 pub fn centre_error(a: &BBox, b: &BBox) -> f64 {
     let (ax, ay) = a.centre();
     let (bx, by) = b.centre();
     ((ax - bx).powi(2) + (ay - by).powi(2)).sqrt()
+}
+
+/// The centre error normalised by the ground-truth box `g`'s size per axis (TrackingNet):
+/// the length of `((cx_r - cx_g) / w_g, (cy_r - cy_g) / h_g)`.
+pub fn norm_centre_error(r: &BBox, g: &BBox) -> f64 {
+    let (rx, ry) = r.centre();
+    let (gx, gy) = g.centre();
+    (((rx - gx) / g.w).powi(2) + ((ry - gy) / g.h).powi(2)).sqrt()
+}
+
+/// Normalised-precision thresholds 0, 0.01, ..., 0.5 (51, as TrackingNet's toolkit).
+pub fn norm_precision_thresholds() -> Vec<f64> {
+    (0..=50).map(|i| i as f64 / 100.0).collect()
 }
 
 /// Success thresholds 0, 0.05, ..., 1.
@@ -34,15 +53,18 @@ pub fn success_thresholds() -> Vec<f64> {
 pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
     let mut errs = Vec::new();
     let mut ious = Vec::new();
+    let mut norm = Vec::new();
     for (r, g) in results.iter().zip(gt) {
         let Some(g) = g else { continue };
         match r {
             Some(r) if r.is_valid() => {
                 errs.push(centre_error(r, g));
                 ious.push(r.iou(g));
+                norm.push(norm_centre_error(r, g));
             }
             _ => {
                 errs.push(f64::INFINITY);
+                norm.push(f64::INFINITY);
                 ious.push(0.0);
             }
         }
@@ -58,8 +80,12 @@ pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
     let ths = success_thresholds();
     let success_auc =
         ths.iter().map(|&t| ious.iter().filter(|&&v| v > t).count() as f64 / n as f64).sum::<f64>() / ths.len() as f64;
+    let nths = norm_precision_thresholds();
+    let norm_precision_auc = nths.iter().map(|&t| norm.iter().filter(|&&d| d <= t).count() as f64 / n as f64).sum::<f64>()
+        / nths.len() as f64;
     Metrics {
         frames: n,
+        norm_precision_auc,
         mean_centre_error,
         precision_at_20,
         success_auc,
@@ -105,5 +131,30 @@ mod tests {
         let mut g2 = g.clone();
         g2[0] = None;
         assert_eq!(evaluate(&g, &g2).frames, 9);
+    }
+
+    #[test]
+    fn normalised_precision_by_hand() {
+        // ground truth 20 x 10; results shifted by (2, 0), (0, 3), (6, 8) px, and one missing:
+        // normalised distances 0.1, 0.3, |(0.3, 0.8)| = 0.8544, infinity
+        let g = BBox::new(11.0, 21.0, 20.0, 10.0);
+        let gt = vec![Some(g); 4];
+        let r = vec![
+            Some(BBox::new(13.0, 21.0, 20.0, 10.0)),
+            Some(BBox::new(11.0, 24.0, 20.0, 10.0)),
+            Some(BBox::new(17.0, 29.0, 20.0, 10.0)),
+            None,
+        ];
+        assert!((norm_centre_error(r[2].as_ref().unwrap(), &g) - (0.09f64 + 0.64).sqrt()).abs() < 1e-12);
+        let m = evaluate(&r, &gt);
+        // thresholds 0.00..0.50: 0.1 is within 41 of the 51 (t >= 0.10), 0.3 within 21
+        // (t >= 0.30), the others within none -> (41 + 21) / (4 * 51)
+        assert!((m.norm_precision_auc - 62.0 / 204.0).abs() < 1e-12, "{}", m.norm_precision_auc);
+        // a perfect result is within every threshold
+        assert!((evaluate(&gt, &gt).norm_precision_auc - 1.0).abs() < 1e-12);
+        // a report written before the field existed still loads
+        let old = r#"{"frames":3,"mean_centre_error":1.0,"precision_at_20":1.0,"success_auc":0.5,"mean_iou":0.6}"#;
+        let m: Metrics = serde_json::from_str(old).unwrap();
+        assert_eq!(m.norm_precision_auc, 0.0);
     }
 }
