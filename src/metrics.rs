@@ -81,8 +81,9 @@ pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
     let success_auc =
         ths.iter().map(|&t| ious.iter().filter(|&&v| v > t).count() as f64 / n as f64).sum::<f64>() / ths.len() as f64;
     let nths = norm_precision_thresholds();
-    let norm_precision_auc = nths.iter().map(|&t| norm.iter().filter(|&&d| d <= t).count() as f64 / n as f64).sum::<f64>()
-        / nths.len() as f64;
+    let norm_precision_auc =
+        nths.iter().map(|&t| norm.iter().filter(|&&d| d <= t).count() as f64 / n as f64).sum::<f64>()
+            / nths.len() as f64;
     Metrics {
         frames: n,
         norm_precision_auc,
