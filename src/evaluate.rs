@@ -520,7 +520,7 @@ pub fn split_means(rows: &[EvalRow], split: &Split) -> SplitReport {
     let half = |names: &[String]| -> Vec<&EvalRow> { rows.iter().filter(|r| names.contains(&r.sequence)).collect() };
     let (t, h) = (half(&split.tuning), half(&split.held_out));
     let (tm, hm) = (Means::of(t.iter().copied()), Means::of(h.iter().copied()));
-    let difference = (tm.sequences > 0 && hm.sequences > 0).then(|| Means {
+    let difference = (tm.sequences > 0 && hm.sequences > 0).then_some(Means {
         sequences: 0,
         mean_success_auc: hm.mean_success_auc - tm.mean_success_auc,
         mean_precision_at_20: hm.mean_precision_at_20 - tm.mean_precision_at_20,

@@ -54,6 +54,10 @@ pub struct EvalAllArgs {
 }
 
 fn print_means(label: &str, m: &Means) {
+    if m.sequences == 0 {
+        println!("{:<18} {:>4} {:>7} {:>7} {:>7}", label, 0, "-", "-", "-");
+        return;
+    }
     println!(
         "{:<18} {:>4} {:>7.3} {:>7.3} {:>7.3}",
         label, m.sequences, m.mean_success_auc, m.mean_precision_at_20, m.mean_norm_precision
