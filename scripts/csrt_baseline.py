@@ -4,13 +4,14 @@
 One-pass evaluation from frame 1 (initialised with its ground truth), OTB conventions
 as `covtrack eval-all` computes them (src/metrics.rs): centre x + (w-1)/2, precision
 at 20 px, success AUC over IoU thresholds 0, 0.05, ..., 1 (fraction with IoU > t),
+TrackingNet's normalised precision (Pnorm, thresholds 0, 0.01, ..., 0.5),
 unlabelled frames (zeros / NaN) skipped. Frames are decoded before the clock starts;
 frames/s times `tracker.update` only, as eval-all times only the tracker.
 
     python3 -m venv /tmp/cv && /tmp/cv/bin/pip install opencv-contrib-python-headless
     /tmp/cv/bin/python scripts/csrt_baseline.py ../shared/datasets/{Crossing,Tiger1} [--threads 1] [--repeat N] [--json out.json]
 
-Prints one row per sequence and the mean AUC / P@20 / median frames/s, in the layout of
+Prints one row per sequence and the mean AUC / P@20 / Pnorm / median frames/s, in the layout of
 eval-all, so the two tables can be read side by side.
 """
 import argparse
@@ -57,21 +58,31 @@ def centre_error(a, b):
     return math.hypot(a[0] + (a[2] - 1) / 2 - b[0] - (b[2] - 1) / 2, a[1] + (a[3] - 1) / 2 - b[1] - (b[3] - 1) / 2)
 
 
+def norm_centre_error(a, g):
+    # TrackingNet: the centre error divided per axis by the ground-truth box's width / height
+    dx = (a[0] + (a[2] - 1) / 2 - g[0] - (g[2] - 1) / 2) / g[2]
+    dy = (a[1] + (a[3] - 1) / 2 - g[1] - (g[3] - 1) / 2) / g[3]
+    return math.hypot(dx, dy)
+
+
 def evaluate(results, gt):
-    errs, ious = [], []
+    errs, ious, norm = [], [], []
     for r, g in zip(results, gt):
         if g is None:
             continue
         if r is None or r[2] <= 0 or r[3] <= 0:
             errs.append(math.inf)
             ious.append(0.0)
+            norm.append(math.inf)
         else:
             errs.append(centre_error(r, g))
             ious.append(iou(r, g))
+            norm.append(norm_centre_error(r, g))
     n = len(errs)
     p20 = sum(e <= 20 for e in errs) / n
     auc = sum(sum(v > t / 20 for v in ious) / n for t in range(21)) / 21
-    return auc, p20
+    pnorm = sum(sum(d <= t / 100 for d in norm) / n for t in range(51)) / 51
+    return auc, p20, pnorm
 
 
 def track(seq, repeat=1):
@@ -102,9 +113,9 @@ def track(seq, repeat=1):
         if best is None or secs < best[1]:
             best = (results, secs)
     results, secs = best
-    auc, p20 = evaluate(results, gt)
+    auc, p20, pnorm = evaluate(results, gt)
     return {"sequence": os.path.basename(os.path.normpath(seq)), "frames": len(imgs), "success_auc": auc,
-            "precision_at_20": p20, "fps": (len(imgs) - 1) / secs}
+            "precision_at_20": p20, "norm_precision": pnorm, "fps": (len(imgs) - 1) / secs}
 
 
 def main():
@@ -116,22 +127,24 @@ def main():
     a = ap.parse_args()
     cv2.setNumThreads(a.threads)
     print(f"OpenCV {cv2.__version__} CSRT, {cv2.getNumThreads()} thread(s)")
-    print(f"{'sequence':<12} {'frames':>6} {'AUC':>7} {'P@20':>7} {'frames/s':>9}")
+    print(f"{'sequence':<12} {'frames':>6} {'AUC':>7} {'P@20':>7} {'Pnorm':>7} {'frames/s':>9}")
     rows = []
     for s in a.seqs:
         r = track(s, a.repeat)
         rows.append(r)
-        print(f"{r['sequence']:<12} {r['frames']:>6} {r['success_auc']:>7.3f} {r['precision_at_20']:>7.3f} {r['fps']:>9.1f}", flush=True)
+        print(f"{r['sequence']:<12} {r['frames']:>6} {r['success_auc']:>7.3f} {r['precision_at_20']:>7.3f} {r['norm_precision']:>7.3f} {r['fps']:>9.1f}", flush=True)
     n = len(rows)
     fps = sorted(r["fps"] for r in rows)
     med = fps[n // 2] if n % 2 else (fps[n // 2 - 1] + fps[n // 2]) / 2
     mean_auc = sum(r["success_auc"] for r in rows) / n
     mean_p20 = sum(r["precision_at_20"] for r in rows) / n
-    print(f"{'MEAN':<12} {'':>6} {mean_auc:>7.3f} {mean_p20:>7.3f} {med:>9.1f}  (mean AUC, mean P@20, median frames/s)")
+    mean_pnorm = sum(r["norm_precision"] for r in rows) / n
+    print(f"{'MEAN':<12} {'':>6} {mean_auc:>7.3f} {mean_p20:>7.3f} {mean_pnorm:>7.3f} {med:>9.1f}  (means; median frames/s)")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"tracker": "CSRT", "opencv": cv2.__version__, "threads": cv2.getNumThreads(), "rows": rows,
-                       "mean_success_auc": mean_auc, "mean_precision_at_20": mean_p20, "median_fps": med}, f, indent=2)
+                       "mean_success_auc": mean_auc, "mean_precision_at_20": mean_p20,
+                       "mean_norm_precision": mean_pnorm, "median_fps": med}, f, indent=2)
 
 
 if __name__ == "__main__":

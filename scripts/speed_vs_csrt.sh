@@ -17,8 +17,8 @@ out=$(mktemp)
 for r in $(seq "$rounds"); do
   for s in "$@"; do
     n=$(basename "$s")
-    a=$(./target/release/covtrack eval-all "$s" --repeat 2 | awk -v n="$n" '$1 == n {print $5}')
-    b=$("$PY" scripts/csrt_baseline.py "$s" --repeat 2 | awk -v n="$n" '$1 == n {print $5}')
+    a=$(./target/release/covtrack eval-all "$s" --repeat 2 | awk -v n="$n" '$1 == n {print $6}')
+    b=$("$PY" scripts/csrt_baseline.py "$s" --repeat 2 | awk -v n="$n" '$1 == n {print $6}')
     echo "$n $a $b" | tee -a "$out" | awk '{printf "round '"$r"' %-12s covtrack %8.1f  CSRT %6.1f  ratio %5.1f\n", $1, $2, $3, $2 / $3}'
   done
 done
