@@ -34,25 +34,6 @@ impl LikelihoodMap {
         }
         self.0.sum(&c) / c.area() as f64
     }
-
-    /// `(1 + mean over r - mean over the ring around r) / 2`, 0..=1, the ring `g` x the
-    /// window's sides wide (at least 1 px; both clipped to the map's region; a ring
-    /// wholly outside it counts as undecided, 0.5): high for a window that holds the
-    /// target's colours and has none of them around it.
-    #[inline]
-    pub fn contrast(&self, r: &IRect, g: f64) -> f64 {
-        let region = self.0.region();
-        let c = r.intersect(region);
-        if c.area() == 0 {
-            return 0.5;
-        }
-        let (gx, gy) = (((r.w as f64 * g).round() as i32).max(1), ((r.h as f64 * g).round() as i32).max(1));
-        let big = IRect::new(r.x - gx, r.y - gy, r.w + 2 * gx, r.h + 2 * gy).intersect(region);
-        let inner = self.0.sum(&c);
-        let ring_area = big.area() - c.area();
-        let ring = if ring_area > 0 { (self.0.sum(&big) - inner) / ring_area as f64 } else { 0.5 };
-        ((1.0 + inner / c.area() as f64 - ring) / 2.0).clamp(0.0, 1.0)
-    }
 }
 
 impl ColourModel {
@@ -211,15 +192,6 @@ mod tests {
             let want = s / r.area() as f64;
             assert!((m.mean(&r) - want).abs() < 1e-12, "{r:?}: {} vs {want}", m.mean(&r));
         }
-        // contrast with the ring: highest for the target's own box, lower for a box half
-        // its size inside it (target colours in the ring) and for one twice its size
-        // (background inside), and a window of background scores below 0.5
-        let on = m.contrast(&tgt, 0.25);
-        let small = m.contrast(&IRect::new(24, 15, 8, 6), 0.25);
-        let large = m.contrast(&IRect::new(12, 6, 32, 24), 0.25);
-        assert!(on > 0.9 && on > small + 0.2 && on > large + 0.2, "on {on}, small {small}, large {large}");
-        assert!(m.mean(&IRect::new(24, 15, 8, 6)) >= m.mean(&tgt) - 1e-9, "the mean alone prefers the core");
-        assert!(m.contrast(&off, 0.25) < 0.5);
         // a window partly outside the map is clipped to it; wholly outside: undecided
         assert!((m.mean(&IRect::new(0, 0, 10, 10)) - m.mean(&IRect::new(5, 3, 5, 7))).abs() < 1e-12);
         assert_eq!(m.mean(&IRect::new(56, 38, 3, 2)), 0.5);

@@ -90,13 +90,6 @@ pub struct ImprovedConfig {
     pub colour_weight: f64,
     /// rate at which the colour histograms follow accepted frames, 0..=1
     pub colour_lr: f64,
-    /// width of the ring around a window, as a fraction of its sides, against which the
-    /// colour term contrasts it: L becomes `(1 + mean inside - mean in the ring) / 2`.
-    /// The mean alone is highest for a window in the target's core, so it pulls the box
-    /// smaller; the contrast falls when the window is too small (target in the ring) or
-    /// too large (background inside). 0: the mean alone (absent from a stored config: 0).
-    #[serde(default)]
-    pub colour_ring: f64,
     /// weight of the template term: costs are multiplied by `1 + this x (1 - NCC) / 2`,
     /// NCC the normalised cross-correlation of the window's grid of cell intensities with
     /// the target's (0: off). Absent from a stored config (one written before the term
@@ -105,18 +98,6 @@ pub struct ImprovedConfig {
     pub template_weight: f64,
     /// rate at which the template follows accepted frames, 0..=1
     pub template_lr: f64,
-    /// drift gate: a frame updates the models only while the winner's whole-box distance
-    /// to the first frame's descriptor is at most this multiple of its median over the
-    /// recent accepted frames. An adaptive model that follows a drifting box learns the
-    /// background and then matches it well (its own distance falls); the first frame's
-    /// descriptor does not follow. 0: off (absent from a stored config: 0).
-    #[serde(default)]
-    pub anchor_gate: f64,
-    /// aspect changes tried beside the scales: windows `w r x h / r` and `w / r x h r` at
-    /// the best position and size (a turning or crouching target changes shape, not only
-    /// size). 1: none (absent from a stored config: 1).
-    #[serde(default = "whole_factors")]
-    pub aspect_ratio: f64,
 }
 
 impl Default for ImprovedConfig {
@@ -153,11 +134,8 @@ impl Default for ImprovedConfig {
             grow_penalty: 0.02,
             colour_weight: 0.5,
             colour_lr: 0.04,
-            colour_ring: 0.0,
             template_weight: 1.0,
             template_lr: 0.01,
-            anchor_gate: 0.0,
-            aspect_ratio: 1.0,
         }
     }
 }
@@ -213,11 +191,8 @@ pub const GENES: &[Gene] = &[
     Gene { name: "grow_penalty", kind: GeneKind::Real, min: 0.0, max: 0.5 },
     Gene { name: "colour_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
     Gene { name: "colour_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
-    Gene { name: "colour_ring", kind: GeneKind::Real, min: 0.0, max: 1.0 },
     Gene { name: "template_weight", kind: GeneKind::Real, min: 0.0, max: 4.0 },
     Gene { name: "template_lr", kind: GeneKind::Real, min: 0.0, max: 1.0 },
-    Gene { name: "anchor_gate", kind: GeneKind::Real, min: 0.0, max: 10.0 },
-    Gene { name: "aspect_ratio", kind: GeneKind::Real, min: 1.0, max: 1.2 },
 ];
 
 impl ImprovedConfig {
@@ -262,11 +237,8 @@ impl ImprovedConfig {
             "grow_penalty" => s.grow_penalty = v,
             "colour_weight" => s.colour_weight = v,
             "colour_lr" => s.colour_lr = v,
-            "colour_ring" => s.colour_ring = v,
             "template_weight" => s.template_weight = v,
             "template_lr" => s.template_lr = v,
-            "anchor_gate" => s.anchor_gate = v,
-            "aspect_ratio" => s.aspect_ratio = v,
             _ => {
                 let names: Vec<&str> = GENES.iter().map(|g| g.name).collect();
                 return Err(Error::input(format!("unknown tracker gene '{name}' (known: {})", names.join(", "))));
@@ -340,15 +312,6 @@ impl ImprovedConfig {
         if !(self.work_up >= 1.0 && self.work_up <= MAX_WORK_UP) {
             return bad("work_up", self.work_up, &format!("must be in 1..={MAX_WORK_UP}"));
         }
-        if !(self.anchor_gate == 0.0 || (self.anchor_gate >= 1.0 && self.anchor_gate.is_finite())) {
-            return bad("anchor_gate", self.anchor_gate, "must be 0 (off) or a finite number >= 1");
-        }
-        if !(self.aspect_ratio >= 1.0 && self.aspect_ratio <= 1.5) {
-            return bad("aspect_ratio", self.aspect_ratio, "must be in 1..=1.5");
-        }
-        if !(self.colour_ring >= 0.0 && self.colour_ring <= 1.0) {
-            return bad("colour_ring", self.colour_ring, "must be in 0..=1");
-        }
         if !(self.search_scale >= 1.0) || !self.search_scale.is_finite() {
             return bad("search_scale", self.search_scale, "must be a finite number >= 1");
         }
@@ -411,9 +374,6 @@ mod tests {
                 work_min: now.work_min,
                 work_step: now.work_step,
                 work_up: now.work_up,
-                colour_ring: now.colour_ring,
-                anchor_gate: now.anchor_gate,
-                aspect_ratio: now.aspect_ratio,
                 ..old
             },
             now

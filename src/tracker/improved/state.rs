@@ -52,11 +52,6 @@ fn work_bounds(full: &Frame, k: f64) -> IRect {
     IRect::new(0, 0, w as i32, h as i32)
 }
 
-/// Accepted frames whose distances to the first frame's descriptor the drift gate's
-/// median is taken over, and how many it needs before it refuses any.
-const GATE_WINDOW: usize = 50;
-const GATE_WARMUP: usize = 3;
-
 /// Fraction of the median coarse distance below which the confidence reference never
 /// falls.
 const REF_FLOOR_FRAC: f64 = 0.02;
@@ -108,12 +103,6 @@ pub(crate) struct ImprovedState {
     colour: Option<ColourModel>,
     /// grid of cell intensities of the target (with `template_weight` > 0)
     template: Option<TemplateModel>,
-    /// the first frame's whole-box model (the drift gate's, with `anchor_gate` > 0)
-    anchor_whole: Option<Model>,
-    /// the winners' distances to it on recent accepted frames
-    anchor_hist: VecDeque<f64>,
-    /// frames in a row the drift gate refused
-    gate_refusals: usize,
     pub(crate) bbox: BBox,
 }
 
@@ -140,8 +129,6 @@ struct Prior<'a> {
     size: (f64, f64),
     colour: Option<LikelihoodMap>,
     colour_weight: f64,
-    /// the colour term contrasts a window with a ring this wide (0: its mean alone)
-    colour_ring: f64,
     template: Option<&'a TemplateModel>,
     grey: Option<GreyMap>,
     template_weight: f64,
@@ -156,8 +143,7 @@ impl Prior<'_> {
         let c = rect_centre(r);
         let mut p = 1.0 + mw * (((c.0 - pred.0) / pw).powi(2) + ((c.1 - pred.1) / ph).powi(2));
         if let Some(m) = &self.colour {
-            let l = if self.colour_ring > 0.0 { m.contrast(r, self.colour_ring) } else { m.mean(r) };
-            p *= 1.0 + self.colour_weight * (1.0 - l);
+            p *= 1.0 + self.colour_weight * (1.0 - m.mean(r));
         }
         if let (Some(t), Some(g)) = (self.template, &self.grey) {
             p *= 1.0 + self.template_weight * (1.0 - t.ncc(g, r)) / 2.0;
@@ -290,9 +276,6 @@ impl ImprovedState {
             k,
             colour: (ic.colour_weight > 0.0).then(|| ColourModel::new(frame, &r)),
             template: if ic.template_weight > 0.0 { TemplateModel::new(frame, &r) } else { None },
-            anchor_whole: None,
-            anchor_hist: VecDeque::new(),
-            gate_refusals: 0,
             bbox: BBox::from_irect(&r0),
         };
         // smallest size: parts (if used) stay valid windows, and at most 4x shrinkage
@@ -311,9 +294,6 @@ impl ImprovedState {
             let c = st.descriptor(&covs, k, pr, k);
             st.anchor_logs.push(spd_log(&c));
             st.models.push(Model::new(cfg.metric, c));
-        }
-        if ic.anchor_gate > 0.0 {
-            st.anchor_whole = Some(st.models[0].clone());
         }
         Ok(st)
     }
@@ -662,10 +642,7 @@ impl ImprovedState {
         let candidates = search.batch.windows.len() + fine.len() + n_near + n_scaled;
         // 4. confidence, state, model update
         let grey_map = prior.grey;
-        let mut a = conf.assess(best.dist);
-        if a.accept && !self.drift_gate(ic, &best) {
-            a.accept = false;
-        }
+        let a = conf.assess(best.dist);
         let win = best.win;
         self.follow(ic, &a, &IRect::new(win.x + origin.0, win.y + origin.1, win.w, win.h), best_scale, &bounds);
         let updated = self.update_models(cfg, &a, &best, frame, grey_map.as_ref());
@@ -755,7 +732,6 @@ impl ImprovedState {
             size: (self.size.0.max(1.0), self.size.1.max(1.0)),
             colour,
             colour_weight: ic.colour_weight,
-            colour_ring: ic.colour_ring,
             template: self.template.as_ref(),
             grey,
             template_weight: ic.template_weight,
@@ -838,9 +814,8 @@ impl ImprovedState {
 
     /// Scales at the best position: `scale_steps` sizes around the current one (ratio
     /// `scale_ratio`); a change of size has to earn its place (`scale_penalty`, and
-    /// `grow_penalty` more for a larger one), and with `aspect_ratio` > 1 two changes of
-    /// shape (`scale_penalty`). Returns the winner, its (width, height) factors and the
-    /// windows scored.
+    /// `grow_penalty` more for a larger one). Returns the winner, its (width, height)
+    /// factors and the windows scored.
     fn scale_search(
         &self,
         ic: &ImprovedConfig,
@@ -860,10 +835,6 @@ impl ImprovedState {
             let s = ic.scale_ratio.powf((k - m) as f64 - if ic.scale_steps.is_multiple_of(2) { 0.5 } else { 0.0 });
             sizes.push((s, s));
         }
-        if ic.aspect_ratio > 1.0 {
-            sizes.push((ic.aspect_ratio, 1.0 / ic.aspect_ratio));
-            sizes.push((1.0 / ic.aspect_ratio, ic.aspect_ratio));
-        }
         let mut scaled: Vec<((f64, f64), IRect)> = Vec::new();
         for (sx, sy) in sizes {
             let w = (self.size.0 * sx).max(self.min_size.0).round() as i32;
@@ -880,13 +851,10 @@ impl ImprovedState {
         let mut best_scale = (1.0, 1.0);
         let mut candidates = 0;
         if !scaled.is_empty() {
-            // a change of area pays the scale penalty (a larger one the growth penalty
-            // too); a change of shape alone, the scale penalty
-            let size_cost = |(sx, sy): (f64, f64)| {
-                let a = sx * sy;
-                1.0 + if a > 1.0 + 1e-9 {
+            let size_cost = |(s, _): (f64, f64)| {
+                1.0 + if s > 1.0 {
                     ic.scale_penalty + ic.grow_penalty
-                } else if a < 1.0 - 1e-9 || sx != sy {
+                } else if s < 1.0 {
                     ic.scale_penalty
                 } else {
                     0.0
@@ -905,33 +873,6 @@ impl ImprovedState {
             }
         }
         Ok((best, best_scale, candidates))
-    }
-
-    /// The drift gate (`anchor_gate`): whether the winner `best` is close enough to the
-    /// first frame's whole-box descriptor, against the median of that distance over the
-    /// recent accepted frames (the first `GATE_WARMUP` always pass; after `lost_timeout`
-    /// refusals in a row the median is rebuilt, as the confidence reference is, so a
-    /// target whose appearance has changed for good is taken in again).
-    fn drift_gate(&mut self, ic: &ImprovedConfig, best: &Scored) -> bool {
-        let Some(m) = &self.anchor_whole else { return true };
-        let d = m.distance(&self.descriptor(&best.src, best.first, &best.win, 0));
-        let ok = d.is_finite()
-            && (self.anchor_hist.len() < GATE_WARMUP
-                || d <= ic.anchor_gate * median(self.anchor_hist.make_contiguous()));
-        if ok {
-            self.gate_refusals = 0;
-            self.anchor_hist.push_back(d);
-            while self.anchor_hist.len() > GATE_WINDOW {
-                self.anchor_hist.pop_front();
-            }
-        } else {
-            self.gate_refusals += 1;
-            if ic.lost_timeout > 0 && self.gate_refusals >= ic.lost_timeout {
-                self.anchor_hist.clear();
-                self.gate_refusals = 0;
-            }
-        }
-        ok
     }
 
     /// Size, centre and motion after the frame's assessment `a`: the size follows the
