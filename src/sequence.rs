@@ -19,7 +19,17 @@ const VIDEO_EXT: [&str; 6] = ["mp4", "avi", "mkv", "mov", "webm", "mpg"];
 #[derive(Clone, Debug)]
 pub enum FrameSource {
     Images(Vec<PathBuf>),
-    Video { path: PathBuf, width: u32, height: u32, frames: Option<usize> },
+    /// `frames`: the count ffprobe reports for the whole file (the container's, else
+    /// the packets it could read); the reader fails when fewer decode. `start` and
+    /// `count` (from [`Sequence::truncate`]) select the frames handed out.
+    Video {
+        path: PathBuf,
+        width: u32,
+        height: u32,
+        frames: Option<usize>,
+        start: usize,
+        count: Option<usize>,
+    },
 }
 
 /// A tracking sequence: its frames and, when present, per-frame ground truth.
@@ -47,7 +57,14 @@ impl Sequence {
                 return Ok(Sequence {
                     name,
                     path: path.to_path_buf(),
-                    source: FrameSource::Video { path: path.to_path_buf(), width, height, frames },
+                    source: FrameSource::Video {
+                        path: path.to_path_buf(),
+                        width,
+                        height,
+                        frames,
+                        start: 0,
+                        count: None,
+                    },
                     ground_truth: None,
                     gt_path: None,
                 });
@@ -103,7 +120,9 @@ impl Sequence {
     pub fn len(&self) -> Option<usize> {
         match &self.source {
             FrameSource::Images(v) => Some(v.len()),
-            FrameSource::Video { frames, .. } => *frames,
+            FrameSource::Video { frames, start, count, .. } => {
+                frames.map(|n| n.saturating_sub(*start)).map(|n| count.map_or(n, |c| c.min(n)))
+            }
         }
     }
 
@@ -112,11 +131,21 @@ impl Sequence {
         self.ground_truth.as_ref().and_then(|g| g.first().copied().flatten())
     }
 
-    /// Keeps only frames `start..start+count`.
+    /// Keeps only frames `start..start+count` (of the frames kept so far).
     pub fn truncate(&mut self, start: usize, count: Option<usize>) {
-        if let FrameSource::Images(v) = &mut self.source {
-            let end = count.map(|c| (start + c).min(v.len())).unwrap_or(v.len());
-            *v = v[start.min(v.len())..end].to_vec();
+        match &mut self.source {
+            FrameSource::Images(v) => {
+                let end = count.map(|c| (start + c).min(v.len())).unwrap_or(v.len());
+                *v = v[start.min(v.len())..end].to_vec();
+            }
+            FrameSource::Video { start: s0, count: c0, .. } => {
+                *s0 += start;
+                *c0 = match (*c0, count) {
+                    (Some(a), Some(b)) => Some(a.saturating_sub(start).min(b)),
+                    (Some(a), None) => Some(a.saturating_sub(start)),
+                    (None, b) => b,
+                };
+            }
         }
         if let Some(g) = &mut self.ground_truth {
             let end = count.map(|c| (start + c).min(g.len())).unwrap_or(g.len());
@@ -195,12 +224,39 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// Decodes an image file to RGB8, naming the file on failure.
+/// Decodes an image file to RGB8, naming the file on failure. A JPEG must end its last
+/// scan with the end-of-image marker: the decoder fills a truncated file's missing rows
+/// with grey and reports success, so a cut-off frame would otherwise be tracked (and
+/// scored) as if it were whole.
 pub fn load_image(p: &Path) -> Result<Frame> {
-    let img = image::open(p).map_err(|e| Error::sequence(p, format!("cannot decode frame: {e}")))?;
+    let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
+    let format = image::guess_format(&bytes)
+        .or_else(|_| image::ImageFormat::from_path(p))
+        .map_err(|e| Error::sequence(p, format!("cannot decode frame: {e}")))?;
+    if format == image::ImageFormat::Jpeg && !jpeg_complete(&bytes) {
+        return Err(Error::sequence(
+            p,
+            format!("truncated JPEG: no end-of-image marker after the last scan ({} bytes)", bytes.len()),
+        ));
+    }
+    let img = image::load_from_memory_with_format(&bytes, format)
+        .map_err(|e| Error::sequence(p, format!("cannot decode frame: {e}")))?;
     let rgb = img.into_rgb8();
     let (w, h) = rgb.dimensions();
     Ok(Frame::new(w, h, rgb.into_raw()))
+}
+
+/// Whether a JPEG's end-of-image marker (FF D9) follows its last start-of-scan marker
+/// (FF DA). Neither pair can occur inside entropy-coded data (an FF there is followed by
+/// 00 or a restart marker), so a file cut anywhere in its last scan fails, while an EOI
+/// of an embedded thumbnail (before the main scan) does not count and bytes after the
+/// final EOI are allowed.
+pub fn jpeg_complete(bytes: &[u8]) -> bool {
+    let last = |m: u8| bytes.windows(2).rposition(|w| w[0] == 0xFF && w[1] == m);
+    match (last(0xDA), last(0xD9)) {
+        (Some(sos), Some(eoi)) => eoi > sos,
+        _ => false,
+    }
 }
 
 /// Parses an OTB ground-truth file: `x,y,w,h` per line, separated by commas, tabs or
@@ -301,7 +357,7 @@ fn probe_video(path: &Path) -> Result<(u32, u32, Option<usize>)> {
             "v:0",
             "-count_packets",
             "-show_entries",
-            "stream=width,height,nb_read_packets",
+            "stream=width,height,nb_frames,nb_read_packets",
             "-of",
             "csv=p=0",
         ])
@@ -314,8 +370,11 @@ fn probe_video(path: &Path) -> Result<(u32, u32, Option<usize>)> {
     let s = String::from_utf8_lossy(&out.stdout);
     let vals: Vec<&str> = s.trim().split(',').collect();
     let parse = |i: usize| vals.get(i).and_then(|v| v.trim().parse::<u64>().ok());
+    // the container's count when it has one: the packets ffprobe could read stop where
+    // a truncated file does, so they cannot tell it is truncated
+    let frames = parse(2).filter(|&n| n > 0).or(parse(3)).map(|n| n as usize);
     match (parse(0), parse(1)) {
-        (Some(w), Some(h)) if w > 0 && h > 0 => Ok((w as u32, h as u32, parse(2).map(|n| n as usize))),
+        (Some(w), Some(h)) if w > 0 && h > 0 => Ok((w as u32, h as u32, frames)),
         _ => Err(Error::sequence(path, format!("ffprobe found no video stream (said '{}')", s.trim()))),
     }
 }
@@ -352,7 +411,7 @@ impl FrameReader {
                     }
                 }
             }),
-            FrameSource::Video { path, width, height, .. } => {
+            FrameSource::Video { path, width, height, frames, start, count } => {
                 let mut child = Command::new("ffmpeg")
                     .args(["-v", "error", "-i"])
                     .arg(&path)
@@ -362,10 +421,27 @@ impl FrameReader {
                     .spawn()
                     .map_err(|e| ffmpeg_missing(&path, "ffmpeg", e))?;
                 let mut stdout = child.stdout.take().unwrap();
+                // drained on its own thread, so a chatty decoder cannot block on a full pipe
+                let mut stderr = child.stderr.take().unwrap();
+                let errors = std::thread::spawn(move || {
+                    let mut s = String::new();
+                    let _ = stderr.read_to_string(&mut s);
+                    s
+                });
                 std::thread::spawn(move || {
                     let n = width as usize * height as usize * 3;
+                    let end = count.map(|c| start + c);
+                    let stop = |mut child: std::process::Child| {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                    };
+                    // i: frames decoded so far in the file
                     let mut i = 0;
                     loop {
+                        if end.is_some_and(|e| i >= e) {
+                            stop(child);
+                            return;
+                        }
                         let t = Instant::now();
                         let mut buf = vec![0u8; n];
                         let mut got = 0;
@@ -375,23 +451,26 @@ impl FrameReader {
                                 Ok(k) => got += k,
                                 Err(e) => {
                                     let _ = tx.send(Err(Error::io(&path, e)));
+                                    stop(child);
                                     return;
                                 }
                             }
                         }
                         if got == 0 {
                             let status = child.wait();
-                            if let Ok(s) = status {
-                                if !s.success() {
-                                    let mut err = String::new();
-                                    if let Some(mut e) = child.stderr.take() {
-                                        let _ = e.read_to_string(&mut err);
-                                    }
-                                    let _ = tx.send(Err(Error::sequence(
-                                        &path,
-                                        format!("ffmpeg failed at frame {}: {}", i + 1, err.trim()),
-                                    )));
-                                }
+                            let err = errors.join().unwrap_or_default();
+                            let err = err.trim();
+                            let said = if err.is_empty() { String::new() } else { format!(": {err}") };
+                            let failed = match status {
+                                Ok(s) if !s.success() => Some(format!("ffmpeg failed at frame {} ({s}){said}", i + 1)),
+                                Err(e) => Some(format!("ffmpeg at frame {}: {e}", i + 1)),
+                                // a decoder that stops early on a damaged file may still exit 0
+                                _ => frames.filter(|&f| i < f).map(|f| {
+                                    format!("truncated or damaged video: {i} of the {f} frames ffprobe counts decoded{said}")
+                                }),
+                            };
+                            if let Some(m) = failed {
+                                let _ = tx.send(Err(Error::sequence(&path, m)));
                             }
                             return;
                         }
@@ -400,16 +479,17 @@ impl FrameReader {
                                 &path,
                                 format!("truncated frame {} ({got} of {n} bytes)", i + 1),
                             )));
-                            let _ = child.kill();
+                            stop(child);
                             return;
                         }
-                        let frame = Frame::new(width, height, buf);
-                        if tx
-                            .send(Ok(DecodedFrame { index: i, frame, decode_seconds: t.elapsed().as_secs_f64() }))
-                            .is_err()
-                        {
-                            let _ = child.kill();
-                            return;
+                        if i >= start {
+                            let frame = Frame::new(width, height, buf);
+                            let index = i - start;
+                            let decoded = DecodedFrame { index, frame, decode_seconds: t.elapsed().as_secs_f64() };
+                            if tx.send(Ok(decoded)).is_err() {
+                                stop(child);
+                                return;
+                            }
                         }
                         i += 1;
                     }

@@ -152,6 +152,89 @@ fn corrupt_frame_stops_with_partial_report() {
     assert!(r.error.as_deref().unwrap_or("").contains("0007.jpg"), "{:?}", r.error);
 }
 
+/// Issue #26 item 1: the decoder greys out a truncated JPEG's missing rows and reports
+/// success; the cut frame must fail the run, named.
+#[test]
+fn truncated_jpeg_is_an_error_naming_the_file() {
+    let seq = crossing_copy("cut-jpeg", 10);
+    let f = seq.join("img/0006.jpg");
+    let bytes = std::fs::read(&f).unwrap();
+    std::fs::write(&f, &bytes[..bytes.len() / 3]).unwrap();
+    let json = common::tmpdir("cut-jpeg-out").join("r.json");
+    let (ok, _, stderr) = run(&["track", seq.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    assert!(!ok, "a truncated frame must fail the run");
+    assert!(stderr.contains("0006.jpg") && stderr.contains("truncated JPEG"), "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!((r["frames"].as_u64(), r["complete"].as_bool()), (Some(5), Some(false)));
+    // a whole frame with bytes after its end marker still decodes
+    let mut padded = bytes.clone();
+    padded.extend_from_slice(b"trailing");
+    std::fs::write(&f, &padded).unwrap();
+    let (ok, _, stderr) = run(&["track", seq.to_str().unwrap()]);
+    assert!(ok, "{stderr}");
+}
+
+/// `n` frames of Crossing as an MP4 (`faststart`: the index first, as a download cut short has it).
+fn crossing_video(dir: &Path, n: usize) -> PathBuf {
+    let vid = dir.join("clip.mp4");
+    let st = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-framerate", "25", "-i"])
+        .arg(crossing().join("img/%04d.jpg"))
+        .args(["-frames:v", &n.to_string(), "-c:v", "libx264", "-pix_fmt", "yuv420p", "-movflags", "+faststart"])
+        .arg(&vid)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    vid
+}
+
+/// Issue #26 item 2: a cut-off video decoded 41 of its 120 frames and exited 0 with no
+/// error; the decoded count is now checked against ffprobe's.
+#[test]
+fn truncated_video_fails_with_a_message() {
+    if !common::ffmpeg() {
+        return;
+    }
+    let dir = common::tmpdir("cut-video");
+    let vid = crossing_video(&dir, 120);
+    let bytes = std::fs::read(&vid).unwrap();
+    let cut = dir.join("cut.mp4");
+    std::fs::write(&cut, &bytes[..bytes.len() * 45 / 100]).unwrap();
+    let json = dir.join("r.json");
+    let (ok, _, stderr) =
+        run(&["track", cut.to_str().unwrap(), "--init", "205,151,17,50", "--json", json.to_str().unwrap()]);
+    assert!(!ok, "a truncated video must fail the run");
+    assert!(stderr.contains("cut.mp4") && stderr.contains("of the 120 frames ffprobe counts"), "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r["complete"], false);
+    assert!(r["frames"].as_u64().unwrap() < 120 && r["error"].as_str().unwrap().contains("truncated"));
+}
+
+/// Issue #26 item 6: `--frames N` was ignored for video input.
+#[test]
+fn frames_flag_limits_video_input() {
+    if !common::ffmpeg() {
+        return;
+    }
+    let dir = common::tmpdir("video-frames");
+    let vid = crossing_video(&dir, 20);
+    let (ok, out, e) = run(&["track", vid.to_str().unwrap(), "--init", "205,151,17,50", "--frames", "7"]);
+    assert!(ok, "{e}");
+    assert!(out.contains("clip: 7 frames"), "{out}");
+    let mut seq = Sequence::open(&vid).unwrap();
+    assert_eq!(seq.len(), Some(20));
+    seq.truncate(3, Some(10));
+    assert_eq!(seq.len(), Some(10));
+    seq.truncate(8, None);
+    assert_eq!(seq.len(), Some(2));
+    let frames: Vec<_> = seq.reader().unwrap().collect::<Result<_, _>>().unwrap();
+    assert_eq!(frames.len(), 2);
+    // frames 11 and 12 of the file, numbered from the cut
+    assert_eq!(frames.iter().map(|f| f.index).collect::<Vec<_>>(), [0, 1]);
+    let whole: Vec<_> = Sequence::open(&vid).unwrap().reader().unwrap().collect::<Result<_, _>>().unwrap();
+    assert_eq!(frames[0].frame.rgb, whole[11].frame.rgb);
+}
+
 #[test]
 fn bad_ground_truth_is_named_with_line() {
     let seq = crossing_copy("gt-short", 10);
@@ -180,6 +263,11 @@ fn bad_boxes_are_rejected_clearly() {
     let s = seq.to_str().unwrap();
     let (ok, _, e) = run(&["track", s, "--init", "10,10,0,20"]);
     assert!(!ok && e.contains("zero or negative size"), "{e}");
+    // issue #26 item 3: NaN was reported as "zero or negative size"
+    let (ok, _, e) = run(&["track", s, "--init", "nan,1,2,3"]);
+    assert!(!ok && e.contains("'nan'") && e.contains("is not a number") && !e.contains("size"), "{e}");
+    let (ok, _, e) = run(&["track", s, "--init", "1,inf,2,3"]);
+    assert!(!ok && e.contains("'inf'") && e.contains("not finite"), "{e}");
     let (ok, _, e) = run(&["track", s, "--init", "1000,1000,20,20"]);
     assert!(!ok && e.contains("outside the 360x240 image"), "{e}");
     let (ok, _, e) = run(&["track", s, "--init", "10,10,3,3"]);

@@ -141,7 +141,11 @@ pub fn parse_box(s: &str) -> Result<BBox> {
     let v: Vec<f64> = s
         .split([',', ' '])
         .filter(|p| !p.is_empty())
-        .map(|p| p.trim().parse::<f64>().map_err(|_| Error::input(format!("bad box value '{p}' in '{s}'"))))
+        .map(|p| match p.trim().parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            Ok(v) if v.is_infinite() => Err(Error::input(format!("box value '{p}' in '{s}' is not finite"))),
+            _ => Err(Error::input(format!("box value '{p}' in '{s}' is not a number"))),
+        })
         .collect::<Result<_>>()?;
     if v.len() != 4 {
         return Err(Error::input(format!("box '{s}' must be x,y,w,h")));

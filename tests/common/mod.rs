@@ -44,3 +44,17 @@ pub fn summary(dir: &std::path::Path) -> serde_json::Value {
     let p = dir.join("summary.json");
     serde_json::from_str(&std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
 }
+
+/// Whether `ffmpeg` and `ffprobe` run. When not, prints a note and returns false, except
+/// under `CI=true`, where their absence fails the test (scripts/setup.sh installs them).
+pub fn ffmpeg() -> bool {
+    let runs = |exe: &str| std::process::Command::new(exe).arg("-version").output().is_ok_and(|o| o.status.success());
+    if runs("ffmpeg") && runs("ffprobe") {
+        return true;
+    }
+    if std::env::var("CI").as_deref() == Ok("true") {
+        panic!("ffmpeg/ffprobe missing under CI=true");
+    }
+    eprintln!("NOTE: skipping: ffmpeg/ffprobe not found on PATH");
+    false
+}
