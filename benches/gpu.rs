@@ -14,10 +14,11 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 fn bench(c: &mut Criterion) {
     let mut eng = match GpuEngine::new() {
         Ok(e) => e,
-        Err(e) => {
+        Err(e) if covtrack::gpu::is_no_adapter(&e) => {
             eprintln!("NOTE: skipping the GPU bench: {e}");
             return;
         }
+        Err(e) => panic!("GPU start-up failed: {e}"),
     };
     eprintln!("GPU bench on {}", eng.device());
     let frame = synthetic_frame(640, 480, 1);

@@ -363,3 +363,117 @@ fn shared_sequences_track_to_the_end() {
 
 #[allow(dead_code)]
 fn _uses(_: &Path) {}
+
+// ---- issue #26 item 13: paths never exercised before ----
+
+/// Frames `from..from+n` (0-based) of Crossing as their own OTB folder.
+fn crossing_part(tag: &str, from: usize, n: usize) -> PathBuf {
+    let dir = common::tmpdir(tag);
+    std::fs::create_dir_all(dir.join("img")).unwrap();
+    for i in 0..n {
+        std::fs::copy(
+            crossing().join(format!("img/{:04}.jpg", from + i + 1)),
+            dir.join(format!("img/{:04}.jpg", i + 1)),
+        )
+        .unwrap();
+    }
+    let gt = std::fs::read_to_string(crossing().join("groundtruth_rect.txt")).unwrap();
+    let lines: Vec<&str> = gt.lines().skip(from).take(n).collect();
+    std::fs::write(dir.join("groundtruth_rect.txt"), lines.join("\n") + "\n").unwrap();
+    dir
+}
+
+fn json_of(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// `eval-all` agrees with `track` on the same frames, and `--tre 3` is the mean of the
+/// runs from its three starts (each tracked here as its own sequence).
+#[test]
+fn eval_all_and_tre_agree_with_track_runs() {
+    let seq = crossing_part("eval-all", 0, 30);
+    let dir = common::tmpdir("eval-all-out");
+    let auc_of_track = |s: &Path, tag: &str| {
+        let j = dir.join(format!("{tag}.json"));
+        let (ok, _, e) = run(&["track", s.to_str().unwrap(), "--json", j.to_str().unwrap()]);
+        assert!(ok, "{e}");
+        json_of(&j)["metrics"]["success_auc"].as_f64().unwrap()
+    };
+    let one = dir.join("ope.json");
+    let (ok, out, e) = run(&["eval-all", seq.to_str().unwrap(), "--json", one.to_str().unwrap()]);
+    assert!(ok, "{e}");
+    assert!(out.contains("MEAN"), "{out}");
+    let row = &json_of(&one)["rows"][0];
+    assert_eq!(row["frames"], 30);
+    let ope = auc_of_track(&seq, "whole");
+    assert!((row["success_auc"].as_f64().unwrap() - ope).abs() < 1e-12, "{row} vs track's {ope}");
+    let tre = dir.join("tre.json");
+    let (ok, out, e) = run(&["eval-all", seq.to_str().unwrap(), "--tre", "3", "--json", tre.to_str().unwrap()]);
+    assert!(ok, "{e}");
+    assert!(out.contains("TRE 3 starts"), "{out}");
+    let gt = covtrack::sequence::parse_ground_truth(&seq.join("groundtruth_rect.txt")).unwrap();
+    let starts = covtrack::evaluate::tre_starts(&gt, 3);
+    assert_eq!(starts, [0, 8, 16]);
+    let mean = starts
+        .iter()
+        .map(|&s| auc_of_track(&crossing_part(&format!("tre{s}"), s, 30 - s), &format!("t{s}")))
+        .sum::<f64>()
+        / 3.0;
+    let got = json_of(&tre)["rows"][0]["success_auc"].as_f64().unwrap();
+    assert!((got - mean).abs() < 1e-12, "TRE AUC {got} vs the mean of the three runs {mean}");
+}
+
+/// `annotate-interpolate --sparse`: labelled lines kept, the gaps linear, the ends held.
+#[test]
+fn annotate_interpolate_sparse_fills_linearly() {
+    let dir = common::tmpdir("interp-sparse");
+    let sparse = dir.join("sparse.txt");
+    std::fs::write(&sparse, "0,0,0,0\n10,20,30,40\n0,0,0,0\n0,0,0,0\n14,24,34,44\n0,0,0,0\n").unwrap();
+    let out = dir.join("filled.txt");
+    let (ok, so, e) =
+        run(&["annotate-interpolate", "--sparse", sparse.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(ok, "{e}");
+    assert!(so.contains("6 frames, 2 labelled, 4 interpolated"), "{so}");
+    let lines: Vec<String> = std::fs::read_to_string(&out).unwrap().lines().map(String::from).collect();
+    let boxes: Vec<covtrack::geometry::BBox> = lines.iter().map(|l| covtrack::cli::parse_box(l).unwrap()).collect();
+    let want = [
+        (10., 20., 30., 40.),
+        (10., 20., 30., 40.),
+        (11.333, 21.333, 31.333, 41.333),
+        (12.667, 22.667, 32.667, 42.667),
+        (14., 24., 34., 44.),
+        (14., 24., 34., 44.),
+    ];
+    for (b, w) in boxes.iter().zip(want) {
+        for (g, x) in [(b.x, w.0), (b.y, w.1), (b.w, w.2), (b.h, w.3)] {
+            assert!((g - x).abs() < 2e-3, "{lines:?}");
+        }
+    }
+    // with nothing labelled: a clear error
+    std::fs::write(&sparse, "0,0,0,0\n0,0,0,0\n").unwrap();
+    let (ok, _, e) =
+        run(&["annotate-interpolate", "--sparse", sparse.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(!ok && e.contains("no labelled frame"), "{e}");
+}
+
+/// A corrupt first frame: an error naming it, nothing tracked.
+#[test]
+fn corrupt_first_frame_is_named() {
+    let seq = crossing_copy("corrupt-first", 5);
+    std::fs::write(seq.join("img/0001.jpg"), b"\xFF\xD8 not really").unwrap();
+    let json = common::tmpdir("corrupt-first-out").join("r.json");
+    let (ok, _, e) = run(&["track", seq.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    assert!(!ok && e.contains("0001.jpg"), "{e}");
+}
+
+/// `eval` with a results file of another length than the ground truth: refused, naming
+/// both counts.
+#[test]
+fn eval_length_mismatch_is_refused() {
+    let dir = common::tmpdir("eval-len");
+    let res = dir.join("r.txt");
+    std::fs::write(&res, "205,151,17,50\n205,151,17,50\n").unwrap();
+    let gt = crossing().join("groundtruth_rect.txt");
+    let (ok, _, e) = run(&["eval", "--gt", gt.to_str().unwrap(), "--results", res.to_str().unwrap()]);
+    assert!(!ok && e.contains("r.txt") && e.contains("2 result lines for 120 ground-truth lines"), "{e}");
+}

@@ -23,13 +23,62 @@ use std::path::Path;
 fn gpu() -> Option<GpuEngine> {
     match GpuEngine::new() {
         Ok(g) => Some(g),
-        Err(e) => {
-            if std::env::var("CI").as_deref() == Ok("true") {
-                panic!("no GPU adapter under CI=true: {e}");
-            }
-            eprintln!("\n!!!!! SKIP: GPU test not run: {e} !!!!!\n");
-            None
-        }
+        Err(e) => skip_or_fail(&e, std::env::var("CI").as_deref() == Ok("true")),
+    }
+}
+
+/// A GPU start-up error: a missing adapter skips (with a loud note), except under
+/// `CI=true`; any other error (a refused device, a rejected shader, no adapter of the
+/// name asked for) fails the test.
+fn skip_or_fail<T>(e: &Error, ci: bool) -> Option<T> {
+    if !covtrack::gpu::is_no_adapter(e) {
+        panic!("GPU start-up failed, and not for want of an adapter (so not skipped): {e}");
+    }
+    if ci {
+        panic!("no GPU adapter under CI=true: {e}");
+    }
+    eprintln!("\n!!!!! SKIP: GPU test not run: {e} !!!!!\n");
+    None
+}
+
+/// Issue #26 item 14: the helper skipped on any start-up error; only a missing adapter
+/// skips now.
+#[test]
+fn only_a_missing_adapter_is_skipped() {
+    let no_adapter = Error::Gpu(format!("{} for backends VULKAN (none)", covtrack::gpu::NO_ADAPTER));
+    assert!(skip_or_fail::<()>(&no_adapter, false).is_none());
+    assert!(
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| skip_or_fail::<()>(&no_adapter, true))).is_err(),
+        "CI=true must fail"
+    );
+    for other in [
+        "device request on 'llvmpipe' failed: limits",
+        "shaders/features.wgsl rejected by 'llvmpipe': validation",
+        "WGPU_ADAPTER_NAME='nope' matches no adapter (found: llvmpipe)",
+    ] {
+        let e = Error::Gpu(other.into());
+        assert!(
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| skip_or_fail::<()>(&e, false))).is_err(),
+            "skipped on '{other}'"
+        );
+    }
+    // the real message of a machine without an adapter is one that skips
+    if !cfg!(target_os = "macos") {
+        let o = std::process::Command::new(common::bin())
+            .args([
+                "track",
+                concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/Crossing"),
+                "--frames",
+                "2",
+                "--backend",
+                "gpu",
+            ])
+            .env("WGPU_BACKEND", "metal")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        let msg = err.trim().trim_start_matches("error: GPU: ");
+        assert!(covtrack::gpu::is_no_adapter(&Error::Gpu(msg.into())), "{err}");
     }
 }
 
@@ -555,4 +604,31 @@ fn missing_adapter_is_an_error_under_gpu_and_a_fallback_under_auto() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("backend cpu"));
     assert!(String::from_utf8_lossy(&o.stderr).contains("using the CPU engine"));
+}
+
+/// Issue #26 item 13: `gpu-bench` was never run by a test. A small frame, two regions,
+/// two sets: one row each, with positive times and rates; bad options are refused.
+#[test]
+fn gpu_bench_reports_every_stage() {
+    let Some((dir, _)) = cli_on_crossing("gpu-bench") else { return };
+    let json = dir.join("bench.json");
+    let o = std::process::Command::new(common::bin())
+        .args(["gpu-bench", "--frame", "96x64", "--regions", "16,32", "--step", "4", "--repeat", "1"])
+        .args(["--sets", "RGBXY,+Dir", "--json", json.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let so = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{so}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(so.contains("gpu-bench:") && so.contains("96x64"), "{so}");
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(rows.len(), 4, "{rows:?}");
+    for r in &rows {
+        for k in ["end_to_end_ms", "windows_per_s", "integral_gb_s", "copy_gb_s"] {
+            assert!(r[k].as_f64().is_some_and(|v| v > 0.0 && v.is_finite()), "{k} in {r}");
+        }
+        assert!(r["windows"].as_u64().unwrap() > 0, "{r}");
+    }
+    assert_eq!(rows.iter().filter(|r| r["d"] == 5).count(), 2);
+    let o = std::process::Command::new(common::bin()).args(["gpu-bench", "--frame", "2x2"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--frame '2x2'"));
 }

@@ -11,11 +11,11 @@ pub mod track;
 
 pub use opts::{parse_box, SeqOpts, TrackerOpts};
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Subcommand};
 use std::path::PathBuf;
 use track::{BenchArgs, InterpArgs, TrackArgs};
 
-#[derive(Parser)]
+#[derive(clap::Parser)]
 #[command(name = "covtrack", version, about = "Region-covariance tracking, descriptor optimisation and PTZ control")]
 pub struct Cli {
     #[command(subcommand)]
@@ -71,7 +71,27 @@ pub fn run(cli: Cli) -> crate::Result<()> {
 
 /// Entry point of the binary; returns the exit code.
 pub fn main() -> i32 {
-    let cli = Cli::parse();
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        // Mesa (lavapipe) warns on every Vulkan instance without it. Set here, first
+        // thing, while the process has one thread (setting the environment while other
+        // threads may read it is unsound); library users set it themselves.
+        std::env::set_var("XDG_RUNTIME_DIR", "/tmp");
+    }
+    let command = Cli::command();
+    let matches = command.clone().get_matches();
+    let mut cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    // `optimize --resume` refuses the options it cannot apply: it needs to know which
+    // were given, not only their values (a default and a given value look the same)
+    if let (Cmd::Opt(optimise::OptCmd::Optimize(a)), Some(("optimize", sub)), Some(opt)) =
+        (&mut cli.cmd, matches.subcommand(), command.find_subcommand("optimize"))
+    {
+        a.given = opt
+            .get_arguments()
+            .map(|arg| arg.get_id().as_str())
+            .filter(|id| sub.value_source(id) == Some(clap::parser::ValueSource::CommandLine))
+            .map(String::from)
+            .collect();
+    }
     crate::init_thread_pool();
     match run(cli) {
         Ok(()) => 0,

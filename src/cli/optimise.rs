@@ -42,7 +42,8 @@ pub struct OptimizeArgs {
     /// Population size N (default 30).
     #[arg(long)]
     pub population: Option<usize>,
-    /// Elite size E for selection 1 and 3 (default 8).
+    /// Elite size E for selection 1 and 3 (default 8 of 30, with --lab 24 of 60: with
+    /// --population N, that fraction of N).
     #[arg(long)]
     pub elite: Option<usize>,
     /// Niche radius in the normalised objective space (default 0.1).
@@ -138,9 +139,38 @@ pub struct OptimizeArgs {
     /// or `original` (the original work's tracker, as in its study).
     #[arg(long, default_value = "improved")]
     pub mode: crate::tracker::Mode,
-    /// Improved-mode tracker gene NAME=VALUE held fixed during the study (repeatable).
+    /// Improved-mode tracker setting NAME=VALUE, held fixed during the study (the
+    /// optimiser varies the 11 feature bits only; repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
     pub set: Vec<String>,
+    /// The options given on the command line (clap ids), filled in by [`crate::cli::main`];
+    /// `--resume` refuses those it cannot apply.
+    #[arg(skip)]
+    pub given: Vec<String>,
+}
+
+/// What `--resume` may change: when to stop, what to report and judge the picks on, and
+/// speed-only options. Everything else is the checkpoint's (it determines the records).
+const RESUME_MAY_CHANGE: [&str; 11] = [
+    "resume",
+    "generations",
+    "quality",
+    "cost_budget",
+    "error_budget",
+    "eval",
+    "no_plots",
+    "pass_size",
+    "pass_groups",
+    "prep_mb",
+    "shard",
+];
+
+/// `--flag-name` of a clap id (the positional training sequences by what they are).
+fn flag_name(id: &str) -> String {
+    match id {
+        "seqs" => "training sequences".into(),
+        _ => format!("--{}", id.replace('_', "-")),
+    }
 }
 
 #[derive(Args, Clone, Debug)]
@@ -170,10 +200,21 @@ impl OptimizeArgs {
         let mut p = if self.lab { NpgaParams::lab() } else { NpgaParams::default() };
         p.selection = self.selection;
         if let Some(n) = self.population {
+            // the default elite scaled to the population (8 of 30 -> 2 of 8)
+            p.elite = ((p.elite * n) as f64 / p.population as f64).round() as usize;
+            p.elite = p.elite.min(n.saturating_sub(1));
             p.population = n;
         }
         if let Some(e) = self.elite {
             p.elite = e;
+        }
+        let distinct = crate::optimiser::chromosome::all_descriptors(crate::optimiser::chromosome::MIN_GENES).len();
+        if p.population > distinct {
+            return Err(Error::input(format!(
+                "--population {} exceeds the {distinct} distinct descriptors (of at least {} features)",
+                p.population,
+                crate::optimiser::chromosome::MIN_GENES
+            )));
         }
         if let Some(r) = self.niche_radius {
             p.niche_radius = r;
@@ -254,8 +295,9 @@ impl OptimizeArgs {
 }
 
 impl OptimizeArgs {
-    /// The run's reporting and cutting options (`out`: where its reports go).
-    fn run_options(&self, out: Option<PathBuf>) -> RunOptions {
+    /// The run's reporting and cutting options (`out`: where its reports go; `frames`:
+    /// the run's, also for the evaluation sequences).
+    fn run_options(&self, out: Option<PathBuf>, frames: Option<usize>) -> RunOptions {
         RunOptions {
             out,
             plots: !self.no_plots,
@@ -267,7 +309,7 @@ impl OptimizeArgs {
                 cost_budget: self.cost_budget,
                 error_budget: self.error_budget,
                 eval: self.eval.clone(),
-                frames: self.frames,
+                frames,
             },
         }
     }
@@ -279,12 +321,39 @@ pub fn cmd_optimize(a: &OptimizeArgs) -> Result<()> {
     let (s, resume) = match &a.resume {
         Some(dir) => {
             let (cp, cache) = checkpoint::load(dir)?;
-            (cp.settings.clone(), Some((cp, cache)))
+            (resumed_settings(a, &cp.settings)?, Some((cp, cache)))
         }
         None => (a.settings()?, None),
     };
     let out: Option<PathBuf> = a.resume.clone().or_else(|| a.out.clone());
-    optimise(&s, resume, &a.run_options(out))
+    optimise(&s, resume, &a.run_options(out, s.frames))
+}
+
+/// The checkpoint's settings with what `a` may change on resume (`--generations`,
+/// `--quality`) applied; any other setting given is refused by name, not ignored.
+fn resumed_settings(a: &OptimizeArgs, cp: &Settings) -> Result<Settings> {
+    let refused: Vec<String> =
+        a.given.iter().filter(|id| !RESUME_MAY_CHANGE.contains(&id.as_str())).map(|id| flag_name(id)).collect();
+    if !refused.is_empty() {
+        return Err(Error::input(format!(
+            "--resume continues a run with the settings it was started with; {} cannot be given with it (what may \
+             change: {})",
+            refused.join(", "),
+            RESUME_MAY_CHANGE[1..].iter().map(|id| flag_name(id)).collect::<Vec<_>>().join(", ")
+        )));
+    }
+    let mut s = cp.clone();
+    let given = |id: &str| a.given.iter().any(|g| g == id);
+    if given("generations") {
+        if a.generations == 0 {
+            return Err(Error::input("--generations must be at least 1"));
+        }
+        s.generations = a.generations;
+    }
+    if given("quality") {
+        s.quality = a.quality.as_deref().map(parse_quality).transpose()?;
+    }
+    Ok(s)
 }
 
 /// `covtrack merge`.

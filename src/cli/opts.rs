@@ -55,7 +55,7 @@ pub struct TrackerOpts {
     /// Improved mode: largest search region (x box) while re-detecting.
     #[arg(long)]
     pub max_search_factor: Option<f64>,
-    /// Any tracker gene NAME=VALUE (repeatable), see `tracker::improved::GENES`.
+    /// Any improved-mode setting NAME=VALUE (repeatable), see `tracker::improved::GENES`.
     #[arg(long = "set", value_name = "NAME=VALUE")]
     pub set: Vec<String>,
 }

@@ -181,6 +181,15 @@ impl FrameShared {
         self.scaled.lock().unwrap_or_else(|e| e.into_inner()).entry(key).or_insert(f).clone()
     }
 
+    /// The shared handle of a frame [`Self::downscaled`] handed out (the same
+    /// allocation), if `frame` is one.
+    pub fn downscaled_handle(&self, frame: &Frame) -> Option<Arc<Frame>> {
+        let find = |m: &Mutex<HashMap<u64, Arc<Frame>>>| {
+            m.lock().unwrap_or_else(|e| e.into_inner()).values().find(|f| std::ptr::eq(Arc::as_ptr(f), frame)).cloned()
+        };
+        self.prep.as_ref().and_then(|p| find(&p.scaled)).or_else(|| find(&self.scaled))
+    }
+
     /// The grey map of `region` ([`CovEngine::grey_map`]): a view of the whole frame's,
     /// kept by the sequence or shared by this pass's trackers where they together would
     /// sum at least a frame's pixels, else a map of `region` alone. Its sums are exact,

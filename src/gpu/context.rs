@@ -48,6 +48,16 @@ pub fn describe(info: &wgpu::AdapterInfo) -> String {
     s
 }
 
+/// How a start-up error that found no adapter at all begins (after `GPU: `); any other
+/// start-up error (a refused device, a rejected shader, no adapter of the name asked for)
+/// is a failure, not a machine without a GPU. See [`is_no_adapter`].
+pub const NO_ADAPTER: &str = "no GPU adapter found";
+
+/// Whether `e` says that no GPU adapter exists (tests skip on this, and only this).
+pub fn is_no_adapter(e: &Error) -> bool {
+    matches!(e, Error::Gpu(m) if m.starts_with(NO_ADAPTER))
+}
+
 /// The adapter the GPU engine would use, if any (creates the shared context).
 pub fn adapter_available() -> Option<wgpu::AdapterInfo> {
     GpuContext::shared().ok().map(|c| c.info.clone())
@@ -73,10 +83,8 @@ impl GpuContext {
     }
 
     fn create() -> Result<GpuContext> {
-        if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-            // Mesa warns on every instance without it; set before any thread reads it.
-            std::env::set_var("XDG_RUNTIME_DIR", "/tmp");
-        }
+        // the backends and flags come from the environment (WGPU_BACKEND, ...), read
+        // here, never written: the process may have other threads by now
         let desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
         let backends = desc.backends;
         let instance = wgpu::Instance::new(desc);
@@ -177,7 +185,7 @@ async fn pick_adapter(instance: &wgpu::Instance, backends: wgpu::Backends) -> Re
         .await
         .map_err(|e| {
             Error::Gpu(format!(
-                "no GPU adapter found for backends {backends:?} ({e}); install a Vulkan driver (e.g. mesa-vulkan-drivers) or use --backend cpu"
+                "{NO_ADAPTER} for backends {backends:?} ({e}); install a Vulkan driver (e.g. mesa-vulkan-drivers) or use --backend cpu"
             ))
         })
 }

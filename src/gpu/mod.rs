@@ -70,7 +70,7 @@ pub mod plan;
 pub mod prelude;
 pub mod twin;
 
-pub use context::{adapter_available, GpuContext};
+pub use context::{adapter_available, is_no_adapter, GpuContext, NO_ADAPTER};
 pub use engine::{GpuEngine, Stage};
 pub use layout::feature_scale;
 pub use plan::{Plan, MAX_WINDOW_PIXELS};

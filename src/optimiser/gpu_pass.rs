@@ -36,16 +36,12 @@ use crate::tracker::{Tracker, TrackerConfig};
 use std::sync::mpsc::{channel, sync_channel, Receiver, Sender, SyncSender};
 use std::sync::Arc;
 
-/// A frame a waiting tracker lent the coordinator. The tracker blocks until its reply
-/// arrives, so the frame outlives every use the coordinator makes of it.
-struct FramePtr(*const Frame);
-// SAFETY: see the type's doc; `Frame` is plain data (Sync)
-unsafe impl Send for FramePtr {}
-
 struct Request {
     /// the tracker's group (see [`track_population_coalesced`])
     group: usize,
-    frame: FramePtr,
+    /// the frame the covariances are of (the sequence's, or a working frame downscaled
+    /// from it), shared with the tracker
+    frame: Arc<Frame>,
     set: FeatureSet,
     batches: Vec<WindowBatch>,
     /// the batches' covariances, unpacked by the tracker (on its own thread)
@@ -86,6 +82,8 @@ struct Step {
 struct Coalesced {
     tx: Sender<Msg>,
     group: usize,
+    /// the frame being tracked
+    full: Arc<Frame>,
     shared: Arc<FrameShared>,
     backend: &'static str,
     device: String,
@@ -105,14 +103,15 @@ impl CovEngine for Coalesced {
         }
         let (reply, rx) = sync_channel(1);
         let lost = || Error::Gpu("population pass: the coordinator stopped".into());
+        // the tracker asks about the frame it was given or one downscaled from it; any
+        // other (none today) is copied rather than lent
+        let frame = if std::ptr::eq(Arc::as_ptr(&self.full), frame) {
+            self.full.clone()
+        } else {
+            self.shared.downscaled_handle(frame).unwrap_or_else(|| Arc::new(frame.clone()))
+        };
         self.tx
-            .send(Msg::Call(Request {
-                group: self.group,
-                frame: FramePtr(frame),
-                set,
-                batches: batches.to_vec(),
-                reply,
-            }))
+            .send(Msg::Call(Request { group: self.group, frame, set, batches: batches.to_vec(), reply }))
             .map_err(|_| lost())?;
         Ok(rx.recv().map_err(|_| lost())??.into_iter().map(RawCovs::unpack).collect())
     }
@@ -233,12 +232,14 @@ pub fn track_population_coalesced(
                             let e = eng.get_or_insert_with(|| Coalesced {
                                 tx: tx.clone(),
                                 group,
+                                full: seq.frames[k].clone(),
                                 shared: shared.clone(),
                                 backend,
                                 device: device.clone(),
                                 work: 0.0,
                             });
                             e.shared = shared;
+                            e.full = seq.frames[k].clone();
                             let frame = &seq.frames[k];
                             let mut fatal = false;
                             if k == 0 {
@@ -310,19 +311,16 @@ pub fn track_population_coalesced(
                     stats.rounds += 1;
                     stats.requests += pending[g].len() as u64;
                     // one call per working frame (the full frame, each downscaled one)
-                    let mut by_frame: Vec<(*const Frame, Vec<Request>)> = Vec::new();
+                    let mut by_frame: Vec<(Arc<Frame>, Vec<Request>)> = Vec::new();
                     for r in pending[g].drain(..) {
-                        match by_frame.iter_mut().find(|b| b.0 == r.frame.0) {
+                        match by_frame.iter_mut().find(|b| Arc::ptr_eq(&b.0, &r.frame)) {
                             Some(b) => b.1.push(r),
-                            None => by_frame.push((r.frame.0, vec![r])),
+                            None => by_frame.push((r.frame.clone(), vec![r])),
                         }
                     }
-                    for (f, reqs) in by_frame {
-                        // SAFETY: every tracker whose request names `f` is blocked on
-                        // its reply (see FramePtr)
-                        let frame = unsafe { &*f };
+                    for (frame, reqs) in by_frame {
                         let t0 = std::time::Instant::now();
-                        stats.calls += answer(engine, frame, reqs) as u64;
+                        stats.calls += answer(engine, &frame, reqs) as u64;
                         stats.engine_s += t0.elapsed().as_secs_f64();
                     }
                 }

@@ -117,7 +117,7 @@ pub fn finish(
                 r.auc,
                 if r.collapsed { " COLLAPSED" } else { "" }
             );
-            evals.push(serde_json::json!({"pick": p.why, "features": p.features, "sequences": names, "eval": report::pick_row("eval", r, &obj)}));
+            evals.push(serde_json::json!({"pick": p.why, "features": p.features, "sequences": names, "frames": a.frames, "eval": report::pick_row("eval", r, &obj)}));
         }
     }
     if let Some(dir) = out {

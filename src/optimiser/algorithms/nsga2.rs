@@ -1,11 +1,12 @@
 //! NSGA-II (Deb et al. 2002) for bit-vector chromosomes, as a comparison algorithm:
 //! binary tournaments on (rank, crowding distance), uniform crossover (probability
 //! 0.9), bit-flip mutation (1/L per gene), offspring distinct from parents and each
-//! other, and elitist (mu + lambda) survival by front then crowding distance.
+//! other (N of them, or as many as there are descriptors outside a population of more
+//! than half of them), and elitist (mu + lambda) survival by front then crowding distance.
 
 use super::ask_tell::{AskTell, Generation, Generational};
 use crate::features::FeatureSet;
-use crate::optimiser::chromosome::{n_genes, random_chromosome, repair};
+use crate::optimiser::chromosome::{all_descriptors, n_genes, random_chromosome, repair, MIN_GENES};
 use crate::optimiser::indicators::pareto_ranks;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -63,9 +64,12 @@ impl Generational for Nsga2 {
             }
         };
         let pm = 1.0 / n_genes() as f64;
-        let mut kids: Vec<FeatureSet> = Vec::with_capacity(n);
+        // offspring differ from the parents and from each other: with more than half of
+        // the distinct descriptors in the population, fewer than N exist
+        let want = n.min(all_descriptors(MIN_GENES).len().saturating_sub(n));
+        let mut kids: Vec<FeatureSet> = Vec::with_capacity(want);
         let mut tries = 0;
-        while kids.len() < n {
+        while kids.len() < want {
             let (a, b) = (pop[tour(rng)], pop[tour(rng)]);
             let mut c = a.0;
             if rng.gen::<f64>() < 0.9 {

@@ -7,12 +7,15 @@ use crate::geometry::BBox;
 use crate::image::Frame;
 use crate::sequence::Sequence;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// A sequence decoded into memory with its ground truth and initial box.
 pub struct LoadedSeq {
     pub name: String,
     pub path: PathBuf,
-    pub frames: Vec<Frame>,
+    /// shared handles, so a population pass's trackers can lend a frame to its
+    /// coordinator thread
+    pub frames: Vec<Arc<Frame>>,
     pub gt: Vec<Option<BBox>>,
     pub init: BBox,
     /// what population passes keep of each frame between passes (see [`crate::engine::prep::FramePrep`])
@@ -34,7 +37,7 @@ pub fn load_sequence(path: &Path, frames: Option<usize>) -> Result<LoadedSeq> {
     let mut out = Vec::new();
     // decoded on every core, a block at a time (the study holds them all anyway)
     for f in seq.block_reader(64)? {
-        out.push(f?.frame);
+        out.push(Arc::new(f?.frame));
     }
     if out.len() < 2 {
         return Err(Error::sequence(path, format!("{} frame(s): need at least 2 to track", out.len())));

@@ -141,7 +141,7 @@ pub enum GeneKind {
     Real,
 }
 
-/// One optimisable setting: field name in [`ImprovedConfig`], kind and sensible range.
+/// One named setting: field name in [`ImprovedConfig`], kind and sensible range.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct Gene {
     pub name: &'static str,
@@ -150,8 +150,8 @@ pub struct Gene {
     pub max: f64,
 }
 
-/// The improved mode's optimisable settings with their ranges (the optimiser's genes,
-/// next to the feature bits and `TrackerConfig::{step, search_factor, metric}`).
+/// The improved mode's named settings with their ranges, as `--set NAME=VALUE` changes
+/// them. The optimiser does not vary them: its genes are the 11 feature bits only.
 pub const GENES: &[Gene] = &[
     Gene { name: "parts", kind: GeneKind::Bool, min: 0.0, max: 1.0 },
     Gene { name: "grid", kind: GeneKind::Int, min: 0.0, max: MAX_GRID as f64 },
