@@ -466,7 +466,8 @@ impl FrameReader {
                                 Err(e) => Some(format!("ffmpeg at frame {}: {e}", i + 1)),
                                 // a decoder that stops early on a damaged file may still exit 0
                                 _ => frames.filter(|&f| i < f).map(|f| {
-                                    format!("truncated or damaged video: {i} of the {f} frames ffprobe counts decoded{said}")
+                                    let what = "truncated or damaged video";
+                                    format!("{what}: {i} of the {f} frames ffprobe counts decoded{said}")
                                 }),
                             };
                             if let Some(m) = failed {
