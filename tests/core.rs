@@ -96,12 +96,36 @@ fn parallel_equals_single_thread_and_is_deterministic() {
 #[test]
 fn predictors_and_distances_all_track() {
     let seq = crossing_copy("variants", 25);
-    for extra in
-        [["--predict", "poly2"], ["--distance", "logeuclid"], ["--distance", "airm"], ["--features", "R,G,B,X,Y"]]
-    {
+    for extra in [["--distance", "logeuclid"], ["--distance", "airm"], ["--features", "R,G,B,X,Y"]] {
         let (ok, stdout, stderr) = run(&["track", seq.to_str().unwrap(), extra[0], extra[1]]);
         assert!(ok, "{extra:?}: {stderr}");
         assert!(stdout.contains("25 frames"), "{stdout}");
+    }
+}
+
+#[test]
+fn predict_and_scales_act_in_original_mode_and_are_refused_in_improved() {
+    // the original mode reads them: each changes its boxes
+    let seq = crossing_copy("predict", 40);
+    let s = seq.to_str().unwrap();
+    let boxes = |extra: &[&str]| {
+        let out = common::tmpdir("predict-out").join(format!("{}.txt", extra.join("_").replace(',', "-")));
+        let mut args = vec!["track", s, "--mode", "original", "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let (ok, _, stderr) = run(&args);
+        assert!(ok, "{extra:?}: {stderr}");
+        std::fs::read_to_string(&out).unwrap()
+    };
+    let linear = boxes(&[]);
+    assert_eq!(linear, boxes(&["--predict", "linear", "--scales", "0.95,1,1.05"]), "the defaults as given");
+    assert_ne!(linear, boxes(&["--predict", "none"]), "--predict none changed nothing");
+    assert_ne!(linear, boxes(&["--predict", "poly2"]), "--predict poly2 changed nothing");
+    assert_ne!(linear, boxes(&["--scales", "1"]), "--scales 1 changed nothing");
+    // the improved mode (the default) does not: it says what applies instead
+    for (flag, v, hint) in [("--predict", "poly2", "velocity_gain"), ("--scales", "0.9,1,1.1", "--scale-steps")] {
+        let (ok, _, stderr) = run(&["track", s, flag, v]);
+        assert!(!ok, "{flag} accepted in improved mode");
+        assert!(stderr.contains(flag) && stderr.contains("--mode original") && stderr.contains(hint), "{stderr}");
     }
 }
 

@@ -21,11 +21,15 @@ pub struct TrackerOpts {
     /// Grid step of candidate windows, px.
     #[arg(long, default_value_t = 2)]
     pub step: u32,
-    #[arg(long, default_value = "linear")]
-    pub predict: Predict,
-    /// Scale factors of candidate windows, comma separated.
-    #[arg(long, default_value = "0.95,1,1.05")]
-    pub scales: String,
+    /// Original mode: motion prediction [default: linear]. The improved mode predicts
+    /// with a smoothed constant velocity (`--set velocity_gain=G`) and refuses this.
+    #[arg(long)]
+    pub predict: Option<Predict>,
+    /// Original mode: scale factors of candidate windows, comma separated [default:
+    /// 0.95,1,1.05]. The improved mode tries `--scale-steps` scales `--scale-ratio` apart
+    /// and refuses this.
+    #[arg(long)]
+    pub scales: Option<String>,
     /// Search region size relative to the last box.
     #[arg(long, default_value_t = 2.0)]
     pub search_factor: f64,
@@ -68,8 +72,26 @@ impl TrackerOpts {
     /// [`Self::config`] with the improved-mode settings the options do not name taken
     /// from `improved` (a command's own defaults) instead of `ImprovedConfig::default()`.
     pub fn config_over(&self, improved: ImprovedConfig) -> Result<TrackerConfig> {
+        let mode = self.mode.unwrap_or(Mode::Improved);
+        if mode == Mode::Improved {
+            // accepted and ignored would be worse than refused: say what applies instead
+            if self.predict.is_some() {
+                return Err(Error::input(
+                    "--predict applies to --mode original only; the improved tracker predicts with a smoothed \
+                     constant velocity (--set velocity_gain=G, 0..=1)",
+                ));
+            }
+            if self.scales.is_some() {
+                return Err(Error::input(
+                    "--scales applies to --mode original only; the improved tracker tries --scale-steps N scales \
+                     --scale-ratio R apart",
+                ));
+            }
+        }
         let scales = self
             .scales
+            .as_deref()
+            .unwrap_or("0.95,1,1.05")
             .split(',')
             .map(|s| s.trim().parse::<f64>().map_err(|_| Error::input(format!("bad scale '{s}' in --scales"))))
             .collect::<Result<Vec<_>>>()?;
@@ -97,10 +119,10 @@ impl TrackerOpts {
             features: FeatureSet::parse(&self.features)?,
             metric: self.distance,
             step: self.step.max(1),
-            predict: self.predict,
+            predict: self.predict.unwrap_or(Predict::Linear),
             scales,
             search_factor: self.search_factor,
-            mode: self.mode.unwrap_or(Mode::Improved),
+            mode,
             improved,
         };
         cfg.validate()?;
