@@ -49,6 +49,9 @@ pub struct VapixConfig {
     pub retries: u32,
     pub camera: u32,
     pub credentials: Option<Credentials>,
+    /// send `ptz.cgi` commands as a form-encoded POST body (as client libraries do)
+    /// instead of a query string
+    pub post: bool,
 }
 
 impl Default for VapixConfig {
@@ -60,6 +63,7 @@ impl Default for VapixConfig {
             retries: 2,
             camera: 1,
             credentials: None,
+            post: false,
         }
     }
 }
@@ -243,9 +247,13 @@ impl VapixCamera {
             .timeout_read(cfg.read_timeout)
             .timeout_write(cfg.read_timeout)
             .timeout(cfg.request_timeout)
+            .no_delay(true)
             .build();
-        let stream_agent =
-            ureq::AgentBuilder::new().timeout_connect(cfg.connect_timeout).timeout_read(cfg.read_timeout).build();
+        let stream_agent = ureq::AgentBuilder::new()
+            .timeout_connect(cfg.connect_timeout)
+            .timeout_read(cfg.read_timeout)
+            .no_delay(true)
+            .build();
         let seed = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
@@ -268,7 +276,7 @@ impl VapixCamera {
         &self.base
     }
 
-    fn auth_header(&mut self, uri: &str) -> Option<String> {
+    fn auth_header(&mut self, method: &str, uri: &str) -> Option<String> {
         let creds = self.cfg.credentials.clone()?;
         match self.challenge.clone()? {
             Challenge::Basic => {
@@ -284,7 +292,7 @@ impl VapixCamera {
                 let cnonce = format!("{:016x}", self.cnonce_seed);
                 let nc = format!("{:08x}", self.nc);
                 let qop = if qop_auth { Some("auth") } else { None };
-                let resp = digest_response(&creds.user, &realm, &creds.password, "GET", uri, &nonce, &nc, &cnonce, qop);
+                let resp = digest_response(&creds.user, &realm, &creds.password, method, uri, &nonce, &nc, &cnonce, qop);
                 let mut h = format!("Digest username=\"{}\", realm=\"{realm}\", nonce=\"{nonce}\", uri=\"{uri}\", algorithm=MD5, response=\"{resp}\"", creds.user);
                 if qop_auth {
                     h.push_str(&format!(", qop=auth, nc={nc}, cnonce=\"{cnonce}\""));
@@ -335,19 +343,27 @@ impl VapixCamera {
     }
 
     fn get(&mut self, path_query: &str, idempotent: bool, binary: bool) -> Result<Reply> {
-        let url = format!("{}{}", self.base, path_query);
-        let uri_path = path_of(&self.base, path_query);
+        let (path, form) = path_query.split_once('?').unwrap_or((path_query, ""));
+        let post = self.cfg.post && path.ends_with("/com/ptz.cgi");
+        let (method, target) = if post { ("POST", path) } else { ("GET", path_query) };
+        let url = format!("{}{}", self.base, target);
+        let uri_path = path_of(&self.base, target);
         let what = describe(path_query);
         let tries = if idempotent { 1 + self.cfg.retries } else { 1 };
         let mut auth_rounds = 0;
         let mut attempt = 0;
         loop {
             attempt += 1;
-            let mut req = self.agent.get(&url);
-            if let Some(h) = self.auth_header(&uri_path) {
+            let mut req = self.agent.request(method, &url);
+            if let Some(h) = self.auth_header(method, &uri_path) {
                 req = req.set("Authorization", &h);
             }
-            match req.call() {
+            let sent = if post {
+                req.set("Content-Type", "application/x-www-form-urlencoded").send_string(form)
+            } else {
+                req.call()
+            };
+            match sent {
                 Ok(resp) => return read_reply(resp, binary, &what),
                 Err(ureq::Error::Status(401, resp)) => {
                     let hs: Vec<String> = resp.all("WWW-Authenticate").iter().map(|s| s.to_string()).collect();
@@ -431,6 +447,19 @@ pub(crate) fn base64(b: &[u8]) -> String {
         s.push(if c.len() > 2 { T[n as usize & 63] as char } else { '=' });
     }
     s
+}
+
+/// Percent-encodes a form value (`application/x-www-form-urlencoded`, space as `%20`).
+pub fn form_encode(v: &str) -> String {
+    let mut out = String::with_capacity(v.len());
+    for b in v.bytes() {
+        if b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.' | b'~') {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out
 }
 
 fn path_of(base: &str, pq: &str) -> String {
@@ -589,15 +618,15 @@ impl Camera for VapixCamera {
     }
     fn preset_set(&mut self, name: &str) -> Result<()> {
         check_preset_name(name)?;
-        self.ptz(&format!("setserverpresetname={name}"), true)
+        self.ptz(&format!("setserverpresetname={}", form_encode(name)), true)
     }
     fn preset_goto(&mut self, name: &str) -> Result<()> {
         check_preset_name(name)?;
-        self.ptz(&format!("gotoserverpresetname={name}"), true)
+        self.ptz(&format!("gotoserverpresetname={}", form_encode(name)), true)
     }
     fn preset_remove(&mut self, name: &str) -> Result<()> {
         check_preset_name(name)?;
-        self.ptz(&format!("removeserverpresetname={name}"), true)
+        self.ptz(&format!("removeserverpresetname={}", form_encode(name)), true)
     }
     fn preset_list(&mut self) -> Result<BTreeMap<u32, String>> {
         let t = self.query("presetposall")?;
@@ -621,7 +650,7 @@ impl Camera for VapixCamera {
         let what = "/axis-cgi/mjpg/video.cgi";
         for _ in 0..3 {
             let mut req = self.stream_agent.get(&url);
-            if let Some(h) = self.auth_header(&uri) {
+            if let Some(h) = self.auth_header("GET", &uri) {
                 req = req.set("Authorization", &h);
             }
             match req.call() {
@@ -662,9 +691,10 @@ impl Camera for VapixCamera {
 }
 
 fn check_preset_name(n: &str) -> Result<()> {
-    if n.is_empty() || n.len() > 31 || !n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+    let ok = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == ' ';
+    if n.trim().is_empty() || n.len() > 31 || !n.chars().all(ok) {
         return Err(Error::input(format!(
-            "preset name '{}' must be 1-31 characters of A-Z a-z 0-9 _ -",
+            "preset name '{}' must be 1-31 characters of A-Z a-z 0-9 _ - and space",
             super::reply::clip(n, 40)
         )));
     }

@@ -18,6 +18,41 @@ impl Read for Broken {
     }
 }
 
+/// `application/x-www-form-urlencoded` pairs (a query string or a POST body):
+/// percent-decoded, `+` as a space, keys lower-cased, empty pieces skipped.
+pub(super) fn form_params(s: &str) -> Vec<(String, String)> {
+    s.split('&')
+        .filter(|p| !p.is_empty())
+        .map(|kv| {
+            let (k, v) = kv.split_once('=').unwrap_or((kv, ""));
+            (form_decode(k).to_ascii_lowercase(), form_decode(v))
+        })
+        .collect()
+}
+
+fn form_decode(s: &str) -> String {
+    let hex = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        match b[i] {
+            b'+' => out.push(b' '),
+            b'%' if i + 2 < b.len() => match (hex(b[i + 1]), hex(b[i + 2])) {
+                (Some(h), Some(l)) => {
+                    out.push(h << 4 | l);
+                    i += 3;
+                    continue;
+                }
+                _ => out.push(b'%'),
+            },
+            c => out.push(c),
+        }
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
 pub(super) fn num(v: &str, k: &str) -> std::result::Result<f64, Fail> {
     v.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| (400, format!("bad value '{v}' for {k}")))
 }
@@ -78,6 +113,10 @@ pub(super) fn ptz(st: &Arc<Mutex<State>>, params: &[(String, String)]) -> std::r
     ];
     if let Some((k, _)) = params.iter().find(|(k, _)| !KNOWN.contains(&k.as_str())) {
         return Err((400, format!("unknown parameter '{k}'")));
+    }
+    // a camera answers a request without a command with an error, not 204
+    if params.iter().all(|(k, _)| matches!(k.as_str(), "camera" | "imagewidth" | "imageheight")) {
+        return Err((400, "no PTZ command given (e.g. pan=, move=, query=position)".to_string()));
     }
     // validate everything before acting
     let (ow, oh) = s.cfg.out_size();

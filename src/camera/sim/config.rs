@@ -160,6 +160,10 @@ pub struct SimConfig {
     pub auth: Option<(String, String)>,
     /// offer Basic instead of Digest
     pub basic_auth: bool,
+    /// a Digest nonce is good for this many requests, then answered `stale=true`
+    pub nonce_uses: u64,
+    /// ... or for this many seconds
+    pub nonce_lifetime_s: f64,
     /// start position; `None` = aim at the first ground-truth box, zoom 1
     pub start: Option<PtzPosition>,
     pub limits: PtzLimits,
@@ -183,6 +187,8 @@ impl SimConfig {
             seed: 1,
             auth: None,
             basic_auth: false,
+            nonce_uses: 1000,
+            nonce_lifetime_s: 300.0,
             start: None,
             limits: PtzLimits {
                 min_pan: -170.0,

@@ -44,7 +44,7 @@ pub(super) struct State {
     pub(super) rng: ChaCha8Rng,
     pub(super) presets: BTreeMap<String, PtzPosition>,
     pub(super) cache: Option<(usize, Arc<Frame>)>,
-    pub(super) nonce: String,
+    pub(super) nonces: super::auth::Nonces,
     pub(super) commands: u64,
     pub(super) dropped: u64,
 }
@@ -69,7 +69,9 @@ pub(super) fn uniform(rng: &mut ChaCha8Rng, r: (f64, f64)) -> f64 {
 impl State {
     pub(super) fn new(cfg: SimConfig) -> State {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        let nonce = format!("{:016x}{:016x}", rng.gen::<u64>(), rng.gen::<u64>());
+        // two draws kept so that the seeded fault sequence stays what it was; the nonces
+        // themselves come from per-process entropy (see `auth::Nonces`)
+        let _ = (rng.gen::<u64>(), rng.gen::<u64>());
         let start = cfg.start.unwrap_or_else(|| {
             let wk = cfg.world_k();
             match cfg.world.target(0) {
@@ -94,7 +96,7 @@ impl State {
             rng,
             presets: BTreeMap::new(),
             cache: None,
-            nonce,
+            nonces: super::auth::Nonces::new(),
             commands: 0,
             dropped: 0,
         }

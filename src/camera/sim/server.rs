@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::auth::authorised;
-use super::commands::{ptz, Broken};
+use super::commands::{form_params, ptz, Broken};
 use super::config::{Clock, Faults, SimConfig};
 use super::head::{uniform, State};
 use super::http::{header, lock, text};
@@ -77,8 +77,14 @@ pub fn start(cfg: SimConfig, listen: &str) -> Result<SimHandle> {
             "simulator: fps, FOVs (0..179), max magnification (>= 1) and speed (> 0) must be valid",
         ));
     }
-    let server =
-        tiny_http::Server::http(listen).map_err(|e| Error::input(format!("cannot listen on {listen}: {e}")))?;
+    let listener =
+        std::net::TcpListener::bind(listen).map_err(|e| Error::input(format!("cannot listen on {listen}: {e}")))?;
+    // accepted connections inherit TCP_NODELAY from the listening socket (Linux, the
+    // BSDs, Windows): without it a reply written as headers then body waits for the
+    // client's delayed ACK on a kept-alive connection (~40 ms per request)
+    set_nodelay(&listener);
+    let server = tiny_http::Server::from_listener(listener, None)
+        .map_err(|e| Error::input(format!("cannot listen on {listen}: {e}")))?;
     let addr = server.server_addr().to_ip().ok_or_else(|| Error::input(format!("{listen} is not an IP address")))?;
     let server = Arc::new(server);
     let state = Arc::new(Mutex::new(State::new(cfg)));
@@ -96,7 +102,26 @@ pub fn start(cfg: SimConfig, listen: &str) -> Result<SimHandle> {
     Ok(SimHandle { server, state, stop, thread: Some(thread), addr })
 }
 
-pub(super) fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<AtomicBool>) {
+/// Sets TCP_NODELAY on a socket (a listening one: accepted sockets inherit it).
+fn set_nodelay(l: &std::net::TcpListener) {
+    #[cfg(unix)]
+    {
+        use std::os::fd::{AsRawFd, FromRawFd};
+        // SAFETY: the fd stays owned by `l`; the borrowed TcpStream is never dropped
+        // (ManuallyDrop), it only issues setsockopt(IPPROTO_TCP, TCP_NODELAY) on it
+        let s = std::mem::ManuallyDrop::new(unsafe { std::net::TcpStream::from_raw_fd(l.as_raw_fd()) });
+        let _ = s.set_nodelay(true);
+    }
+    #[cfg(windows)]
+    {
+        use std::os::windows::io::{AsRawSocket, FromRawSocket};
+        // SAFETY: as above
+        let s = std::mem::ManuallyDrop::new(unsafe { std::net::TcpStream::from_raw_socket(l.as_raw_socket()) });
+        let _ = s.set_nodelay(true);
+    }
+}
+
+pub(super) fn handle(mut req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<AtomicBool>) {
     let (latency, hang, path, query) = {
         let mut s = lock(&st);
         let f = s.cfg.faults.clone();
@@ -105,12 +130,41 @@ pub(super) fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<A
         let url = req.url().to_string();
         let (path, query) =
             url.split_once('?').map(|(a, b)| (a.to_string(), b.to_string())).unwrap_or((url.clone(), String::new()));
-        if let Err(resp) = authorised(&req, &s) {
+        if let Err(resp) = authorised(&req, &mut s) {
             drop(s);
             let _ = req.respond(resp);
             return;
         }
         (lat, hang, path, query)
+    };
+    // VAPIX takes the parameters in the query string or as a form-encoded POST body
+    let body = match *req.method() {
+        tiny_http::Method::Get | tiny_http::Method::Head => String::new(),
+        tiny_http::Method::Post => {
+            let ctype = req
+                .headers()
+                .iter()
+                .find(|h| h.field.equiv("Content-Type"))
+                .map(|h| h.value.as_str().to_ascii_lowercase())
+                .unwrap_or_default();
+            if !ctype.is_empty() && !ctype.starts_with("application/x-www-form-urlencoded") {
+                let _ = req.respond(text(
+                    415,
+                    &format!("Error: POST body must be application/x-www-form-urlencoded, not '{ctype}'\n"),
+                ));
+                return;
+            }
+            let mut b = String::new();
+            if req.as_reader().take(1 << 20).read_to_string(&mut b).is_err() {
+                let _ = req.respond(text(400, "Error: unreadable POST body\n"));
+                return;
+            }
+            b
+        }
+        _ => {
+            let _ = req.respond(text(405, "Error: method not allowed (GET or POST)\n"));
+            return;
+        }
     };
     if hang {
         // hold the connection without answering, then close it
@@ -123,14 +177,8 @@ pub(super) fn handle(req: tiny_http::Request, st: Arc<Mutex<State>>, stop: Arc<A
     if latency > 0.0 {
         std::thread::sleep(Duration::from_secs_f64(latency / 1e3));
     }
-    let params: Vec<(String, String)> = query
-        .split('&')
-        .filter(|s| !s.is_empty())
-        .map(|kv| {
-            let (k, v) = kv.split_once('=').unwrap_or((kv, ""));
-            (k.to_ascii_lowercase(), v.to_string())
-        })
-        .collect();
+    let mut params = form_params(&query);
+    params.extend(form_params(&body));
     match path.as_str() {
         "/axis-cgi/com/ptz.cgi" => {
             let r = ptz(&st, &params);
