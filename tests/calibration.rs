@@ -53,7 +53,7 @@ fn dlt_recovers_k_r_c_with_noise() {
         }
     }
     let p = dlt(&w, &im).unwrap();
-    let (k, r, c) = decompose(&p);
+    let (k, r, c) = decompose(&p).unwrap();
     let fx_err = (k[(0, 0)] - 820.0).abs() / 820.0;
     let c_err = (c - s.c).norm();
     let r_err = angle_between(&r, &s.r);
@@ -87,7 +87,7 @@ fn dlt_recovers_k_r_c_with_noise() {
         .sqrt();
     assert!(rms < 1.0, "reprojection rms {rms}");
     // world point -> pan/tilt from the recovered pose vs the true pose
-    let pose = PtzPose::from_projection(&p, 8.0, -6.0);
+    let pose = PtzPose::from_projection(&p, 8.0, -6.0).unwrap();
     let mut worst: f64 = 0.0;
     for _ in 0..50 {
         let x = Vector3::new(rng.gen_range(-5.0..8.0), rng.gen_range(-6.0..0.0), rng.gen_range(0.0..10.0));
@@ -112,7 +112,7 @@ fn dlt_rejects_bad_input() {
     let w: Vec<Vector3<f64>> =
         (0..8).map(|i| Vector3::new((i % 2) as f64, ((i / 2) % 2) as f64, (i / 4) as f64 + 0.3 * i as f64)).collect();
     let im: Vec<Vector2<f64>> = w.iter().map(|x| project(&s, x)).collect();
-    let (k, _, c) = decompose(&dlt(&w, &im).unwrap());
+    let (k, _, c) = decompose(&dlt(&w, &im).unwrap()).unwrap();
     assert!((k[(0, 0)] - 820.0).abs() < 1e-6 && (c - s.c).norm() < 1e-8, "{k} {c}");
     let _: Matrix3x4<f64> = Matrix3x4::zeros();
 }

@@ -5,12 +5,15 @@
 //! `servo` (proportional visual servoing with continuous speed commands). Zoom keeps the
 //! target's height at a chosen fraction of the frame (relative zoom moves for `limits`,
 //! continuous zoom for `servo`). Camera errors are counted and the loop goes on; it
-//! stops cleanly with a summary after too many consecutive errors, at the end of the
-//! stream or of the simulator's world sequence, or after `frames` frames.
+//! stops with a summary after too many consecutive errors, at the end of the stream or
+//! of the simulator's world sequence, or after `frames` frames. The report says whether
+//! the run was `complete` (frame limit or end of the world reached) or why not (`error`:
+//! the camera failed, the stream stalled or ended, the world had ended before the loop
+//! began); `warnings` lists aims outside the camera's limits and failed re-seats.
 
 use super::geometry::{pan_tilt_to_pixel, pixel_to_relative, ZoomTable};
-use super::ptz::{Camera, PtzPosition, Snapshot};
-use crate::engine::CpuEngine;
+use super::ptz::{Camera, PtzLimits, PtzPosition, Snapshot};
+use crate::backend::{make_engine, Backend};
 use crate::error::{Error, Result};
 use crate::geometry::BBox;
 use crate::tracker::{Tracker, TrackerConfig};
@@ -69,6 +72,10 @@ pub struct FollowConfig {
     pub use_stream: bool,
     /// `servo`: query the position every N frames (for the zoom-dependent focal length)
     pub position_every: usize,
+    /// engine of the tracker
+    pub backend: Backend,
+    /// the camera's limits, when known: aims beyond them are reported as warnings
+    pub limits: Option<PtzLimits>,
 }
 
 impl FollowConfig {
@@ -96,6 +103,8 @@ impl FollowConfig {
             max_errors: 10,
             use_stream: false,
             position_every: 10,
+            backend: Backend::Cpu,
+            limits: None,
         }
     }
 }
@@ -112,10 +121,30 @@ pub struct FollowFrame {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FollowReport {
     pub strategy: Strategy,
+    /// the tracker's engine (`cpu`, `gpu`, ...)
+    #[serde(default)]
+    pub backend: String,
+    /// the loop reached its frame limit or the end of the world; false when the camera
+    /// failed, the stream stalled or ended early, or the world had already ended
+    #[serde(default)]
+    pub complete: bool,
+    /// why the run is not complete
+    #[serde(default)]
+    pub error: Option<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     pub frames: usize,
     /// frames with simulator ground truth
     pub frames_with_truth: usize,
     pub in_view_fraction: Option<f64>,
+    /// world frames that went by (simulator: highest world frame seen + 1)
+    #[serde(default)]
+    pub world_frames: Option<usize>,
+    /// fraction of the world's frames with the target in view: a frame seen in view
+    /// counts for itself and the unseen world frames up to the next frame seen; world
+    /// frames before the first one seen count as out of view
+    #[serde(default)]
+    pub in_view_world_fraction: Option<f64>,
     /// distance of the true target centre from the image centre (in-view frames), px
     pub mean_centring_error_px: Option<f64>,
     /// the same relative to the half-diagonal of the frame
@@ -161,6 +190,28 @@ struct Pending {
     still: usize,
 }
 
+/// A camera error's text without the `camera:` prefix (for messages that add their own).
+fn plain(e: &Error) -> String {
+    match e {
+        Error::Camera(m) => m.clone(),
+        e => e.to_string(),
+    }
+}
+
+/// Fraction of world frames `0..total` in view, each seen frame standing for the world
+/// frames up to the next one seen.
+fn world_coverage(seen: &mut [(usize, bool)], total: usize) -> f64 {
+    seen.sort_by_key(|s| s.0);
+    let mut covered = 0usize;
+    for (i, &(f, v)) in seen.iter().enumerate() {
+        let next = seen.get(i + 1).map(|n| n.0).unwrap_or(total).max(f + 1);
+        if v && (i + 1 == seen.len() || seen[i + 1].0 != f) {
+            covered += next.min(total) - f.min(total);
+        }
+    }
+    covered as f64 / total.max(1) as f64
+}
+
 /// Runs the loop until a stop condition; camera errors end up in the report.
 pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<FollowReport> {
     if !(cfg.inner > 0.0 && cfg.inner < 1.0) {
@@ -171,7 +222,19 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
             return Err(Error::input(format!("zoom target {z} must be a fraction of the frame height in (0, 1)")));
         }
     }
-    let mut engine = CpuEngine::new();
+    let mut engine = make_engine(cfg.backend)?;
+    let engine = engine.as_mut();
+    let mut warnings: Vec<String> = Vec::new();
+    let warn = |w: String, warnings: &mut Vec<String>| {
+        if warnings.len() < 20 && !warnings.contains(&w) {
+            eprintln!("warning: {w}");
+            warnings.push(w);
+        }
+    };
+    let mut reseat_failures = 0usize;
+    let mut clamp_warned = false;
+    let mut fatal: Option<String> = None;
+    let mut seen: Vec<(usize, bool)> = Vec::new();
     let mut tm = Timed { cam: 0.0, track: 0.0 };
     let mut stream = if cfg.use_stream { Some(timed(&mut tm.cam, || cam.stream())?) } else { None };
     let cmd0 = cam.commands_sent();
@@ -207,14 +270,18 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
         let snap = match got {
             None => {
                 stopped = "stream ended".into();
+                if cfg.frames.is_none_or(|n| frames < n) {
+                    fatal = Some(format!("the camera's stream ended after {frames} frames"));
+                }
                 break;
             }
             Some(Err(e)) => {
                 errors += 1;
                 consecutive += 1;
-                last_error = Some(e.to_string());
+                last_error = Some(plain(&e));
                 if consecutive >= cfg.max_errors || stream.is_some() {
-                    stopped = format!("stopped after {consecutive} consecutive camera error(s): {e}");
+                    stopped = format!("stopped after {consecutive} consecutive camera error(s): {}", plain(&e));
+                    fatal = Some(stopped.clone());
                     break;
                 }
                 continue;
@@ -233,7 +300,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                         .and_then(|t| t.target)
                         .ok_or_else(|| Error::input("--init sim: the camera sent no ground truth (not a simulator with a ground-truthed world?)"))?,
                 };
-                let t = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), &mut engine, frame, b))?;
+                let t = timed(&mut tm.track, || Tracker::new(cfg.tracker.clone(), engine, frame, b))?;
                 if let Some(z) = cfg.zoom_target {
                     fx_goal = Some(cfg.intrinsics.at(pos.zoom).fx * z / (t.bbox.h / frame.height as f64).max(1e-3));
                 }
@@ -259,7 +326,10 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                                 && b.y + b.h <= frame.height as f64
                             {
                                 // a box that does not fit leaves the track as it was
-                                let _ = timed(&mut tm.track, || t.reseat(frame, b));
+                                if let Err(e) = timed(&mut tm.track, || t.reseat(frame, b)) {
+                                    reseat_failures += 1;
+                                    warn(format!("re-seating the tracker after a move failed: {e}"), &mut warnings);
+                                }
                             }
                         }
                         seat_fx = k.fx;
@@ -287,11 +357,14 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                     let (x, y) = t.bbox.centre();
                     let b = BBox::from_centre(x, y, (t.bbox.w * s).max(4.0), (t.bbox.h * s).max(4.0));
                     if b.x >= 1.0 && b.y >= 1.0 && b.x + b.w <= frame.width as f64 && b.y + b.h <= frame.height as f64 {
-                        let _ = timed(&mut tm.track, || t.reseat(frame, b));
+                        if let Err(e) = timed(&mut tm.track, || t.reseat(frame, b)) {
+                            reseat_failures += 1;
+                            warn(format!("re-seating the tracker after a zoom change failed: {e}"), &mut warnings);
+                        }
                     }
                     seat_fx = fx_now;
                 }
-                match timed(&mut tm.track, || t.step(&mut engine, frame)) {
+                match timed(&mut tm.track, || t.step(engine, frame)) {
                     Ok(r) => r.bbox,
                     Err(e) => return Err(Error::Tracking(format!("tracker failed at frame {}: {e}", frames + 1))),
                 }
@@ -303,7 +376,11 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
         if let Some(tb) = snap.truth.and_then(|t| t.target) {
             n_truth += 1;
             let (gx, gy) = tb.centre();
-            if gx >= 0.5 && gy >= 0.5 && gx <= fw + 0.5 && gy <= fh + 0.5 {
+            let in_view = gx >= 0.5 && gy >= 0.5 && gx <= fw + 0.5 && gy <= fh + 0.5;
+            if let Some(t) = snap.truth {
+                seen.push((t.frame, in_view));
+            }
+            if in_view {
                 n_view += 1;
                 let d = ((gx - (fw + 1.0) / 2.0).powi(2) + (gy - (fh + 1.0) / 2.0).powi(2)).sqrt();
                 sum_c += d;
@@ -325,6 +402,19 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
         // control
         let (cx, cy) = bbox.centre();
         let (cx, cy) = (cx - 1.0, cy - 1.0);
+        if let (Some(l), false) = (cfg.limits, clamp_warned) {
+            let (p, t) = super::geometry::pixel_to_pan_tilt(&cfg.intrinsics.at(pos.zoom), pos.pan, pos.tilt, cx, cy);
+            if p < l.min_pan - 0.05 || p > l.max_pan + 0.05 || t < l.min_tilt - 0.05 || t > l.max_tilt + 0.05 {
+                clamp_warned = true;
+                warn(
+                    format!(
+                        "frame {frames}: the target (pan {p:.2}, tilt {t:.2}) is outside the camera's limits (pan {}..{}, tilt {}..{}); the aim is clamped",
+                        l.min_pan, l.max_pan, l.min_tilt, l.max_tilt
+                    ),
+                    &mut warnings,
+                );
+            }
+        }
         match cfg.strategy {
             Strategy::Servo => {
                 if cfg.position_every > 0 && frames.is_multiple_of(cfg.position_every) {
@@ -369,7 +459,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                         }
                         Err(e) => {
                             errors += 1;
-                            last_error = Some(e.to_string());
+                            last_error = Some(plain(&e));
                         }
                     }
                 }
@@ -383,7 +473,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                         }
                         Err(e) => {
                             errors += 1;
-                            last_error = Some(e.to_string());
+                            last_error = Some(plain(&e));
                         }
                     }
                 }
@@ -415,7 +505,7 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
                             }
                             Err(e) => {
                                 errors += 1;
-                                last_error = Some(e.to_string());
+                                last_error = Some(plain(&e));
                             }
                         }
                     }
@@ -426,20 +516,38 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
         overhead += (total - (tm.cam - cam0) - (tm.track - track0)).max(0.0);
         if snap.truth.is_some_and(|t| t.last) {
             stopped = "end of the simulated world sequence".into();
+            if frames == 1 {
+                let w = "the simulated world sequence had already ended when following began (1 frame seen); \
+                         restart the simulator or use --clock step"
+                    .to_string();
+                warn(w.clone(), &mut warnings);
+                fatal = Some(w);
+            }
             break;
         }
     }
     if cfg.strategy == Strategy::Servo && (last_cmd.0 != 0 || last_cmd.1 != 0 || last_cmd.2 != 0) {
         if let Err(e) = cam.stop() {
             errors += 1;
-            last_error = Some(e.to_string());
+            last_error = Some(plain(&e));
         }
     }
+    if reseat_failures > 1 {
+        warnings.push(format!("{reseat_failures} re-seats of the tracker failed in all"));
+    }
+    let world_frames = seen.iter().map(|s| s.0 + 1).max();
+    let in_view_world_fraction = world_frames.map(|n| world_coverage(&mut seen, n));
     let nf = frames.max(1) as f64;
     let nv = n_view.max(1) as f64;
     let some_if = |c: bool, v: f64| if c { Some(v) } else { None };
     Ok(FollowReport {
         strategy: cfg.strategy,
+        backend: engine.backend().to_string(),
+        complete: fatal.is_none(),
+        error: fatal,
+        warnings,
+        world_frames,
+        in_view_world_fraction,
         frames,
         frames_with_truth: n_truth,
         in_view_fraction: some_if(n_truth > 0, n_view as f64 / n_truth.max(1) as f64),

@@ -187,11 +187,40 @@ pub fn dlt(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Result<Matrix3x4<f
     {
         return Err(Error::input("DLT: non-finite coordinate"));
     }
-    // normalisation
+    // normalisation (Hartley): centroid at the origin, mean distance sqrt(3) / sqrt(2);
+    // every degeneracy test below works on these normalised points, so it does not
+    // depend on the units or the offset of the input
     let cw = world.iter().sum::<Vector3<f64>>() / n as f64;
-    let sw = 3f64.sqrt() / (world.iter().map(|p| (p - cw).norm()).sum::<f64>() / n as f64).max(1e-12);
+    let dw = world.iter().map(|p| (p - cw).norm()).sum::<f64>() / n as f64;
     let ci = image.iter().sum::<Vector2<f64>>() / n as f64;
-    let si = 2f64.sqrt() / (image.iter().map(|p| (p - ci).norm()).sum::<f64>() / n as f64).max(1e-12);
+    let di = image.iter().map(|p| (p - ci).norm()).sum::<f64>() / n as f64;
+    if !(dw > 0.0) || !(di > 0.0) {
+        return Err(Error::input("DLT: all world points (or all image points) are the same point"));
+    }
+    let sw = 3f64.sqrt() / dw;
+    let si = 2f64.sqrt() / di;
+    // spread of the normalised world points along their principal axes: a plane (or a
+    // line) has a vanishing smallest one, and a plane does not fix a 3x4 projection
+    let scatter = world.iter().fold(Matrix3::zeros(), |m, p| {
+        let q = (p - cw) * sw;
+        m + q * q.transpose()
+    }) / n as f64;
+    let sv = scatter.symmetric_eigenvalues();
+    let (lo, hi) = (sv.min().max(0.0).sqrt(), sv.max().sqrt());
+    if lo < DEGENERATE * hi {
+        return Err(Error::input(format!(
+            "DLT: the world points are coplanar or collinear (spread ratio {:.1e}); a pose needs points off a single plane (add points at other heights)",
+            lo / hi
+        )));
+    }
+    let iscatter = image.iter().fold(nalgebra::Matrix2::zeros(), |m, p| {
+        let q = (p - ci) * si;
+        m + q * q.transpose()
+    }) / n as f64;
+    let isv = iscatter.symmetric_eigenvalues();
+    if isv.min().max(0.0).sqrt() < DEGENERATE * isv.max().sqrt() {
+        return Err(Error::input("DLT: the image points lie on a line"));
+    }
     let mut a = DMatrix::<f64>::zeros(2 * n, 12);
     for k in 0..n {
         let x = (world[k] - cw) * sw;
@@ -206,7 +235,18 @@ pub fn dlt(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Result<Matrix3x4<f
     }
     let svd = a.svd(false, true);
     let vt = svd.v_t.ok_or_else(|| Error::Numeric("DLT: SVD failed".into()))?;
-    let (imin, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).unwrap();
+    let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
+    order.sort_by(|&i, &j| svd.singular_values[i].total_cmp(&svd.singular_values[j]));
+    let imin = order[0];
+    // a unique solution needs a one-dimensional null space: the second smallest
+    // singular value of the (normalised, well-scaled) system must not vanish too
+    let (s2, smax) = (svd.singular_values[order[1]], svd.singular_values[order[order.len() - 1]]);
+    if s2 < DEGENERATE * smax {
+        return Err(Error::input(format!(
+            "DLT: degenerate configuration (the solution is not unique: singular value ratio {:.1e}); points on a twisted cubic or too few distinct points?",
+            s2 / smax
+        )));
+    }
     let h = vt.row(imin);
     let pn = Matrix3x4::from_fn(|r, c| h[r * 4 + c]);
     let tw = nalgebra::Matrix4::new(
@@ -228,17 +268,51 @@ pub fn dlt(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Result<Matrix3x4<f
         1.0,
     );
     let ti_inv = Matrix3::new(1.0 / si, 0.0, ci.x, 0.0, 1.0 / si, ci.y, 0.0, 0.0, 1.0);
-    let p = ti_inv * pn * tw;
-    let m = p.fixed_view::<3, 3>(0, 0).into_owned();
-    if m.determinant().abs() < 1e-15 {
-        return Err(Error::input("DLT: degenerate configuration (points coplanar or collinear?)"));
+    // the left 3x3 block of the normalised matrix must be well conditioned (a finite
+    // camera centre); scale-free, as the normalised system is
+    let mn = pn.fixed_view::<3, 3>(0, 0).into_owned();
+    let msv = mn.singular_values();
+    if msv.min() < DEGENERATE * msv.max() {
+        return Err(Error::input(format!(
+            "DLT: degenerate configuration (the 3x3 block is singular, condition {:.1e})",
+            msv.max() / msv.min().max(f64::MIN_POSITIVE)
+        )));
     }
-    Ok(p)
+    Ok(ti_inv * pn * tw)
+}
+
+/// Relative size below which a singular value counts as zero in the DLT's tests (on
+/// normalised, unit-scale quantities).
+const DEGENERATE: f64 = 1e-6;
+
+/// Reprojection errors of `p` on correspondences: (RMS, max), pixels.
+pub fn reprojection_error(p: &Matrix3x4<f64>, world: &[Vector3<f64>], image: &[Vector2<f64>]) -> (f64, f64) {
+    let mut sum = 0.0;
+    let mut max: f64 = 0.0;
+    for (x, u) in world.iter().zip(image) {
+        let q = p * x.push(1.0);
+        let e = (Vector2::new(q.x / q.z, q.y / q.z) - u).norm();
+        sum += e * e;
+        max = max.max(e);
+    }
+    ((sum / world.len().max(1) as f64).sqrt(), max)
 }
 
 /// `P = K [R | -R C]`: K upper triangular with positive diagonal, K[2][2] = 1, R a
-/// rotation (world to camera), C the camera centre.
-pub fn decompose(p: &Matrix3x4<f64>) -> (Matrix3<f64>, Matrix3<f64>, Vector3<f64>) {
+/// rotation (world to camera), C the camera centre. A `P` whose left 3x3 block is
+/// singular (relative to its size) has no finite centre: an error.
+pub fn decompose(p: &Matrix3x4<f64>) -> Result<(Matrix3<f64>, Matrix3<f64>, Vector3<f64>)> {
+    if !p.iter().all(|v| v.is_finite()) {
+        return Err(Error::Numeric("decompose: non-finite projection matrix".into()));
+    }
+    let sv = p.fixed_view::<3, 3>(0, 0).into_owned().singular_values();
+    if !(sv.min() > DEGENERATE * 1e-6 * sv.max()) {
+        return Err(Error::Numeric(format!(
+            "decompose: the projection's 3x3 block is singular (singular values {:.3e}..{:.3e}): no finite camera centre",
+            sv.min(),
+            sv.max()
+        )));
+    }
     let mut p = *p;
     if p.fixed_view::<3, 3>(0, 0).determinant() < 0.0 {
         p = -p;
@@ -256,10 +330,11 @@ pub fn decompose(p: &Matrix3x4<f64>) -> (Matrix3<f64>, Matrix3<f64>, Vector3<f64
         rot = -rot;
         k = -k;
     }
-    let c = -m.try_inverse().unwrap_or_else(Matrix3::identity) * p.column(3);
+    let inv = m.try_inverse().ok_or_else(|| Error::Numeric("decompose: singular 3x3 block".into()))?;
+    let c = -inv * p.column(3);
     let k22 = k[(2, 2)];
     k /= k22;
-    (k, rot, c)
+    Ok((k, rot, c))
 }
 
 /// The pose of a PTZ camera in world coordinates: base frame rotation and centre.
@@ -272,17 +347,17 @@ pub struct PtzPose {
 
 impl PtzPose {
     /// From a DLT calibration `P` taken with the camera at (pan, tilt).
-    pub fn from_projection(p: &Matrix3x4<f64>, pan: f64, tilt: f64) -> PtzPose {
-        let (_k, r, c) = decompose(p);
+    pub fn from_projection(p: &Matrix3x4<f64>, pan: f64, tilt: f64) -> Result<PtzPose> {
+        let (_k, r, c) = decompose(p)?;
         let r0 = rot(pan, tilt) * r;
-        PtzPose {
+        Ok(PtzPose {
             r0: [
                 [r0[(0, 0)], r0[(0, 1)], r0[(0, 2)]],
                 [r0[(1, 0)], r0[(1, 1)], r0[(1, 2)]],
                 [r0[(2, 0)], r0[(2, 1)], r0[(2, 2)]],
             ],
             c: [c.x, c.y, c.z],
-        }
+        })
     }
     pub fn r0(&self) -> Matrix3<f64> {
         Matrix3::from_fn(|r, c| self.r0[r][c])

@@ -64,6 +64,11 @@ pub struct MasterSummary {
     pub last_error: Option<String>,
     /// (pan, tilt) sent for each message
     pub aims: Vec<(f64, f64)>,
+    /// aims outside the camera's limits (the camera clamps them)
+    #[serde(default)]
+    pub clamped: usize,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// Strict master/slave: every point becomes an absolute move. Bad lines are counted
@@ -76,6 +81,8 @@ pub fn run_strict(
     max: Option<usize>,
 ) -> Result<MasterSummary> {
     let mut s = MasterSummary::default();
+    // a camera that does not answer the limits query is still driven (no clamp warnings)
+    let limits = cam.limits().ok();
     for (i, line) in input.lines().enumerate() {
         if max.is_some_and(|m| s.messages >= m) {
             break;
@@ -93,6 +100,23 @@ pub fn run_strict(
         s.messages += 1;
         let (p, t) = mapper.map(&Vector3::new(m.x, m.y, m.z))?;
         s.aims.push((p, t));
+        if let Some(l) = limits {
+            if p < l.min_pan || p > l.max_pan || t < l.min_tilt || t > l.max_tilt {
+                s.clamped += 1;
+                let w = format!(
+                    "{source}:{}: aim (pan {p:.2}, tilt {t:.2}) is outside the camera's limits (pan {}..{}, tilt {}..{}); the camera clamps it",
+                    i + 1,
+                    l.min_pan,
+                    l.max_pan,
+                    l.min_tilt,
+                    l.max_tilt
+                );
+                eprintln!("warning: {w}");
+                if s.warnings.len() < 20 {
+                    s.warnings.push(w);
+                }
+            }
+        }
         s.commands += 1;
         if let Err(e) = cam.absolute(Some(p), Some(t), None) {
             s.camera_errors += 1;

@@ -1,4 +1,5 @@
-//! `camera-sim`, `follow` (with optional master input) and `presets-plan`: the camera
+//! `camera-sim`, `follow` (with optional master input), `presets-plan` and `calibrate`
+//! (in [`super::calibrate`]): the camera
 //! module's command line, wired into [`super::Cmd`] as one flattened variant.
 
 use super::opts::{parse_box, TrackerOpts};
@@ -23,6 +24,11 @@ pub enum CameraCmd {
     Follow(FollowArgs),
     /// Plan preset positions covering a pan x tilt range at several zoom levels.
     PresetsPlan(PresetsArgs),
+    /// Measure camera geometry: zoom table (focal), pose (DLT), look-up table (lut).
+    Calibrate {
+        #[command(subcommand)]
+        cmd: super::calibrate::CalibrateCmd,
+    },
 }
 
 #[derive(Args)]
@@ -301,6 +307,13 @@ pub fn print_follow(r: &FollowReport) {
     if let Some(e) = &r.last_error {
         println!("  last camera error: {e}");
     }
+    if let Some(w) = r.in_view_world_fraction {
+        println!(
+            "  world frames {}, in view on {w:.3} of them (unseen frames take the state of the last frame seen)",
+            r.world_frames.unwrap_or(0)
+        );
+    }
+    println!("  backend {}, complete: {}", r.backend, r.complete);
 }
 
 fn cmd_follow(a: &FollowArgs) -> Result<()> {
@@ -316,8 +329,10 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
         Some(p) => ZoomTable::load(p)?,
         None => {
             // the frame size comes from a first snapshot
-            let s = crate::camera::ptz::Camera::snapshot(&mut cam)
-                .map_err(|e| Error::Camera(format!("{} ({})", e, redact_url(&a.camera))))?;
+            let s = crate::camera::ptz::Camera::snapshot(&mut cam).map_err(|e| match e {
+                Error::Camera(m) => Error::Camera(format!("{m} ({})", redact_url(&a.camera))),
+                e => e,
+            })?;
             ZoomTable::from_zoom_law(a.hfov, s.frame.width, s.frame.height, a.max_mag, 11)
         }
     };
@@ -332,6 +347,9 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
     cfg.frames = a.frames;
     cfg.max_errors = a.max_errors.max(1);
     cfg.use_stream = a.stream;
+    cfg.backend = a.tracker.backend;
+    // for warnings about aims beyond the limits; a camera without the query still works
+    cfg.limits = crate::camera::ptz::Camera::limits(&mut cam).ok();
     if let Some(m) = &a.master {
         let mapper = match (&a.pose, &a.lut) {
             (Some(p), None) => Mapper::Pose(PtzPose::load(p)?),
@@ -355,8 +373,8 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
             "strict" => {
                 let s = run_strict(&mut cam, &mapper, input, &name, a.frames)?;
                 println!(
-                    "master (strict): {} points, {} commands, {} bad lines, {} camera errors",
-                    s.messages, s.commands, s.bad_lines, s.camera_errors
+                    "master (strict): {} points, {} commands, {} bad lines, {} camera errors, {} aims clamped to the limits",
+                    s.messages, s.commands, s.bad_lines, s.camera_errors, s.clamped
                 );
                 if let Some(e) = &s.last_error {
                     println!("  last error: {e}");
@@ -372,7 +390,8 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
                 let (m, r) = run_hybrid(&mut cam, &mapper, input, &name, (hs[0], hs[1]), &cfg)?;
                 println!("master (hybrid): handed over at world point ({}, {}, {})", m.x, m.y, m.z);
                 print_follow(&r);
-                return write_report(a, &r);
+                write_report(a, &r)?;
+                return follow_outcome(&r);
             }
             o => return Err(Error::input(format!("--master-mode '{o}' must be strict or hybrid"))),
         }
@@ -384,7 +403,18 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
     };
     let r = follow(&mut cam, init, &cfg)?;
     print_follow(&r);
-    write_report(a, &r)
+    write_report(a, &r)?;
+    follow_outcome(&r)
+}
+
+/// A follow that did not complete is a failure of the command (after the report).
+fn follow_outcome(r: &FollowReport) -> Result<()> {
+    match &r.error {
+        Some(e) if !r.complete => {
+            Err(Error::Camera(format!("follow did not complete ({} frames followed): {e}", r.frames)))
+        }
+        _ => Ok(()),
+    }
 }
 
 fn write_report(a: &FollowArgs, r: &FollowReport) -> Result<()> {
@@ -425,5 +455,6 @@ pub fn run(c: &CameraCmd) -> Result<()> {
         CameraCmd::CameraSim(a) => cmd_sim(a),
         CameraCmd::Follow(a) => cmd_follow(a),
         CameraCmd::PresetsPlan(a) => cmd_presets(a),
+        CameraCmd::Calibrate { cmd } => super::calibrate::run(cmd),
     }
 }

@@ -2,6 +2,7 @@
 //! work is done by the library modules; this file only reads options, calls them and
 //! prints or writes their results.
 
+pub mod calibrate;
 pub mod camera;
 pub mod eval;
 pub mod gpu;
