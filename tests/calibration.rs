@@ -1,7 +1,9 @@
 //! Calibration on synthetic cameras with noise: normalised DLT -> K, R, C; world point ->
 //! pan/tilt from the recovered pose; the look-up-table alternative.
 
-use covtrack::camera::geometry::{decompose, dlt, rot, PanTiltLut, PtzPose};
+mod common;
+
+use covtrack::camera::geometry::{decompose, dlt, reprojection_error, rot, PanTiltLut, PtzPose};
 use nalgebra::{Matrix3, Matrix3x4, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -141,4 +143,119 @@ fn lookup_table_interpolates_ground_points() {
     eprintln!("LUT: worst pan/tilt error between grid points {worst:.3} deg");
     assert!(worst < 0.3, "LUT worst error {worst}");
     assert!(PanTiltLut::default().lookup(&Vector3::zeros()).is_err());
+}
+
+/// Noiseless correspondences of `synth(8, -6)`: points in a deep volume, in view.
+fn noiseless(n: usize, seed: u64) -> (Synth, Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
+    let s = synth(8.0, -6.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut w, mut im) = (Vec::new(), Vec::new());
+    while w.len() < n {
+        let x = Vector3::new(rng.gen_range(-2.0..5.0), rng.gen_range(-6.0..0.0), rng.gen_range(-5.0..8.0));
+        let u = project(&s, &x);
+        if u.x > 0.0 && u.x < 640.0 && u.y > 0.0 && u.y < 480.0 {
+            w.push(x);
+            im.push(u);
+        }
+    }
+    (s, w, im)
+}
+
+#[test]
+fn dlt_noiseless_reprojection_and_scale_invariant_degeneracy() {
+    let (s, w, im) = noiseless(30, 21);
+    let p = dlt(&w, &im).unwrap();
+    let (rms, max) = reprojection_error(&p, &w, &im);
+    eprintln!("DLT, 30 noiseless points: reprojection RMS {rms:.2e} px, max {max:.2e} px");
+    assert!(rms < 0.5 && max < 0.5, "{rms} {max}");
+    // the same scene in other units (km, um) and far from the origin: the degeneracy
+    // test must not depend on the scale (before: |det M| < 1e-15 refused the km case)
+    for (scale, offset) in [(1e-6, 0.0), (1e6, 0.0), (1.0, 1e5)] {
+        let ws: Vec<Vector3<f64>> = w.iter().map(|x| x * scale + Vector3::repeat(offset)).collect();
+        let ps = dlt(&ws, &im).unwrap_or_else(|e| panic!("scale {scale}, offset {offset}: {e}"));
+        let (rms, _) = reprojection_error(&ps, &ws, &im);
+        let (k, _, c) = decompose(&ps).unwrap();
+        assert!(rms < 0.5, "scale {scale}: rms {rms}");
+        assert!((k[(0, 0)] - 820.0).abs() < 0.5, "scale {scale}: fx {}", k[(0, 0)]);
+        let ct = s.c * scale + Vector3::repeat(offset);
+        assert!((c - ct).norm() < 1e-4 * scale, "scale {scale}: centre {c} vs {ct}");
+    }
+    // coplanar points (a floor) are refused with a clear message, at any scale
+    for scale in [1e-3, 1.0, 1e3] {
+        let plane: Vec<Vector3<f64>> = (0..12).map(|i| Vector3::new((i % 4) as f64, 0.0, (i / 4) as f64 + 2.0)).collect();
+        let pim: Vec<Vector2<f64>> = plane.iter().map(|x| project(&s, x)).collect();
+        let ps: Vec<Vector3<f64>> = plane.iter().map(|x| x * scale).collect();
+        let e = dlt(&ps, &pim).expect_err("coplanar accepted").to_string();
+        assert!(e.contains("coplanar"), "{e}");
+    }
+    // a tilted plane far from the axes: still a plane
+    let n = Vector3::new(0.3, 0.8, -0.52).normalize();
+    let (a, b) = (n.cross(&Vector3::x()).normalize(), n.cross(&n.cross(&Vector3::x())).normalize());
+    let tilted: Vec<Vector3<f64>> =
+        (0..10).map(|i| Vector3::new(1.0, -3.0, 2.0) + a * (i % 5) as f64 + b * (i / 5) as f64 * 2.0).collect();
+    let tim: Vec<Vector2<f64>> = tilted.iter().map(|x| project(&s, x)).collect();
+    assert!(dlt(&tilted, &tim).expect_err("tilted plane accepted").to_string().contains("coplanar"));
+    // too few
+    assert!(dlt(&w[..5], &im[..5]).unwrap_err().to_string().contains("at least 6"));
+}
+
+#[test]
+fn decompose_refuses_a_singular_projection() {
+    // before: the identity stood in for the inverse, and a made-up centre came back
+    let p = Matrix3x4::new(1.0, 2.0, 3.0, 4.0, 2.0, 4.0, 6.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+    let e = decompose(&p).expect_err("singular accepted").to_string();
+    assert!(e.contains("singular"), "{e}");
+    assert!(PtzPose::from_projection(&p, 0.0, 0.0).is_err());
+    assert!(decompose(&Matrix3x4::zeros()).is_err());
+}
+
+#[test]
+fn cli_calibrate_pose_from_csv() {
+    let dir = common::tmpdir("calpose");
+    let (s, w, im) = noiseless(20, 4);
+    let mut csv = String::from("X,Y,Z,u,v\n# noiseless synthetic points\n");
+    for (x, u) in w.iter().zip(&im) {
+        csv.push_str(&format!("{},{},{},{},{}\n", x.x, x.y, x.z, u.x, u.y));
+    }
+    let pts = dir.join("pts.csv");
+    std::fs::write(&pts, &csv).unwrap();
+    let pose_path = dir.join("pose.json");
+    let out = std::process::Command::new(common::bin())
+        .args(["calibrate", "pose", "--points", pts.to_str().unwrap(), "--pan", "8", "--tilt=-6", "--out"])
+        .arg(&pose_path)
+        .output()
+        .unwrap();
+    let so = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{so} {}", String::from_utf8_lossy(&out.stderr));
+    eprintln!("{so}");
+    let rms: f64 = so.split("RMS ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!(rms < 0.5, "{so}");
+    // follow --pose reads it; it aims like the true pose
+    let pose = PtzPose::load(&pose_path).unwrap();
+    let x = Vector3::new(1.0, -2.0, 3.0);
+    let (p, t) = pose.world_to_pan_tilt(&x);
+    let (pt, tt) = covtrack::camera::geometry::dir_to_pan_tilt(&(s.base * (x - s.c)));
+    assert!((p - pt).abs() < 1e-4 && (t - tt).abs() < 1e-4, "({p}, {t}) vs ({pt}, {tt})");
+    // coplanar and too few: refused with a clear message
+    let flat: String = (0..10)
+        .map(|i| {
+            let x = Vector3::new((i % 5) as f64, -1.0, (i / 5) as f64 + 3.0);
+            let u = project(&s, &x);
+            format!("{},{},{},{},{}\n", x.x, x.y, x.z, u.x, u.y)
+        })
+        .collect();
+    for (name, body, want) in [
+        ("flat.csv", flat.clone(), "coplanar"),
+        ("few.csv", flat.lines().take(4).map(|l| format!("{l}\n")).collect::<String>(), "at least 6"),
+    ] {
+        let p = dir.join(name);
+        std::fs::write(&p, body).unwrap();
+        let out = std::process::Command::new(common::bin())
+            .args(["calibrate", "pose", "--points", p.to_str().unwrap(), "--out"])
+            .arg(dir.join("x.json"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(want), "{name}: {err}");
+    }
 }
