@@ -182,7 +182,8 @@ fn dlt_noiseless_reprojection_and_scale_invariant_degeneracy() {
     }
     // coplanar points (a floor) are refused with a clear message, at any scale
     for scale in [1e-3, 1.0, 1e3] {
-        let plane: Vec<Vector3<f64>> = (0..12).map(|i| Vector3::new((i % 4) as f64, 0.0, (i / 4) as f64 + 2.0)).collect();
+        let plane: Vec<Vector3<f64>> =
+            (0..12).map(|i| Vector3::new((i % 4) as f64, 0.0, (i / 4) as f64 + 2.0)).collect();
         let pim: Vec<Vector2<f64>> = plane.iter().map(|x| project(&s, x)).collect();
         let ps: Vec<Vector3<f64>> = plane.iter().map(|x| x * scale).collect();
         let e = dlt(&ps, &pim).expect_err("coplanar accepted").to_string();

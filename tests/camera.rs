@@ -574,7 +574,8 @@ impl RawClient {
         let mut line = String::new();
         let reused = self.conn.is_some();
         let c = self.connect();
-        let ok = c.get_mut().write_all(req.as_bytes()).is_ok() && c.read_line(&mut line).map(|n| n > 0).unwrap_or(false);
+        let ok =
+            c.get_mut().write_all(req.as_bytes()).is_ok() && c.read_line(&mut line).map(|n| n > 0).unwrap_or(false);
         if !ok {
             // the server closed the kept-alive connection: once more on a new one
             assert!(reused, "no reply on a fresh connection");
@@ -731,8 +732,11 @@ fn form_encoded_post_digest_client_drives_every_request() {
         let uri = "/axis-cgi/mjpg/video.cgi?camera=1";
         let a = c.auth("GET", uri).unwrap();
         let mut s = std::net::TcpStream::connect(h.addr()).unwrap();
-        std::io::Write::write_all(&mut s, format!("GET {uri} HTTP/1.1\r\nHost: x\r\nAuthorization: {a}\r\n\r\n").as_bytes())
-            .unwrap();
+        std::io::Write::write_all(
+            &mut s,
+            format!("GET {uri} HTTP/1.1\r\nHost: x\r\nAuthorization: {a}\r\n\r\n").as_bytes(),
+        )
+        .unwrap();
         let mut r = std::io::BufReader::new(s);
         status.clear();
         r.read_line(&mut status).unwrap();
@@ -899,7 +903,8 @@ fn forbidden_server_errors_non_images_and_garbled_stream_parts() {
         body.extend_from_slice(b"\r\n");
     }
     let mut stream_reply =
-        b"HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=bnd\r\nConnection: close\r\n\r\n".to_vec();
+        b"HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=bnd\r\nConnection: close\r\n\r\n"
+            .to_vec();
     stream_reply.extend_from_slice(&body);
     let (url, _) = canned(vec![stream_reply]);
     let mut cam = VapixCamera::new(&url, quick()).unwrap();
@@ -993,7 +998,7 @@ fn follow_exits_nonzero_when_the_camera_fails_or_the_world_has_ended() {
     let (out, r) = follow_cli(&h.url(), &["--frames", "30"], &dir.join("ok.json"));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!((r["complete"].as_bool(), r["backend"].as_str()), (Some(true), Some("cpu")));
-    assert_eq!(r["world_frames"], 31); // the size-probing snapshot took world frame 0
+    assert_eq!(r["world_frames"], 30); // world frames 1..=30 (the size-probing snapshot took 0)
     assert!(r["in_view_world_fraction"].as_f64().unwrap() > 0.9, "{}", r["in_view_world_fraction"]);
     // --backend gpu is honoured: a GPU run, or a clear GPU error (before: ignored, CPU)
     let (out, r) = follow_cli(&h.url(), &["--frames", "3", "--backend", "gpu"], &dir.join("gpu.json"));
@@ -1044,7 +1049,8 @@ fn cli_calibrate_focal_and_lut_against_simulator() {
     eprintln!("calibrate focal: worst focal error {:.3}% over {} zoom steps", worst * 100.0, t.rows.len());
     assert!(worst < 0.01, "worst focal error {:.3}%", worst * 100.0);
     // follow reads the table
-    let (out, r) = follow_cli(&h.url(), &["--frames", "5", "--intrinsics", table.to_str().unwrap()], &dir.join("f.json"));
+    let (out, r) =
+        follow_cli(&h.url(), &["--frames", "5", "--intrinsics", table.to_str().unwrap()], &dir.join("f.json"));
     assert!(out.status.success() && r["frames"] == 5, "{}", String::from_utf8_lossy(&out.stderr));
     drop(h);
     // lut: world points seen at known pixels of the view at (3, -2)
@@ -1084,29 +1090,41 @@ fn cli_calibrate_focal_and_lut_against_simulator() {
 
 #[test]
 fn follow_woman_real_clock_snapshot_mode() {
-    // the run: snapshot mode, --clock real, --zoom-target 0.5; printed figure
-    // (a real-clock run depends on the machine's speed; the target is >= 0.95)
+    // the run, as a user makes it: `camera-sim --world Woman --faults none --clock
+    // real`, then `follow --init sim --zoom-target 0.5` with snapshots and with --stream.
+    // Printed figures: a real-clock run depends on the machine (the target is >= 0.95 of
+    // the world's frames in snapshot mode)
+    use std::io::BufRead;
     let Some(p) = common::dataset("Woman") else { return };
-    let mut c = SimConfig::new(World::open(&p).unwrap());
-    c.clock = Clock::Real;
-    c.faults = Faults::none();
-    let (w, hh) = c.out_size();
-    let table = ZoomTable::from_zoom_law(c.hfov1, w, hh, c.max_mag, 11);
-    let h = sim::start(c, "127.0.0.1:0").unwrap();
-    let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
-    let mut fc = FollowConfig::new(Strategy::Servo, table);
-    fc.zoom_target = Some(0.5);
-    let r = follow(&mut cam, Init::Truth, &fc).unwrap();
-    eprintln!(
-        "Woman, real clock, snapshots: {} frames seen of {:?} world frames, in view {:?} of the seen and {:?} of the world's frames, camera {:.2} ms/frame, tracking {:.2} ms/frame, complete {}",
-        r.frames,
-        r.world_frames,
-        r.in_view_fraction,
-        r.in_view_world_fraction,
-        r.camera_ms_per_frame,
-        r.tracking_ms_per_frame,
-        r.complete
-    );
-    assert!(r.complete, "{:?}", r.error);
-    assert!(r.in_view_world_fraction.is_some());
+    let dir = common::tmpdir("woman-real");
+    for mode in [None, Some("--stream")] {
+        let mut sim = std::process::Command::new(common::bin())
+            .args(["camera-sim", "--world", p.to_str().unwrap(), "--listen", "127.0.0.1:0"])
+            .args(["--faults", "none", "--clock", "real"])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(sim.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        let url = line.trim().rsplit(' ').next().unwrap().to_string();
+        let json = dir.join("woman.json");
+        let _ = std::fs::remove_file(&json);
+        let mut extra = vec!["--zoom-target", "0.5"];
+        extra.extend(mode);
+        let (out, r) = follow_cli(&url, &extra, &json);
+        let _ = sim.kill();
+        let _ = sim.wait();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        eprintln!(
+            "Woman, real clock, {}: {} frames seen, {} world frames while following, in view {:.3} of the seen and {:.3} of the world's frames, camera {:.2} ms/frame, tracking {:.2} ms/frame",
+            mode.unwrap_or("snapshots"),
+            r["frames"],
+            r["world_frames"],
+            r["in_view_fraction"].as_f64().unwrap(),
+            r["in_view_world_fraction"].as_f64().unwrap(),
+            r["camera_ms_per_frame"].as_f64().unwrap(),
+            r["tracking_ms_per_frame"].as_f64().unwrap(),
+        );
+        assert_eq!(r["complete"], true);
+    }
 }

@@ -137,12 +137,12 @@ pub struct FollowReport {
     /// frames with simulator ground truth
     pub frames_with_truth: usize,
     pub in_view_fraction: Option<f64>,
-    /// world frames that went by (simulator: highest world frame seen + 1)
+    /// world frames that went by while following (simulator: from the first world frame
+    /// seen to the last, those the loop did not see included)
     #[serde(default)]
     pub world_frames: Option<usize>,
-    /// fraction of the world's frames with the target in view: a frame seen in view
-    /// counts for itself and the unseen world frames up to the next frame seen; world
-    /// frames before the first one seen count as out of view
+    /// fraction of those world frames with the target in view: a frame seen in view
+    /// counts for itself and the unseen world frames up to the next frame seen
     #[serde(default)]
     pub in_view_world_fraction: Option<f64>,
     /// distance of the true target centre from the image centre (in-view frames), px
@@ -198,18 +198,20 @@ fn plain(e: &Error) -> String {
     }
 }
 
-/// Fraction of world frames `0..total` in view, each seen frame standing for the world
-/// frames up to the next one seen.
-fn world_coverage(seen: &mut [(usize, bool)], total: usize) -> f64 {
+/// World frames from the first to the last one seen, and the fraction of them in view,
+/// each seen frame standing for the world frames up to the next one seen (of several
+/// snapshots of one world frame, the last counts).
+fn world_coverage(seen: &mut [(usize, bool)]) -> Option<(usize, f64)> {
     seen.sort_by_key(|s| s.0);
+    let (first, end) = (seen.first()?.0, seen.last()?.0 + 1);
     let mut covered = 0usize;
     for (i, &(f, v)) in seen.iter().enumerate() {
-        let next = seen.get(i + 1).map(|n| n.0).unwrap_or(total).max(f + 1);
-        if v && (i + 1 == seen.len() || seen[i + 1].0 != f) {
-            covered += next.min(total) - f.min(total);
+        let next = seen.get(i + 1).map(|n| n.0).unwrap_or(end);
+        if v && next != f {
+            covered += next - f;
         }
     }
-    covered as f64 / total.max(1) as f64
+    Some((end - first, covered as f64 / (end - first) as f64))
 }
 
 /// Runs the loop until a stop condition; camera errors end up in the report.
@@ -535,8 +537,8 @@ pub fn follow(cam: &mut dyn Camera, init: Init, cfg: &FollowConfig) -> Result<Fo
     if reseat_failures > 1 {
         warnings.push(format!("{reseat_failures} re-seats of the tracker failed in all"));
     }
-    let world_frames = seen.iter().map(|s| s.0 + 1).max();
-    let in_view_world_fraction = world_frames.map(|n| world_coverage(&mut seen, n));
+    let coverage = world_coverage(&mut seen);
+    let (world_frames, in_view_world_fraction) = (coverage.map(|c| c.0), coverage.map(|c| c.1));
     let nf = frames.max(1) as f64;
     let nv = n_view.max(1) as f64;
     let some_if = |c: bool, v: f64| if c { Some(v) } else { None };

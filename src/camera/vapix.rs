@@ -292,7 +292,8 @@ impl VapixCamera {
                 let cnonce = format!("{:016x}", self.cnonce_seed);
                 let nc = format!("{:08x}", self.nc);
                 let qop = if qop_auth { Some("auth") } else { None };
-                let resp = digest_response(&creds.user, &realm, &creds.password, method, uri, &nonce, &nc, &cnonce, qop);
+                let resp =
+                    digest_response(&creds.user, &realm, &creds.password, method, uri, &nonce, &nc, &cnonce, qop);
                 let mut h = format!("Digest username=\"{}\", realm=\"{realm}\", nonce=\"{nonce}\", uri=\"{uri}\", algorithm=MD5, response=\"{resp}\"", creds.user);
                 if qop_auth {
                     h.push_str(&format!(", qop=auth, nc={nc}, cnonce=\"{cnonce}\""));

@@ -188,7 +188,11 @@ fn cmd_pose(a: &PoseArgs) -> Result<()> {
 fn cmd_lut(a: &LutArgs) -> Result<()> {
     let pts = read_points(&a.points)?;
     if pts.len() < 3 {
-        return Err(Error::file(&a.points, None, format!("a look-up table needs at least 3 points, got {}", pts.len())));
+        return Err(Error::file(
+            &a.points,
+            None,
+            format!("a look-up table needs at least 3 points, got {}", pts.len()),
+        ));
     }
     let mut cam = a.cam.open()?;
     let (f0, home) = settle(&mut cam, 300)?;
@@ -206,7 +210,10 @@ fn cmd_lut(a: &LutArgs) -> Result<()> {
         settle(&mut cam, 300)?;
         cam.center(u.x, u.y, w, h)?;
         let (_, p) = settle(&mut cam, 300)?;
-        println!("({:.3}, {:.3}, {:.3}) at pixel ({}, {}) -> pan {:.3}, tilt {:.3}", x.x, x.y, x.z, u.x, u.y, p.pan, p.tilt);
+        println!(
+            "({:.3}, {:.3}, {:.3}) at pixel ({}, {}) -> pan {:.3}, tilt {:.3}",
+            x.x, x.y, x.z, u.x, u.y, p.pan, p.tilt
+        );
         lut.add(*x, p.pan, p.tilt);
     }
     cam.absolute(Some(home.pan), Some(home.tilt), Some(home.zoom))?;

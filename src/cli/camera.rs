@@ -309,7 +309,7 @@ pub fn print_follow(r: &FollowReport) {
     }
     if let Some(w) = r.in_view_world_fraction {
         println!(
-            "  world frames {}, in view on {w:.3} of them (unseen frames take the state of the last frame seen)",
+            "  world frames while following {}, in view on {w:.3} of them (unseen frames take the state of the last one seen)",
             r.world_frames.unwrap_or(0)
         );
     }

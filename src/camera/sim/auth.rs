@@ -43,7 +43,9 @@ impl Nonces {
             let mut h = self.keys.build_hasher();
             h.write_u64(self.serial);
             h.write_u64(k);
-            h.write_u128(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default().as_nanos());
+            h.write_u128(
+                std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default().as_nanos(),
+            );
             h.finish()
         };
         let nonce = format!("{:016x}{:016x}", word(1), word(2));
@@ -63,7 +65,9 @@ pub(super) fn authorised(req: &tiny_http::Request, s: &mut State) -> std::result
     let Some((user, pass)) = s.cfg.auth.clone() else { return Ok(()) };
     let basic = s.cfg.basic_auth;
     let (max_uses, lifetime) = (s.cfg.nonce_uses.max(1), s.cfg.nonce_lifetime_s);
-    let Some(h) = req.headers().iter().find(|h| h.field.equiv("Authorization")) else { return deny(&mut s.nonces, basic, false) };
+    let Some(h) = req.headers().iter().find(|h| h.field.equiv("Authorization")) else {
+        return deny(&mut s.nonces, basic, false);
+    };
     let v = h.value.as_str();
     let (scheme, params) = v.split_once(' ').unwrap_or((v, ""));
     if basic {
