@@ -44,7 +44,7 @@ pub(super) struct State {
     pub(super) rng: ChaCha8Rng,
     pub(super) presets: BTreeMap<String, PtzPosition>,
     pub(super) cache: Option<(usize, Arc<Frame>)>,
-    pub(super) nonces: super::auth::Nonces,
+    pub(super) nonces: super::nonce::Nonces,
     pub(super) commands: u64,
     pub(super) dropped: u64,
 }
@@ -96,7 +96,7 @@ impl State {
             rng,
             presets: BTreeMap::new(),
             cache: None,
-            nonces: super::auth::Nonces::new(),
+            nonces: super::nonce::Nonces::new(),
             commands: 0,
             dropped: 0,
         }

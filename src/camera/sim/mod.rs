@@ -16,6 +16,7 @@ mod config;
 mod head;
 mod http;
 mod mjpeg;
+mod nonce;
 mod server;
 
 pub use config::{Clock, Faults, SimConfig, World};
