@@ -204,11 +204,13 @@ mod tests {
         assert_eq!(working_factor(30.0, 95.0, &ic), 1.5);
         // never up unless work_up allows it, and 0 is full size
         assert_eq!(working_factor(10.0, 12.0, &ic), 1.0);
-        // enlarged: 10 x 12 (side 10.95, short side 10 -> 0.5) by 2 = 1 / 0.5; by at most
-        // work_up (3: 32 / 10.95 = 2.92 rounds down to 2.75 when the short side allows it)
+        // enlarged by 1 / f, at most work_up, rounded down to a multiple of 1/4: 10 x 12
+        // (side 10.95: f = 0.342) by 2.92 -> 2.75; a thin 10 x 40 (side 20: 0.625) by the
+        // short-side rule (10 / 20: 0.5) twice, without it by 1.6 -> 1.5; 4 x 4 by work_up
         let up = ImprovedConfig { work_up: 3.0, ..ic.clone() };
-        assert_eq!(working_factor(10.0, 12.0, &up), 0.5);
-        assert_eq!(working_factor(10.0, 12.0, &ImprovedConfig { work_min: 0.0, ..up.clone() }), 1.0 / 2.75);
+        assert_eq!(working_factor(10.0, 12.0, &up), 1.0 / 2.75);
+        assert_eq!(working_factor(10.0, 40.0, &up), 0.5);
+        assert_eq!(working_factor(10.0, 40.0, &ImprovedConfig { work_min: 0.0, ..up.clone() }), 1.0 / 1.5);
         assert_eq!(working_factor(4.0, 4.0, &up), 1.0 / 3.0);
         // a box within a quarter of the side is not enlarged
         assert_eq!(working_factor(30.0, 30.0, &ImprovedConfig { work_min: 0.0, ..up.clone() }), 1.0);
