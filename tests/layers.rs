@@ -8,7 +8,7 @@ use std::path::Path;
 
 /// Top-level modules from the bottom layer up; modules on one line share a layer.
 const LAYERS: &[&[&str]] = &[
-    &["error", "geometry", "duo"],
+    &["error", "geometry", "duo", "rgbd"],
     &["image"],
     &["features", "sequence"],
     &["covariance"],
