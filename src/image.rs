@@ -160,6 +160,89 @@ pub fn resample_with(frame: &Frame, s: f64, two_threads: bool) -> Frame {
     Frame::new(w as u32, h as u32, rgb)
 }
 
+/// The part `region` of [`resample_with`]`(frame, s)`, computed alone: the same bytes as
+/// cropping the whole resampled frame (each output pixel's taps and sums are the same,
+/// in the same order), from only the source rows and columns the region covers. The
+/// improved tracker's working frame is made this way over the region it searches, so a
+/// large frame costs no more than its search region. `region` (in resampled
+/// coordinates) is clipped to the resampled frame; the output is at least 1 x 1.
+pub fn resample_region(frame: &Frame, s: f64, region: &IRect) -> Frame {
+    let (fw, fh) = (frame.width as usize, frame.height as usize);
+    let whole = if !(s > 1.0) {
+        frame.bounds()
+    } else {
+        IRect::new(0, 0, ((fw as f64 / s).floor() as i32).max(1), ((fh as f64 / s).floor() as i32).max(1))
+    };
+    let mut r = region.intersect(&whole);
+    if r.w < 1 || r.h < 1 {
+        r = IRect::new(r.x.clamp(0, whole.w - 1), r.y.clamp(0, whole.h - 1), 1, 1);
+    }
+    let (x0, y0, w, h) = (r.x as usize, r.y as usize, r.w as usize, r.h as usize);
+    let mut rgb = vec![0u8; w * h * 3];
+    if !(s > 1.0) {
+        for (j, out) in rgb.chunks_exact_mut(w * 3).enumerate() {
+            let start = ((y0 + j) * fw + x0) * 3;
+            out.copy_from_slice(&frame.rgb[start..start + w * 3]);
+        }
+    } else if s.fract() == 0.0 && s <= u32::MAX as f64 {
+        // as downscale_with: exact integer sums, so the order of the adds does not matter
+        let k = s as usize;
+        let n = (k * k) as u32;
+        let m = (1u64 << 32).div_ceil(n as u64);
+        let div = |x: u32| if n < 4096 { ((x as u64 * m) >> 32) as u8 } else { (x / n) as u8 };
+        for (j, out) in rgb.chunks_exact_mut(w * 3).enumerate() {
+            let y = y0 + j;
+            for (i, o) in out.chunks_exact_mut(3).enumerate() {
+                let x = x0 + i;
+                let mut px = [0u32; 3];
+                for yy in 0..k {
+                    let sy = (y * k + yy).min(fh - 1);
+                    for sx in (x * k..(x + 1) * k).map(|c| c.min(fw - 1)) {
+                        let p = &frame.rgb[(sy * fw + sx) * 3..(sy * fw + sx) * 3 + 3];
+                        px[0] += p[0] as u32;
+                        px[1] += p[1] as u32;
+                        px[2] += p[2] as u32;
+                    }
+                }
+                for c in 0..3 {
+                    o[c] = div(px[c] + n / 2);
+                }
+            }
+        }
+    } else {
+        let ws = whole.w as usize;
+        let taps: Vec<(usize, Vec<f32>)> = area_taps(ws, fw, s).into_iter().skip(x0).take(w).collect();
+        let row_taps: Vec<(usize, Vec<f32>)> =
+            area_taps(whole.h as usize, fh, s).into_iter().skip(y0).take(h).collect();
+        // the source columns the region's taps read
+        let c0 = taps[0].0;
+        let c1 = taps.iter().map(|(f, ws)| f + ws.len()).max().unwrap_or(c0 + 1);
+        let mut acc = vec![0f32; (c1 - c0) * 3];
+        for (out, (ry, rws)) in rgb.chunks_exact_mut(w * 3).zip(&row_taps) {
+            acc.iter_mut().for_each(|a| *a = 0.0);
+            for (j, &wt) in rws.iter().enumerate() {
+                let row = &frame.rgb[((ry + j) * fw + c0) * 3..((ry + j) * fw + c1) * 3];
+                for (a, &v) in acc.iter_mut().zip(row) {
+                    *a += wt * v as f32;
+                }
+            }
+            for (o, (tx, tws)) in out.chunks_exact_mut(3).zip(&taps) {
+                let mut px = [0f32; 3];
+                for (j, &wt) in tws.iter().enumerate() {
+                    let a = &acc[(tx - c0 + j) * 3..(tx - c0 + j) * 3 + 3];
+                    px[0] += wt * a[0];
+                    px[1] += wt * a[1];
+                    px[2] += wt * a[2];
+                }
+                for c in 0..3 {
+                    o[c] = (px[c] + 0.5).clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+    }
+    Frame::new(w as u32, h as u32, rgb)
+}
+
 /// Bilinear resampling of the part `region` of `frame` enlarged by `1 / s` (`s` <= 1:
 /// the improved tracker's working frame for a small target, made only over the region
 /// it searches, so a large frame costs no more than its search region). `region` is in
@@ -554,6 +637,29 @@ mod tests {
                             got[c],
                             want[c]
                         );
+                    }
+                }
+            }
+        }
+        // a region alone is the same bytes as the crop of the whole (real, whole and unit
+        // factors; regions at the corners, inside, and past the edge, clipped)
+        for (fw, fh, s) in [(37u32, 23u32, 1.5f64), (64, 48, 2.5), (50, 41, 3.0), (330, 250, 1.0625), (20, 20, 1.0)] {
+            let f = Frame::new(fw, fh, (0..fw * fh * 3).map(|_| rng.gen::<u8>()).collect());
+            let g = resample_with(&f, s, false);
+            for r in [
+                IRect::new(0, 0, 5, 4),
+                IRect::new(3, 2, 7, 9),
+                IRect::new(g.width as i32 - 6, g.height as i32 - 3, 6, 3),
+                IRect::new(g.width as i32 - 4, -2, 10, 8),
+                IRect::new(0, 0, g.width as i32, g.height as i32),
+            ] {
+                let c = resample_region(&f, s, &r);
+                let rr = r.intersect(&g.bounds());
+                assert_eq!((c.width as i32, c.height as i32), (rr.w, rr.h), "{fw}x{fh}/{s} {r:?}");
+                for y in 0..rr.h {
+                    for x in 0..rr.w {
+                        let want = g.pixel((rr.x + x) as u32, (rr.y + y) as u32);
+                        assert_eq!(c.pixel(x as u32, y as u32), want, "{fw}x{fh}/{s} {r:?} at {x},{y}");
                     }
                 }
             }

@@ -136,6 +136,15 @@ pub trait CovEngine: Send {
         std::sync::Arc::new(crate::image::resample_with(frame, k, false))
     }
 
+    /// The part `region` (in working coordinates) of `frame` area-resampled down by
+    /// `k` >= 1 ([`crate::image::resample_region`]: the same bytes as cropping
+    /// [`Self::downscaled`]), so a tracker resamples only what it searches. `None` where
+    /// the engine shares one whole working frame among many trackers (the optimiser's
+    /// passes): the tracker then takes [`Self::downscaled`].
+    fn downscaled_region(&mut self, frame: &Frame, k: f64, region: &IRect) -> Option<std::sync::Arc<Frame>> {
+        Some(std::sync::Arc::new(crate::image::resample_region(frame, k, region)))
+    }
+
     /// The grey map ([`crate::image::GreyMap`]) of `region` of `frame`.
     /// Its sums are exact integers, so a view of a map over a larger area gives the same
     /// cell means: engines that see many trackers on one frame share one map of the

@@ -7,6 +7,7 @@
 use super::columns::PlanarStack;
 use super::wrap::EngineWrapper;
 use super::CovEngine;
+use crate::geometry::IRect;
 use crate::image::Frame;
 use crate::image::GreyMap;
 use std::collections::HashMap;
@@ -116,5 +117,12 @@ impl EngineWrapper for KeptFrames<'_> {
             .as_ref()
             .and_then(|p| p.scaled.lock().unwrap_or_else(|e| e.into_inner()).get(&k.to_bits()).cloned());
         kept.unwrap_or_else(|| self.inner.downscaled(frame, k))
+    }
+    fn downscaled_region(&mut self, frame: &Frame, k: f64, region: &IRect) -> Option<Arc<Frame>> {
+        // a study's kept frames are whole
+        match self.prep {
+            Some(_) => None,
+            None => self.inner.downscaled_region(frame, k, region),
+        }
     }
 }

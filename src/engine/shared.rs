@@ -327,6 +327,11 @@ impl CovEngine for SharedEngine {
         self.shared.downscaled(frame, k)
     }
 
+    fn downscaled_region(&mut self, _: &Frame, _: f64, _: &IRect) -> Option<Arc<Frame>> {
+        // one whole working frame for all of the pass's trackers
+        None
+    }
+
     fn grey_map(&mut self, frame: &Frame, region: &IRect) -> GreyMap {
         self.shared.grey_map(frame, region)
     }

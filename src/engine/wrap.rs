@@ -40,6 +40,9 @@ pub trait EngineWrapper: Send {
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
         self.inner_mut().downscaled(frame, k)
     }
+    fn downscaled_region(&mut self, frame: &Frame, k: f64, region: &IRect) -> Option<Arc<Frame>> {
+        self.inner_mut().downscaled_region(frame, k, region)
+    }
     fn grey_map(&mut self, frame: &Frame, region: &IRect) -> GreyMap {
         self.inner_mut().grey_map(frame, region)
     }
@@ -70,6 +73,9 @@ impl<T: EngineWrapper> CovEngine for T {
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
         EngineWrapper::downscaled(self, frame, k)
     }
+    fn downscaled_region(&mut self, frame: &Frame, k: f64, region: &IRect) -> Option<Arc<Frame>> {
+        EngineWrapper::downscaled_region(self, frame, k, region)
+    }
     fn grey_map(&mut self, frame: &Frame, region: &IRect) -> GreyMap {
         EngineWrapper::grey_map(self, frame, region)
     }
@@ -91,12 +97,13 @@ pub(crate) mod testing {
     use std::sync::Mutex;
 
     /// Every [`CovEngine`] method, by name.
-    pub const METHODS: [&str; 9] = [
+    pub const METHODS: [&str; 10] = [
         "backend",
         "device",
         "covariances",
         "covariances_raw",
         "downscaled",
+        "downscaled_region",
         "grey_map",
         "same_frame",
         "split_windows",
@@ -138,6 +145,10 @@ pub(crate) mod testing {
             self.note("downscaled");
             Arc::new(frame.clone())
         }
+        fn downscaled_region(&mut self, _: &Frame, _: f64, _: &IRect) -> Option<Arc<Frame>> {
+            self.note("downscaled_region");
+            None
+        }
         fn grey_map(&mut self, frame: &Frame, region: &IRect) -> GreyMap {
             self.note("grey_map");
             GreyMap::new(frame, region)
@@ -167,6 +178,7 @@ pub(crate) mod testing {
         e.covariances(&frame, set, std::slice::from_ref(&batch)).unwrap();
         e.covariances_raw(&frame, set, std::slice::from_ref(&batch)).unwrap();
         e.downscaled(&frame, 2.0);
+        e.downscaled_region(&frame, 2.0, &region);
         e.grey_map(&frame, &region);
         e.same_frame(true);
         e.split_windows();

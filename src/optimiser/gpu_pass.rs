@@ -118,6 +118,10 @@ impl CovEngine for Coalesced {
     fn downscaled(&mut self, frame: &Frame, k: f64) -> Arc<Frame> {
         self.shared.downscaled(frame, k)
     }
+    fn downscaled_region(&mut self, _: &Frame, _: f64, _: &IRect) -> Option<Arc<Frame>> {
+        // the pass's GPU calls name the one shared working frame
+        None
+    }
     fn grey_map(&mut self, frame: &Frame, region: &IRect) -> GreyMap {
         self.shared.grey_map(frame, region)
     }

@@ -621,7 +621,20 @@ impl ImprovedState {
             search.localise(&crop);
             (Some(std::sync::Arc::new(enlarge_region(full, self.k, &crop))), (crop.x, crop.y))
         } else if self.k > 1.0 {
-            (Some(engine.downscaled(full, self.k)), (0, 0))
+            // a downscaled one over the search region and all this frame reads of it (the
+            // descent's reach, the 3 x 3 derivatives' border, the colour model's ring of
+            // half a box around the winner), so the same pixels as the whole working frame
+            let reg = search.batch.region;
+            let mx = REFINE_MOVES as i32 + 3 + search.ww / 2 + 1;
+            let my = REFINE_MOVES as i32 + 3 + search.wh / 2 + 1;
+            let crop = IRect::new(reg.x - mx, reg.y - my, reg.w + 2 * mx, reg.h + 2 * my).intersect(&bounds);
+            match engine.downscaled_region(full, self.k, &crop) {
+                Some(f) => {
+                    search.localise(&crop);
+                    (Some(f), (crop.x, crop.y))
+                }
+                None => (Some(engine.downscaled(full, self.k)), (0, 0)),
+            }
         } else {
             (None, (0, 0))
         };
