@@ -827,44 +827,44 @@ impl ImprovedState {
 
     /// Scales at the best position: `scale_steps` sizes around the current one (ratio
     /// `scale_ratio`); a change of size has to earn its place (`scale_penalty`, and
-    /// `grow_penalty` more for a larger one). Returns the winner, its (width, height)
-    /// factors and the windows scored.
+    /// `grow_penalty` more for a larger one). Returns the winner, its size
+    /// factor (one for both sides: the aspect ratio is kept) and the windows scored.
     fn scale_search(
         &self,
         ic: &ImprovedConfig,
         search: &Search,
         best1: Scored,
         score: &mut dyn FnMut(&[IRect]) -> Result<Vec<Scored>>,
-    ) -> Result<(Scored, (f64, f64), usize)> {
+    ) -> Result<(Scored, f64, usize)> {
         let (bounds, ww, wh) = (&search.bounds, search.ww, search.wh);
         let c1 = rect_centre(&best1.win);
         let m = (ic.scale_steps.max(1) as i32 - 1) / 2;
-        // (width factor, height factor) and window
-        let mut sizes: Vec<(f64, f64)> = Vec::new();
+        // size factors other than 1
+        let mut sizes: Vec<f64> = Vec::new();
         for k in 0..ic.scale_steps.max(1) as i32 {
             if k == m && ic.scale_steps % 2 == 1 {
                 continue; // scale 1 is best1 itself
             }
             let s = ic.scale_ratio.powf((k - m) as f64 - if ic.scale_steps.is_multiple_of(2) { 0.5 } else { 0.0 });
-            sizes.push((s, s));
+            sizes.push(s);
         }
-        let mut scaled: Vec<((f64, f64), IRect)> = Vec::new();
-        for (sx, sy) in sizes {
-            let w = (self.size.0 * sx).max(self.min_size.0).round() as i32;
-            let h = (self.size.1 * sy).max(self.min_size.1).round() as i32;
+        let mut scaled: Vec<(f64, IRect)> = Vec::new();
+        for s in sizes {
+            let w = (self.size.0 * s).max(self.min_size.0).round() as i32;
+            let h = (self.size.1 * s).max(self.min_size.1).round() as i32;
             let r = window_at(bounds, c1, w, h);
             if (r.w, r.h) != (ww, wh)
                 && (!self.use_parts || parts_fit(r.w, r.h, self.d, self.grid))
                 && min_window_ok(r.w, r.h, self.d)
             {
-                scaled.push(((sx, sy), r));
+                scaled.push((s, r));
             }
         }
         let mut best = best1;
-        let mut best_scale = (1.0, 1.0);
+        let mut best_scale = 1.0;
         let mut candidates = 0;
         if !scaled.is_empty() {
-            let size_cost = |(s, _): (f64, f64)| {
+            let size_cost = |s: f64| {
                 1.0 + if s > 1.0 {
                     ic.scale_penalty + ic.grow_penalty
                 } else if s < 1.0 {
@@ -876,12 +876,12 @@ impl ImprovedState {
             let mut best_cost = best.cost;
             let wins: Vec<IRect> = scaled.iter().map(|s| s.1).collect();
             candidates += wins.len();
-            for (sc, (s, _)) in score(&wins)?.into_iter().zip(&scaled) {
-                let c = sc.cost * size_cost(*s);
+            for (sc, &(s, _)) in score(&wins)?.into_iter().zip(&scaled) {
+                let c = sc.cost * size_cost(s);
                 if c < best_cost {
                     best_cost = c;
                     best = sc;
-                    best_scale = *s;
+                    best_scale = s;
                 }
             }
         }
@@ -891,14 +891,14 @@ impl ImprovedState {
     /// Size, centre and motion after the frame's assessment `a`: the size follows the
     /// winning scale (rate `scale_lr`) unless lost; the velocity is smoothed
     /// (`velocity_gain`) on accepted frames, halved on others and dropped while lost.
-    fn follow(&mut self, ic: &ImprovedConfig, a: &Assessment, win: &IRect, best_scale: (f64, f64), bounds: &IRect) {
+    fn follow(&mut self, ic: &ImprovedConfig, a: &Assessment, win: &IRect, best_scale: f64, bounds: &IRect) {
         let new_centre = rect_centre(win);
         let old = self.centre;
         if a.state != TrackState::Lost {
-            let (sx, sy) = (best_scale.0.powf(ic.scale_lr), best_scale.1.powf(ic.scale_lr));
+            let s = best_scale.powf(ic.scale_lr);
             self.size = (
-                (self.size.0 * sx).clamp(self.min_size.0, bounds.w as f64),
-                (self.size.1 * sy).clamp(self.min_size.1, bounds.h as f64),
+                (self.size.0 * s).clamp(self.min_size.0, bounds.w as f64),
+                (self.size.1 * s).clamp(self.min_size.1, bounds.h as f64),
             );
         }
         self.centre = new_centre;
