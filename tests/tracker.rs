@@ -150,30 +150,39 @@ fn template_term_earns_its_place_on_tiger1() {
 /// A 160x120 frame: smooth gradient background, a textured target (checker of two
 /// colours) at `pos`, and optionally a flat grey occluder over `occ`.
 fn synth(pos: (i32, i32), occ: Option<(i32, i32, i32, i32)>, seed: u32) -> Frame {
-    let (w, h) = (160u32, 120u32);
+    let occluded =
+        |x: i32, y: i32| occ.is_some_and(|(ox, oy, ow, oh)| x >= ox && x < ox + ow && y >= oy && y < oy + oh);
+    paint(160, 120, seed, 6, |x, y| {
+        if occluded(x, y) {
+            return ([128, 128, 128], false);
+        }
+        let (tx, ty) = (x - pos.0, y - pos.1);
+        let mut px = [(40 + x / 4) as u8, (60 + y / 4) as u8, 90u8];
+        if (0..24).contains(&tx) && (0..32).contains(&ty) {
+            px = if ((tx / 4) + (ty / 4)) % 2 == 0 { [230, 40, 30] } else { [20, 200, 240] };
+            if ty >= 16 {
+                px = if (tx / 3) % 2 == 0 { [250, 250, 20] } else { [10, 10, 120] };
+            }
+        }
+        (px, true)
+    })
+}
+
+/// A `w x h` frame of `colour(x, y)` -> (pixel, noisy), with deterministic sensor noise of
+/// +-`amp` grey levels on the pixels marked noisy (an occluder is flat grey).
+fn paint(w: u32, h: u32, seed: u32, amp: u32, colour: impl Fn(i32, i32) -> ([u8; 3], bool)) -> Frame {
     let mut rgb = vec![0u8; (w * h * 3) as usize];
     for y in 0..h as i32 {
         for x in 0..w as i32 {
             let i = ((y as u32 * w + x as u32) * 3) as usize;
-            let mut px = [(40 + x / 4) as u8, (60 + y / 4) as u8, 90u8];
-            let (tx, ty) = (x - pos.0, y - pos.1);
-            if (0..24).contains(&tx) && (0..32).contains(&ty) {
-                px = if ((tx / 4) + (ty / 4)) % 2 == 0 { [230, 40, 30] } else { [20, 200, 240] };
-                if ty >= 16 {
-                    px = if (tx / 3) % 2 == 0 { [250, 250, 20] } else { [10, 10, 120] };
-                }
-            }
-            // deterministic sensor noise, +-6 grey levels
-            let n = ((x as u32).wrapping_mul(73_856_093)
-                ^ (y as u32).wrapping_mul(19_349_663)
-                ^ seed.wrapping_mul(83_492_791))
-                % 13;
-            for c in px.iter_mut() {
-                *c = (*c as i32 + n as i32 - 6).clamp(0, 255) as u8;
-            }
-            if let Some((ox, oy, ow, oh)) = occ {
-                if x >= ox && x < ox + ow && y >= oy && y < oy + oh {
-                    px = [128, 128, 128];
+            let (mut px, noisy) = colour(x, y);
+            if noisy {
+                let n = ((x as u32).wrapping_mul(73_856_093)
+                    ^ (y as u32).wrapping_mul(19_349_663)
+                    ^ seed.wrapping_mul(83_492_791))
+                    % (2 * amp + 1);
+                for c in px.iter_mut() {
+                    *c = (*c as i32 + n as i32 - amp as i32).clamp(0, 255) as u8;
                 }
             }
             rgb[i..i + 3].copy_from_slice(&px);
@@ -298,26 +307,14 @@ fn bad_settings_give_clear_errors() {
 /// A `w x h` frame: a smooth gradient background and a textured `tw x th` target (two
 /// colours in 2 px stripes over a checker) with its top-left at `pos`; sensor noise.
 fn synth_sized(w: u32, h: u32, pos: (i32, i32), (tw, th): (i32, i32), seed: u32) -> Frame {
-    let mut rgb = vec![0u8; (w * h * 3) as usize];
-    for y in 0..h as i32 {
-        for x in 0..w as i32 {
-            let i = ((y as u32 * w + x as u32) * 3) as usize;
-            let mut px = [(40 + x / 8) as u8, (60 + y / 8) as u8, 90u8];
-            let (tx, ty) = (x - pos.0, y - pos.1);
-            if (0..tw).contains(&tx) && (0..th).contains(&ty) {
-                px = if ((tx / 2) + (ty / 2)) % 2 == 0 { [230, 40, 30] } else { [250, 230, 40] };
-            }
-            let n = ((x as u32).wrapping_mul(73_856_093)
-                ^ (y as u32).wrapping_mul(19_349_663)
-                ^ seed.wrapping_mul(83_492_791))
-                % 9;
-            for c in px.iter_mut() {
-                *c = (*c as i32 + n as i32 - 4).clamp(0, 255) as u8;
-            }
-            rgb[i..i + 3].copy_from_slice(&px);
+    paint(w, h, seed, 4, |x, y| {
+        let (tx, ty) = (x - pos.0, y - pos.1);
+        if (0..tw).contains(&tx) && (0..th).contains(&ty) {
+            (if ((tx / 2) + (ty / 2)) % 2 == 0 { [230, 40, 30] } else { [250, 230, 40] }, true)
+        } else {
+            ([(40 + x / 8) as u8, (60 + y / 8) as u8, 90u8], true)
         }
-    }
-    Frame::new(w, h, rgb)
+    })
 }
 
 #[test]
