@@ -229,7 +229,7 @@ pub fn evaluate_sequence(
 fn frame_size(seq: &Sequence) -> Result<(u32, u32)> {
     match &seq.source {
         FrameSource::Video { width, height, .. } => Ok((*width, *height)),
-        FrameSource::Images(_) => seq.frame(0).map(|f| (f.width, f.height)),
+        FrameSource::Images(_) | FrameSource::Rgbd { .. } => seq.frame(0).map(|f| (f.width, f.height)),
     }
 }
 

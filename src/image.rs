@@ -1,23 +1,100 @@
-//! The image layer: [`Frame`] (RGB8), area resampling and box-filter downscaling (the
+//! The image layer: [`Frame`] (RGB8, and on an RGB-D sequence its registered
+//! [`DepthPlane`]), area resampling and box-filter downscaling (the
 //! improved tracker's working resolution), and per-pixel prefix sums ([`PixelSums`],
 //! [`GreyMap`]) from which window sums and cell means are read in O(1). Nothing here
 //! knows about features or tracking; the feature images are built from a [`Frame`] in
 //! [`crate::features`].
 
-use crate::geometry::IRect;
+use std::sync::Arc;
 
-/// An RGB frame, 8 bits per channel, interleaved, row-major.
+use crate::geometry::IRect;
+use crate::rgbd::SensorCalib;
+
+/// An RGB frame, 8 bits per channel, interleaved, row-major; on an RGB-D sequence also
+/// its depth plane (registered: the same pixel grid). Colour-only frames carry `None`.
 #[derive(Clone, Debug)]
 pub struct Frame {
     pub width: u32,
     pub height: u32,
     pub rgb: Vec<u8>,
+    pub depth: Option<Arc<DepthPlane>>,
+}
+
+/// A frame's depth: raw 16-bit readings (`calib.depth_scale` metres per unit, 0 = hole)
+/// on the frame's pixel grid, the sensor's calibration, and where each pixel lies on the
+/// sensor's own grid (a working frame resampled from the sensor's image keeps
+/// back-projecting through the sensor's intrinsics): pixel `(x, y)` is sensor pixel
+/// `(map[0] x + map[1], map[2] y + map[3])`.
+#[derive(Clone, Debug)]
+pub struct DepthPlane {
+    pub width: u32,
+    pub height: u32,
+    pub raw: Vec<u16>,
+    pub calib: Arc<SensorCalib>,
+    pub map: [f64; 4],
+}
+
+impl DepthPlane {
+    /// A plane on the sensor's own grid.
+    pub fn new(width: u32, height: u32, raw: Vec<u16>, calib: Arc<SensorCalib>) -> DepthPlane {
+        assert_eq!(raw.len(), width as usize * height as usize);
+        DepthPlane { width, height, raw, calib, map: [1.0, 0.0, 1.0, 0.0] }
+    }
+
+    /// Depth in metres at `(x, y)` (clamped to the plane), `None` at a hole or outside
+    /// the sensor's range.
+    #[inline]
+    pub fn metres(&self, x: i32, y: i32) -> Option<f64> {
+        let xc = x.clamp(0, self.width as i32 - 1) as usize;
+        let yc = y.clamp(0, self.height as i32 - 1) as usize;
+        self.calib.metres(self.raw[yc * self.width as usize + xc])
+    }
+
+    /// The sensor pixel of plane pixel `(x, y)`.
+    #[inline]
+    pub fn sensor_pixel(&self, x: f64, y: f64) -> (f64, f64) {
+        (self.map[0] * x + self.map[1], self.map[2] * y + self.map[3])
+    }
+
+    /// A `w x h` plane whose pixel `(i, j)` takes the nearest reading to source point
+    /// `(ax i + bx, ay j + by)` (clamped): nearest, so a hole stays a hole and no depth is
+    /// averaged across an object's edge.
+    fn sampled(&self, w: usize, h: usize, [ax, bx, ay, by]: [f64; 4]) -> DepthPlane {
+        let (sw, sh) = (self.width as usize, self.height as usize);
+        let near = |a: f64, b: f64, i: usize, len: usize| ((a * i as f64 + b).round().max(0.0) as usize).min(len - 1);
+        let xs: Vec<usize> = (0..w).map(|i| near(ax, bx, i, sw)).collect();
+        let mut raw = Vec::with_capacity(w * h);
+        for j in 0..h {
+            let row = &self.raw[near(ay, by, j, sh) * sw..][..sw];
+            raw.extend(xs.iter().map(|&x| row[x]));
+        }
+        let m = self.map;
+        let map = [m[0] * ax, m[0] * bx + m[1], m[2] * ay, m[2] * by + m[3]];
+        DepthPlane { width: w as u32, height: h as u32, raw, calib: self.calib.clone(), map }
+    }
 }
 
 impl Frame {
     pub fn new(width: u32, height: u32, rgb: Vec<u8>) -> Frame {
         assert_eq!(rgb.len(), width as usize * height as usize * 3);
-        Frame { width, height, rgb }
+        Frame { width, height, rgb, depth: None }
+    }
+
+    /// The frame with a depth plane of its size (the caller checks the size and names
+    /// the file: see `sequence::load_rgbd`).
+    pub fn with_depth(mut self, depth: DepthPlane) -> Frame {
+        assert_eq!((depth.width, depth.height), (self.width, self.height));
+        self.depth = Some(Arc::new(depth));
+        self
+    }
+
+    /// `self` with the depth of `src` sampled onto its grid: its pixel `(i, j)` is the
+    /// point `(a i + b, c j + d)` of `src` (`[a, b, c, d]`); nothing for colour frames.
+    fn depth_from(mut self, src: &Frame, affine: [f64; 4]) -> Frame {
+        if let Some(d) = &src.depth {
+            self.depth = Some(Arc::new(d.sampled(self.width as usize, self.height as usize, affine)));
+        }
+        self
     }
 
     #[inline]
@@ -104,7 +181,8 @@ pub fn downscale_with(frame: &Frame, k: u32, two_threads: bool) -> Frame {
     } else {
         rows(0, &mut rgb);
     }
-    Frame::new(w as u32, h as u32, rgb)
+    let (kf, c) = (k as f64, 0.5 * (k as f64 - 1.0));
+    Frame::new(w as u32, h as u32, rgb).depth_from(frame, [kf, c, kf, c])
 }
 
 /// Source pixels from which [`downscale_with`] may use two threads.
@@ -157,7 +235,8 @@ pub fn resample_with(frame: &Frame, s: f64, two_threads: bool) -> Frame {
     } else {
         rows(0, &mut rgb);
     }
-    Frame::new(w as u32, h as u32, rgb)
+    let c = 0.5 * (s - 1.0);
+    Frame::new(w as u32, h as u32, rgb).depth_from(frame, [s, c, s, c])
 }
 
 /// Bilinear resampling of the part `region` of `frame` enlarged by `1 / s` (`s` <= 1:
@@ -189,7 +268,8 @@ pub fn enlarge_region(frame: &Frame, s: f64, region: &IRect) -> Frame {
             }
         }
     }
-    Frame::new(w as u32, h as u32, rgb)
+    let (bx, by) = ((region.x as f64 + 0.5) * s - 0.5, (region.y as f64 + 0.5) * s - 0.5);
+    Frame::new(w as u32, h as u32, rgb).depth_from(frame, [s, bx, s, by])
 }
 
 /// Per output index 0..n: the first source index and the weights of the source

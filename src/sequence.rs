@@ -3,13 +3,21 @@
 //! parsing (comma, tab or space separated; all-zero or NaN lines = unlabelled), sparse
 //! annotation by linear interpolation, and a decode-ahead frame reader on its own
 //! thread (frames are streamed, never all held in memory).
+//!
+//! RGB-D sequences: a folder with `rgb/NNNN.jpg|png`, `depth/NNNN.png` (16-bit grey, one
+//! per colour frame with the same number, `depth_scale` metres per unit, 0 = hole) and
+//! `calib.json` (read by [`SensorCalib::load`], the one definition), and optionally
+//! `groundtruth_rect.txt`. Its frames carry their depth plane ([`Frame::depth`]);
+//! everything that reads a sequence reads it the same way.
 
 use crate::error::{Error, Result};
 use crate::geometry::BBox;
-use crate::image::Frame;
+use crate::image::{DepthPlane, Frame};
+use crate::rgbd::SensorCalib;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::Arc;
 use std::time::Instant;
 
 const IMAGE_EXT: [&str; 5] = ["jpg", "jpeg", "png", "bmp", "ppm"];
@@ -19,6 +27,12 @@ const VIDEO_EXT: [&str; 6] = ["mp4", "avi", "mkv", "mov", "webm", "mpg"];
 #[derive(Clone, Debug)]
 pub enum FrameSource {
     Images(Vec<PathBuf>),
+    /// An RGB-D folder: colour and depth frames pairwise, and the sensor's calibration.
+    Rgbd {
+        rgb: Vec<PathBuf>,
+        depth: Vec<PathBuf>,
+        calib: Arc<SensorCalib>,
+    },
     /// `frames`: the count ffprobe reports for the whole file (the container's, else
     /// the packets it could read); the reader fails when fewer decode. `start` and
     /// `count` (from [`Sequence::truncate`]) select the frames handed out.
@@ -71,15 +85,15 @@ impl Sequence {
             }
             return Err(Error::sequence(path, format!("not a sequence folder nor a video file (.{ext})")));
         }
-        let img_dir = if path.join("img").is_dir() { path.join("img") } else { path.to_path_buf() };
-        let frames = list_frames(&img_dir)?;
-        let mut seq = Sequence {
-            name,
-            path: path.to_path_buf(),
-            source: FrameSource::Images(frames),
-            ground_truth: None,
-            gt_path: None,
+        let (img_dir, source) = if path.join("rgb").is_dir() || path.join("depth").is_dir() {
+            let dir = path.join("rgb");
+            (dir, open_rgbd(path)?)
+        } else {
+            let img_dir = if path.join("img").is_dir() { path.join("img") } else { path.to_path_buf() };
+            let frames = list_frames(&img_dir)?;
+            (img_dir, FrameSource::Images(frames))
         };
+        let mut seq = Sequence { name, path: path.to_path_buf(), source, ground_truth: None, gt_path: None };
         let gt = path.join("groundtruth_rect.txt");
         if gt.is_file() {
             let boxes = parse_ground_truth(&gt)?;
@@ -120,6 +134,7 @@ impl Sequence {
     pub fn len(&self) -> Option<usize> {
         match &self.source {
             FrameSource::Images(v) => Some(v.len()),
+            FrameSource::Rgbd { rgb, .. } => Some(rgb.len()),
             FrameSource::Video { frames, start, count, .. } => {
                 frames.map(|n| n.saturating_sub(*start)).map(|n| count.map_or(n, |c| c.min(n)))
             }
@@ -137,6 +152,12 @@ impl Sequence {
             FrameSource::Images(v) => {
                 let end = count.map(|c| (start + c).min(v.len())).unwrap_or(v.len());
                 *v = v[start.min(v.len())..end].to_vec();
+            }
+            FrameSource::Rgbd { rgb, depth, .. } => {
+                for v in [rgb, depth] {
+                    let end = count.map(|c| (start + c).min(v.len())).unwrap_or(v.len());
+                    *v = v[start.min(v.len())..end].to_vec();
+                }
             }
             FrameSource::Video { start: s0, count: c0, .. } => {
                 *s0 += start;
@@ -165,7 +186,10 @@ impl Sequence {
     pub fn block_reader(&self, block: usize) -> Result<BlockReader> {
         let block = block.max(1);
         let inner = match &self.source {
-            FrameSource::Images(v) => BlockSource::Images { paths: v.clone(), next: 0 },
+            FrameSource::Images(v) => BlockSource::Images { frames: Frames::Colour(v.clone()), next: 0 },
+            FrameSource::Rgbd { rgb, depth, calib } => {
+                BlockSource::Images { frames: Frames::Rgbd(rgb.clone(), depth.clone(), calib.clone()), next: 0 }
+            }
             FrameSource::Video { .. } => BlockSource::Reader(self.reader()?),
         };
         Ok(BlockReader { inner, block, buf: std::collections::VecDeque::new(), stopped: false })
@@ -180,6 +204,12 @@ impl Sequence {
                     .ok_or_else(|| Error::input(format!("frame {} out of range ({} frames)", i + 1, v.len())))?;
                 load_image(p)
             }
+            FrameSource::Rgbd { rgb, depth, calib } => {
+                let p = rgb
+                    .get(i)
+                    .ok_or_else(|| Error::input(format!("frame {} out of range ({} frames)", i + 1, rgb.len())))?;
+                load_rgbd(p, &depth[i], calib)
+            }
             FrameSource::Video { .. } => {
                 let mut r = self.reader()?;
                 for _ in 0..i {
@@ -189,6 +219,93 @@ impl Sequence {
             }
         }
     }
+}
+
+/// Whether the sequence's frames carry depth (an RGB-D folder).
+impl Sequence {
+    pub fn has_depth(&self) -> bool {
+        matches!(self.source, FrameSource::Rgbd { .. })
+    }
+}
+
+/// The frames of an RGB-D folder (see the module header): `rgb/` and `depth/` numbered
+/// alike, one depth frame per colour frame, and a valid `calib.json`.
+fn open_rgbd(path: &Path) -> Result<FrameSource> {
+    let (rgb_dir, depth_dir, calib_path) = (path.join("rgb"), path.join("depth"), path.join("calib.json"));
+    for dir in [&rgb_dir, &depth_dir] {
+        if !dir.is_dir() {
+            return Err(Error::sequence(dir, "RGB-D sequence without this folder (needs rgb/, depth/ and calib.json)"));
+        }
+    }
+    if !calib_path.is_file() {
+        return Err(Error::sequence(&calib_path, "RGB-D sequence without its calib.json"));
+    }
+    let calib = Arc::new(SensorCalib::load(&calib_path)?);
+    let rgb = list_frames(&rgb_dir)?;
+    let depth = list_frames(&depth_dir)?;
+    let num = |p: &Path| p.file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse::<u64>().ok());
+    for (i, c) in rgb.iter().enumerate() {
+        let want = num(c);
+        match depth.get(i) {
+            Some(d) if num(d) == want && want.is_some() => {}
+            _ => {
+                let stem = c.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                return Err(Error::sequence(
+                    depth_dir.join(format!("{stem}.png")),
+                    format!(
+                        "no depth frame for colour frame {} ({} colour, {} depth frames)",
+                        c.display(),
+                        rgb.len(),
+                        depth.len()
+                    ),
+                ));
+            }
+        }
+    }
+    if depth.len() != rgb.len() {
+        return Err(Error::sequence(
+            &depth[rgb.len()],
+            format!("depth frame without a colour frame ({} colour, {} depth frames)", rgb.len(), depth.len()),
+        ));
+    }
+    Ok(FrameSource::Rgbd { rgb, depth, calib })
+}
+
+/// Reads a 16-bit greyscale depth PNG, naming the file on failure.
+pub fn load_depth(p: &Path) -> Result<(u32, u32, Vec<u16>)> {
+    let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
+    let img =
+        image::load_from_memory(&bytes).map_err(|e| Error::sequence(p, format!("cannot decode depth frame: {e}")))?;
+    match img {
+        image::DynamicImage::ImageLuma16(g) => {
+            let (w, h) = g.dimensions();
+            Ok((w, h, g.into_raw()))
+        }
+        other => {
+            Err(Error::sequence(p, format!("depth frame is not a 16-bit greyscale image (it is {:?})", other.color())))
+        }
+    }
+}
+
+/// Decodes one RGB-D frame: colour, then its depth, which must be of the colour frame's
+/// size (and of the calibration's); errors name the file at fault.
+pub fn load_rgbd(rgb: &Path, depth: &Path, calib: &Arc<SensorCalib>) -> Result<Frame> {
+    let frame = load_image(rgb)?;
+    let (w, h, raw) = load_depth(depth)?;
+    if (w, h) != (frame.width, frame.height) {
+        return Err(Error::sequence(
+            depth,
+            format!("depth frame is {w}x{h}, its colour frame {} is {}x{}", rgb.display(), frame.width, frame.height),
+        ));
+    }
+    let k = &calib.intrinsics;
+    if (k.width, k.height) != (w, h) {
+        return Err(Error::sequence(
+            depth,
+            format!("depth frame is {w}x{h}, calib.json says {}x{}", k.width, k.height),
+        ));
+    }
+    Ok(frame.with_depth(DepthPlane::new(w, h, raw, calib.clone())))
 }
 
 fn ext_of(p: &Path) -> String {
@@ -397,10 +514,11 @@ impl FrameReader {
     pub fn start(source: FrameSource, ahead: usize) -> Result<FrameReader> {
         let (tx, rx) = crossbeam_channel::bounded(ahead);
         let handle = match source {
-            FrameSource::Images(paths) => std::thread::spawn(move || {
-                for (i, p) in paths.iter().enumerate() {
+            FrameSource::Images(_) | FrameSource::Rgbd { .. } => std::thread::spawn(move || {
+                let frames = Frames::of(source);
+                for i in 0..frames.len() {
                     let t = Instant::now();
-                    let r = load_image(p).map(|frame| DecodedFrame {
+                    let r = frames.load(i).map(|frame| DecodedFrame {
                         index: i,
                         frame,
                         decode_seconds: t.elapsed().as_secs_f64(),
@@ -501,8 +619,35 @@ impl FrameReader {
     }
 }
 
+/// Image frames to decode one by one: colour, or colour and depth.
+enum Frames {
+    Colour(Vec<PathBuf>),
+    Rgbd(Vec<PathBuf>, Vec<PathBuf>, Arc<SensorCalib>),
+}
+
+impl Frames {
+    fn of(source: FrameSource) -> Frames {
+        match source {
+            FrameSource::Rgbd { rgb, depth, calib } => Frames::Rgbd(rgb, depth, calib),
+            FrameSource::Images(v) => Frames::Colour(v),
+            FrameSource::Video { .. } => Frames::Colour(Vec::new()),
+        }
+    }
+    fn len(&self) -> usize {
+        match self {
+            Frames::Colour(v) | Frames::Rgbd(v, ..) => v.len(),
+        }
+    }
+    fn load(&self, i: usize) -> Result<Frame> {
+        match self {
+            Frames::Colour(v) => load_image(&v[i]),
+            Frames::Rgbd(c, d, k) => load_rgbd(&c[i], &d[i], k),
+        }
+    }
+}
+
 enum BlockSource {
-    Images { paths: Vec<PathBuf>, next: usize },
+    Images { frames: Frames, next: usize },
     Reader(FrameReader),
 }
 
@@ -518,16 +663,16 @@ pub struct BlockReader {
 impl BlockReader {
     fn fill(&mut self) {
         let items: Vec<Result<DecodedFrame>> = match &mut self.inner {
-            BlockSource::Images { paths, next } => {
+            BlockSource::Images { frames, next } => {
                 use rayon::prelude::*;
                 let start = *next;
-                let end = (start + self.block).min(paths.len());
+                let end = (start + self.block).min(frames.len());
                 *next = end;
                 (start..end)
                     .into_par_iter()
                     .map(|i| {
                         let t = Instant::now();
-                        load_image(&paths[i]).map(|frame| DecodedFrame {
+                        frames.load(i).map(|frame| DecodedFrame {
                             index: i,
                             frame,
                             decode_seconds: t.elapsed().as_secs_f64(),
