@@ -251,7 +251,7 @@ pub fn covariance_direct(samples: &[&[f64]]) -> SymMat {
     c
 }
 
-/// Calls `$f::<D>($args)` for the runtime dimension `$d` (1..=16), so hot loops are
+/// Calls `$f::<D>($args)` for the runtime dimension `$d` (1..=24), so hot loops are
 /// compiled for each fixed `D` (unrolled, no heap, no bounds checks).
 #[macro_export]
 macro_rules! dispatch_d {
@@ -262,8 +262,10 @@ macro_rules! dispatch_d {
             7 => $f::<7>($($args),*), 8 => $f::<8>($($args),*), 9 => $f::<9>($($args),*),
             10 => $f::<10>($($args),*), 11 => $f::<11>($($args),*), 12 => $f::<12>($($args),*),
             13 => $f::<13>($($args),*), 14 => $f::<14>($($args),*), 15 => $f::<15>($($args),*),
-            16 => $f::<16>($($args),*),
-            d => panic!("descriptor dimension {d} outside 1..=16"),
+            16 => $f::<16>($($args),*), 17 => $f::<17>($($args),*), 18 => $f::<18>($($args),*),
+            19 => $f::<19>($($args),*), 20 => $f::<20>($($args),*), 21 => $f::<21>($($args),*),
+            22 => $f::<22>($($args),*), 23 => $f::<23>($($args),*), 24 => $f::<24>($($args),*),
+            d => panic!("descriptor dimension {d} outside 1..=24"),
         }
     };
 }

@@ -154,7 +154,11 @@ impl Model {
         sc: &mut Scratch,
     ) -> f64 {
         it.window_sums(r, sub, &mut sc.sums);
-        self.distance_from_sums(r.area() as f64, sc)
+        let n = match sub {
+            Some(si) if si.n.is_some() => crate::integral::guard_count(it.window_count(r, sub), &mut sc.sums),
+            _ => r.area() as f64,
+        };
+        self.distance_from_sums(n, sc)
     }
 
     /// Distances from the model to two windows whose sums are in `sc.sums` and

@@ -28,9 +28,21 @@ use std::fmt;
 use std::str::FromStr;
 
 use crate::image::Frame;
+use crate::rgbd::SensorCalib;
 
-/// Upper bound on the number of features in one descriptor (room above the 11 built-in).
-pub const MAX_FEATURES: usize = 16;
+/// Upper bound on the number of values per pixel of one descriptor's feature images:
+/// the 22 features of the catalogue and the hidden validity channel ([`Feature::Valid`]),
+/// with one to spare.
+pub const MAX_FEATURES: usize = 24;
+
+/// The colour features (the first [`COLOUR_FEATURES`] of [`Feature::ALL`]): what a
+/// colour-only sequence offers, and the optimiser's chromosome on one.
+pub const COLOUR_FEATURES: usize = 11;
+
+/// Fewest valid depth pixels a window needs for a covariance of a depth descriptor; a
+/// window with fewer is described by the regularisation alone (`C = 1e-6 I`, means 0),
+/// as far from any real model as a window can be, never NaN.
+pub const MIN_VALID: f64 = 2.0;
 
 /// One per-pixel feature of the catalogue.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -46,11 +58,27 @@ pub enum Feature {
     Iyy,
     Mag,
     Dir,
+    Z,
+    Zx,
+    Zy,
+    Zxx,
+    Zyy,
+    GradZ,
+    Xw,
+    Yw,
+    Zw,
+    Nx,
+    Ny,
+    /// Hidden: 1 where the pixel's depth features are defined, 0 at a hole. Never in a
+    /// user's descriptor; the stored feature images of a descriptor with depth features
+    /// end with it ([`FeatureSet::stored`]), so its first-order window sum is the count
+    /// of valid pixels.
+    Valid,
 }
 
 impl Feature {
     /// The catalogue, in canonical order (bit `i` of a [`FeatureSet`] is `ALL[i]`).
-    pub const ALL: [Feature; 11] = [
+    pub const ALL: [Feature; 22] = [
         Feature::R,
         Feature::G,
         Feature::B,
@@ -62,7 +90,29 @@ impl Feature {
         Feature::Iyy,
         Feature::Mag,
         Feature::Dir,
+        Feature::Z,
+        Feature::Zx,
+        Feature::Zy,
+        Feature::Zxx,
+        Feature::Zyy,
+        Feature::GradZ,
+        Feature::Xw,
+        Feature::Yw,
+        Feature::Zw,
+        Feature::Nx,
+        Feature::Ny,
     ];
+
+    /// [`Self::ALL`] and the hidden validity channel (the order of stored images).
+    pub const STORED: [Feature; 23] = {
+        let mut v = [Feature::Valid; 23];
+        let mut i = 0;
+        while i < 22 {
+            v[i] = Feature::ALL[i];
+            i += 1;
+        }
+        v
+    };
 
     pub fn name(self) -> &'static str {
         match self {
@@ -77,6 +127,18 @@ impl Feature {
             Feature::Iyy => "Iyy",
             Feature::Mag => "Mag",
             Feature::Dir => "Dir",
+            Feature::Z => "Z",
+            Feature::Zx => "Zx",
+            Feature::Zy => "Zy",
+            Feature::Zxx => "Zxx",
+            Feature::Zyy => "Zyy",
+            Feature::GradZ => "GradZ",
+            Feature::Xw => "Xw",
+            Feature::Yw => "Yw",
+            Feature::Zw => "Zw",
+            Feature::Nx => "Nx",
+            Feature::Ny => "Ny",
+            Feature::Valid => "Valid",
         }
     }
 
@@ -93,12 +155,38 @@ impl Feature {
             Feature::Iyy => "Sobel second derivative of intensity along y",
             Feature::Mag => "gradient magnitude sqrt(Ix^2+Iy^2)",
             Feature::Dir => "gradient direction atan2(|Iy|,|Ix|), radians",
+            Feature::Z => "depth, metres (RGB-D)",
+            Feature::Zx => "Sobel first derivative of depth along x, metres per pixel",
+            Feature::Zy => "Sobel first derivative of depth along y, metres per pixel",
+            Feature::Zxx => "Sobel second derivative of depth along x",
+            Feature::Zyy => "Sobel second derivative of depth along y",
+            Feature::GradZ => "depth gradient magnitude sqrt(Zx^2+Zy^2)",
+            Feature::Xw => "world x of the back-projected pixel, metres",
+            Feature::Yw => "world y of the back-projected pixel, metres",
+            Feature::Zw => "world z of the back-projected pixel, metres",
+            Feature::Nx => "surface normal, sensor x component (from the depth gradient)",
+            Feature::Ny => "surface normal, sensor y component (from the depth gradient)",
+            Feature::Valid => "1 where the depth features are defined (hidden)",
         }
     }
 
     /// Position in the catalogue (its bit in a [`FeatureSet`]).
     pub fn index(self) -> usize {
-        Feature::ALL.iter().position(|&f| f == self).unwrap()
+        self as usize
+    }
+
+    /// Whether this feature is computed from the depth plane (needs an RGB-D frame).
+    pub fn is_depth(self) -> bool {
+        self.index() >= COLOUR_FEATURES
+    }
+
+    /// Whether computing this feature needs the Sobel derivatives of depth (and so all
+    /// nine depth pixels around it valid).
+    pub fn needs_depth_gradient(self) -> bool {
+        matches!(
+            self,
+            Feature::Zx | Feature::Zy | Feature::Zxx | Feature::Zyy | Feature::GradZ | Feature::Nx | Feature::Ny
+        )
     }
 
     /// Whether computing this feature needs the Sobel derivatives of intensity.
@@ -119,13 +207,64 @@ pub struct FeatureSet(pub u32);
 impl FeatureSet {
     pub const EMPTY: FeatureSet = FeatureSet(0);
 
+    /// The 11 colour features (`--features all`: what every sequence offers).
     pub fn all() -> FeatureSet {
+        FeatureSet((1u32 << COLOUR_FEATURES) - 1)
+    }
+
+    /// The whole catalogue, colour and depth (`--features rgbd`; an RGB-D sequence).
+    pub fn full() -> FeatureSet {
         FeatureSet((1u32 << Feature::ALL.len()) - 1)
     }
 
-    /// Number of features in the catalogue (the chromosome length).
+    /// The first `n` features of the catalogue (11: colour, 22: all).
+    pub fn first(n: usize) -> FeatureSet {
+        FeatureSet(((1u64 << n.min(Feature::ALL.len())) - 1) as u32)
+    }
+
+    /// Number of features in the catalogue, colour and depth.
     pub fn catalogue_len() -> usize {
         Feature::ALL.len()
+    }
+
+    /// Whether any feature of the set is a depth feature (it needs an RGB-D sequence,
+    /// and its windows are over their valid depth pixels only).
+    pub fn has_depth(self) -> bool {
+        self.0 & !((1u32 << COLOUR_FEATURES) - 1) & !(1u32 << Feature::Valid.index()) != 0
+    }
+
+    /// Whether the set holds the hidden validity channel.
+    pub fn has_valid(self) -> bool {
+        self.0 & (1u32 << Feature::Valid.index()) != 0
+    }
+
+    /// The set of feature images stored for `self`: with depth features, the hidden
+    /// validity channel appended ([`Feature::Valid`]); otherwise `self` (colour-only
+    /// descriptors store and compute exactly what they always did).
+    pub fn stored(self) -> FeatureSet {
+        if self.has_depth() {
+            FeatureSet(self.0 | (1u32 << Feature::Valid.index()))
+        } else {
+            self
+        }
+    }
+
+    /// `self` without the hidden validity channel.
+    pub fn visible(self) -> FeatureSet {
+        FeatureSet(self.0 & !(1u32 << Feature::Valid.index()))
+    }
+
+    /// A usage error when the set has depth features and the input has no depth
+    /// (`what` names the input in the message).
+    pub fn check_input(self, has_depth: bool, what: &str) -> Result<()> {
+        if self.has_depth() && !has_depth {
+            let depth: Vec<&str> = self.features().iter().filter(|f| f.is_depth()).map(|f| f.name()).collect();
+            return Err(Error::input(format!(
+                "depth features {} need an RGB-D sequence (rgb/, depth/, calib.json), but {what} has no depth",
+                depth.join(",")
+            )));
+        }
+        Ok(())
     }
 
     pub fn from_features(fs: &[Feature]) -> FeatureSet {
@@ -154,7 +293,7 @@ impl FeatureSet {
 
     /// Features in canonical order.
     pub fn features(self) -> Vec<Feature> {
-        Feature::ALL.iter().copied().filter(|&f| self.contains(f)).collect()
+        Feature::STORED.iter().copied().filter(|&f| self.contains(f)).collect()
     }
 
     /// Positions of `self`'s features inside the ordered feature list of `sup`
@@ -164,19 +303,29 @@ impl FeatureSet {
         sup.features().iter().enumerate().filter(|(_, f)| self.contains(**f)).map(|(i, _)| i).collect()
     }
 
-    /// Bit string in catalogue order, e.g. `11111000000` for R,G,B,X,Y.
+    /// Bit string in catalogue order, e.g. `11111000000` for R,G,B,X,Y: 11 bits for a
+    /// colour-only set (as always), 22 with a depth feature.
     pub fn bit_string(self) -> String {
-        (0..Feature::ALL.len()).map(|i| if self.0 & (1 << i) != 0 { '1' } else { '0' }).collect()
+        self.bit_string_len(if self.has_depth() { Feature::ALL.len() } else { COLOUR_FEATURES })
     }
 
-    /// Parses `R,G,B,X,Y`, a bit string (`11111000000`), or `all`.
+    /// The first `n` bits of the bit string (a chromosome of `n` genes).
+    pub fn bit_string_len(self, n: usize) -> String {
+        (0..n).map(|i| if self.0 & (1 << i) != 0 { '1' } else { '0' }).collect()
+    }
+
+    /// Parses `R,G,B,X,Y`, a bit string (`11111000000`: 11 or 22 bits), `all` (the 11
+    /// colour features) or `rgbd` (all 22).
     pub fn parse(s: &str) -> Result<FeatureSet> {
         let t = s.trim();
         if t.eq_ignore_ascii_case("all") {
             return Ok(FeatureSet::all());
         }
-        let n = Feature::ALL.len();
-        if t.len() == n && t.chars().all(|c| c == '0' || c == '1') {
+        if t.eq_ignore_ascii_case("rgbd") {
+            return Ok(FeatureSet::full());
+        }
+        let n = t.len();
+        if (n == COLOUR_FEATURES || n == Feature::ALL.len()) && t.chars().all(|c| c == '0' || c == '1') {
             let mut m = 0;
             for (i, c) in t.chars().enumerate() {
                 if c == '1' {
@@ -293,6 +442,8 @@ pub fn compute_features_with(
     two_threads: bool,
 ) {
     assert!(frame.bounds().contains_rect(&region), "region {region:?} outside frame");
+    // a descriptor with depth features stores the validity channel after them
+    let set = set.stored();
     let feats = set.features();
     let d = feats.len();
     let (w, h) = (region.w as usize, region.h as usize);
@@ -409,11 +560,161 @@ pub fn compute_features_with(
                     (ix * ix + iy * iy).sqrt()
                 }),
                 Feature::Dir => put(col, w, d, |x| atan2_first_quadrant(grad[1][x].abs(), grad[0][x].abs())),
+                // depth features and the validity channel: `DepthRows::row`
+                _ => {}
             }
         }
     };
+    if !set.has_valid() {
+        rows(&mut out.data, w * d, h, par, split, row_fn);
+        BUFS.with(|b| *b.borrow_mut() = (inten, grads));
+        return;
+    }
+    // Depth: the colour features as above, then the depth ones and the validity channel
+    // of each row, and every value of a pixel whose depth features are undefined set to
+    // 0 (so sums run over the valid pixels only; the validity channel counts them).
+    let dep = DepthRows::new(frame, region, &feats);
+    let row_fn = |(y, row): (usize, &mut [f64])| {
+        row_fn((y, &mut *row));
+        dep.row(y, &feats, row);
+    };
     rows(&mut out.data, w * d, h, par, split, row_fn);
     BUFS.with(|b| *b.borrow_mut() = (inten, grads));
+}
+
+/// The depth images of one region (see the depth features of [`Feature`]): depth in
+/// metres with a one-pixel border (read from the frame, clamped at its edges; 0 at a
+/// hole), its Sobel responses as those of intensity, and each pixel's validity: its
+/// depth measured and, when a feature needs the depth gradient, all nine depth pixels
+/// around it measured (a derivative across a hole would treat the hole as a distance).
+/// A frame without depth has every pixel invalid.
+struct DepthRows<'a> {
+    frame: &'a Frame,
+    region: IRect,
+    /// depth with border, `(w + 2) x (h + 2)`
+    z: Vec<f64>,
+    /// Zx, Zy, Zxx, Zyy per row (`4 w` values a row), when needed
+    grads: Vec<f64>,
+    valid: Vec<bool>,
+}
+
+impl<'a> DepthRows<'a> {
+    fn new(frame: &'a Frame, region: IRect, feats: &[Feature]) -> DepthRows<'a> {
+        let (w, h) = (region.w as usize, region.h as usize);
+        let (gw, gh) = (w + 2, h + 2);
+        let need_grad = feats.iter().any(|f| f.needs_depth_gradient());
+        let mut z = vec![0.0; gw * gh];
+        let mut ok = vec![false; gw * gh];
+        if let Some(dp) = &frame.depth {
+            for yy in 0..gh {
+                for xx in 0..gw {
+                    if let Some(v) = dp.metres(region.x + xx as i32 - 1, region.y + yy as i32 - 1) {
+                        z[yy * gw + xx] = v;
+                        ok[yy * gw + xx] = true;
+                    }
+                }
+            }
+        }
+        let mut valid = vec![false; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                valid[y * w + x] = if need_grad {
+                    (0..3).all(|j| ok[(y + j) * gw + x..][..3].iter().all(|&b| b))
+                } else {
+                    ok[(y + 1) * gw + x + 1]
+                };
+            }
+        }
+        let mut grads = Vec::new();
+        if need_grad {
+            grads.resize(4 * w * h, 0.0);
+            for (y, out) in grads.chunks_mut(4 * w).enumerate() {
+                sobel_row(&z[y * gw..][..gw], &z[(y + 1) * gw..][..gw], &z[(y + 2) * gw..][..gw], w, out);
+            }
+        }
+        DepthRows { frame, region, z, grads, valid }
+    }
+
+    /// Writes the depth features and the validity channel of row `y` into `row` (the
+    /// interleaved row of `feats`) and zeroes the invalid pixels.
+    fn row(&self, y: usize, feats: &[Feature], row: &mut [f64]) {
+        let (w, d) = (self.region.w as usize, feats.len());
+        let gw = w + 2;
+        let zrow = &self.z[(y + 1) * gw + 1..][..w];
+        let g = if self.grads.is_empty() { &[][..] } else { &self.grads[y * 4 * w..(y + 1) * 4 * w] };
+        let dp = self.frame.depth.as_deref();
+        let v = (self.region.y as usize + y) as f64;
+        for x in 0..w {
+            let px = &mut row[x * d..(x + 1) * d];
+            if !self.valid[y * w + x] {
+                px.iter_mut().for_each(|p| *p = 0.0);
+                continue;
+            }
+            // valid implies a depth plane
+            let Some(dp) = dp else { continue };
+            let z = zrow[x];
+            let (su, sv) = dp.sensor_pixel((self.region.x as usize + x) as f64, v);
+            let grad = |k: usize| g[k * w + x];
+            let mut world = None;
+            for (k, f) in feats.iter().enumerate() {
+                let value = match f {
+                    Feature::Z => z,
+                    Feature::Zx => grad(0),
+                    Feature::Zy => grad(1),
+                    Feature::Zxx => grad(2),
+                    Feature::Zyy => grad(3),
+                    Feature::GradZ => (grad(0) * grad(0) + grad(1) * grad(1)).sqrt(),
+                    Feature::Xw | Feature::Yw | Feature::Zw => {
+                        let p = *world.get_or_insert_with(|| dp.calib.back_project(su, sv, z));
+                        p[*f as usize - Feature::Xw as usize]
+                    }
+                    Feature::Nx | Feature::Ny => {
+                        let n = surface_normal(&dp.calib, dp.map, su, sv, z, grad(0), grad(1));
+                        n[*f as usize - Feature::Nx as usize]
+                    }
+                    Feature::Valid => 1.0,
+                    _ => continue,
+                };
+                px[k] = value;
+            }
+        }
+    }
+}
+
+/// One row of 3x3 Sobel responses (`Ix, Iy, Ixx, Iyy`, `w` values each, into `out`)
+/// from three bordered rows: the formulas of the module header.
+fn sobel_row(r0: &[f64], r1: &[f64], r2: &[f64], w: usize, out: &mut [f64]) {
+    let (gx, rest) = out.split_at_mut(w);
+    let (gy, rest) = rest.split_at_mut(w);
+    let (gxx, gyy) = rest.split_at_mut(w);
+    for x in 0..w {
+        let (a, b_, c) = (r0[x], r0[x + 1], r0[x + 2]);
+        let (d_, e, f) = (r1[x], r1[x + 1], r1[x + 2]);
+        let (g, h_, i) = (r2[x], r2[x + 1], r2[x + 2]);
+        gx[x] = ((c + 2.0 * f + i) - (a + 2.0 * d_ + g)) / 8.0;
+        gy[x] = ((g + 2.0 * h_ + i) - (a + 2.0 * b_ + c)) / 8.0;
+        gxx[x] = ((a - 2.0 * b_ + c) + 2.0 * (d_ - 2.0 * e + f) + (g - 2.0 * h_ + i)) / 4.0;
+        gyy[x] = ((a - 2.0 * d_ + g) + 2.0 * (b_ - 2.0 * e + h_) + (c - 2.0 * f + i)) / 4.0;
+    }
+}
+
+/// Unit surface normal (sensor coordinates, facing the sensor: `n_z <= 0`) at sensor
+/// pixel `(u, v)` of depth `z`, from the depth derivatives `zx`, `zy` per plane pixel
+/// (`map` turns them into per sensor pixel): the cross product of the tangents
+/// `dP/du`, `dP/dv` of `P(u, v) = z K^-1 [u v 1]^T`.
+pub fn surface_normal(calib: &SensorCalib, map: [f64; 4], u: f64, v: f64, z: f64, zx: f64, zy: f64) -> [f64; 3] {
+    let k = &calib.intrinsics;
+    let (zu, zv) = (zx / map[0], zy / map[2]);
+    let (a, b) = ((u - k.cx) / k.fx, (v - k.cy) / k.fy);
+    let tu = [z / k.fx + zu * a, zu * b, zu];
+    let tv = [zv * a, z / k.fy + zv * b, zv];
+    let n = [tu[1] * tv[2] - tu[2] * tv[1], tu[2] * tv[0] - tu[0] * tv[2], tu[0] * tv[1] - tu[1] * tv[0]];
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    let s = if n[2] > 0.0 { -1.0 / len } else { 1.0 / len };
+    if !(len > 0.0) {
+        return [0.0, 0.0, -1.0];
+    }
+    [n[0] * s, n[1] * s, n[2] * s]
 }
 
 /// Asks the memory system for every cache line of the region's pixels (and a one-pixel

@@ -104,6 +104,7 @@ pub fn run_sequence(
     engine: &mut dyn CovEngine,
     mut opts: RunOptions,
 ) -> Result<TrackReport> {
+    cfg.features.check_input(seq.has_depth(), &seq.path.display().to_string())?;
     let init = opts.init.or_else(|| seq.initial_box()).ok_or_else(|| {
         Error::input(format!(
             "{}: no initial box: give --init x,y,w,h (the sequence has no labelled first frame)",

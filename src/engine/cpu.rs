@@ -121,7 +121,7 @@ pub fn batch_moments(it: &IntegralTensor, set: FeatureSet, b: &WindowBatch, par:
     let si = SubIndex::new(b.sub, set);
     let d = si.d;
     let t = d * (d + 1) / 2;
-    let sub = (b.sub != set).then_some(&si);
+    let sub = (b.sub != set || si.n.is_some()).then_some(&si);
     if !par {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
@@ -215,6 +215,19 @@ pub fn score_windows(
                 Sums::One(it) => it.window_sums(&w.relative_to(&it.region), si, out),
                 Sums::Split(st) => st.window_sums(w, si, out),
             };
+            // a window's n: its area, or (depth descriptors) its count of valid pixels,
+            // the sums of a window with too few cleared (`integral::guard_count`)
+            let valid = si.is_some_and(|si| si.n.is_some());
+            let count = |w: &IRect, sums: &mut [f64]| {
+                if !valid {
+                    return w.area() as f64;
+                }
+                let n = match src {
+                    Sums::One(it) => it.window_count(&w.relative_to(&it.region), si),
+                    Sums::Split(st) => st.window_count(w, si),
+                };
+                crate::integral::guard_count(n, sums)
+            };
             // two windows at a time (their factorisations interleave; same values)
             let n = ds.len();
             let mut pairs = ds.chunks_exact_mut(2);
@@ -222,13 +235,16 @@ pub fn score_windows(
                 let (a, b) = (window(2 * c), window(2 * c + 1));
                 sums(a, &mut sc.sums);
                 sums(b, &mut sc.sums2);
-                let v = model.distance_from_sums2([a.area() as f64, b.area() as f64], sc);
+                let na = count(a, &mut sc.sums);
+                let nb = count(b, &mut sc.sums2);
+                let v = model.distance_from_sums2([na, nb], sc);
                 pair.copy_from_slice(&v);
             }
             if let [last] = pairs.into_remainder() {
                 let w = window(n - 1);
                 sums(w, &mut sc.sums);
-                *last = model.distance_from_sums(w.area() as f64, sc);
+                let n = count(w, &mut sc.sums);
+                *last = model.distance_from_sums(n, sc);
             }
         })
     };
@@ -274,7 +290,7 @@ pub fn score_banded(
     model: &Model,
     par: &dyn Fn(usize) -> bool,
 ) -> Vec<f64> {
-    let si = (batch.sub != set).then(|| SubIndex::new(batch.sub, set));
+    let si = (batch.sub != set || set.has_depth()).then(|| SubIndex::new(batch.sub, set));
     let si = si.as_ref();
     let Some([(ra, ia), (rb, ib)]) = bands(batch) else {
         let par = par(batch.windows.len());

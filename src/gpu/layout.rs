@@ -8,8 +8,19 @@
 //! Every buffer is an array of one record type, except `info`: one [`InfoHeader`]
 //! followed by `s` [`Term`]s (WGSL: `struct Info { ..., terms: array<Term> }`).
 
-use crate::features::{Feature, MAX_FEATURES};
+use crate::features::{Feature, COLOUR_FEATURES};
 use bytemuck::{Pod, Zeroable};
+
+/// Most features of one descriptor on the GPU (the records' fixed arrays; WGSL
+/// `MAX_FEATURES`). The GPU computes the colour features of the catalogue only: a
+/// descriptor with depth features is refused by name (`gpu::plan`), so this bound
+/// stays below the CPU's (`features::MAX_FEATURES`).
+pub const MAX_FEATURES: usize = 16;
+
+/// The features the GPU kernels compute: the colour part of the catalogue.
+pub fn gpu_features() -> &'static [Feature] {
+    &Feature::ALL[..COLOUR_FEATURES]
+}
 
 /// `Term::j` of a first-order sum (`P_i`, no second feature).
 pub const NO_FEATURE: u32 = u32::MAX;
@@ -108,6 +119,19 @@ pub fn feature_scale(f: Feature) -> f64 {
         Feature::Ixx | Feature::Iyy => 4000.0,
         Feature::Mag => 16000.0,
         Feature::Dir => 2097152.0,
+        // not computed on the GPU: descriptors with them are refused (`gpu::plan`)
+        Feature::Z
+        | Feature::Zx
+        | Feature::Zy
+        | Feature::Zxx
+        | Feature::Zyy
+        | Feature::GradZ
+        | Feature::Xw
+        | Feature::Yw
+        | Feature::Zw
+        | Feature::Nx
+        | Feature::Ny
+        | Feature::Valid => 1.0,
     }
 }
 
@@ -127,11 +151,11 @@ pub fn render_catalogue() -> String {
          // UPDATE_CATALOGUE=1 cargo test --lib gpu::layout\n\n",
     );
     s.push_str(&format!("const MAX_FEATURES: u32 = {MAX_FEATURES}u;\n"));
-    s.push_str(&format!("const CATALOGUE_LEN: u32 = {}u;\n", Feature::ALL.len()));
-    for f in Feature::ALL {
+    s.push_str(&format!("const CATALOGUE_LEN: u32 = {}u;\n", gpu_features().len()));
+    for &f in gpu_features() {
         s.push_str(&format!("const {}: u32 = {}u;\n", code_name(f), f.index()));
     }
-    for f in Feature::ALL {
+    for &f in gpu_features() {
         s.push_str(&format!("const SCALE_{}: f32 = {:?};\n", f.name().to_uppercase(), feature_scale(f)));
     }
     // 1 / S by code; scale-1 features fall to the default
@@ -139,7 +163,7 @@ pub fn render_catalogue() -> String {
         "\n// 1 / fixed-point scale of a catalogue feature.\nfn inv_scale(code: u32) -> f32 {\n    switch code {\n",
     );
     let mut scales: Vec<f64> = Vec::new();
-    for f in Feature::ALL {
+    for &f in gpu_features() {
         let sc = feature_scale(f);
         if sc != 1.0 && !scales.contains(&sc) {
             scales.push(sc);
@@ -147,7 +171,7 @@ pub fn render_catalogue() -> String {
     }
     for sc in scales {
         let codes: Vec<String> =
-            Feature::ALL.iter().filter(|&&f| feature_scale(f) == sc).map(|&f| code_name(f)).collect();
+            gpu_features().iter().filter(|&&f| feature_scale(f) == sc).map(|&f| code_name(f)).collect();
         s.push_str(&format!("        case {}: {{ return 1.0 / {sc:?}; }}\n", codes.join(", ")));
     }
     s.push_str("        default: { return 1.0; }\n    }\n}\n");
@@ -243,7 +267,7 @@ mod tests {
         assert_eq!(value("WG_1D"), WG_1D);
         assert_eq!(value("WG_2D"), WG_2D);
         assert_eq!(value("MAX_FEATURES") as usize, MAX_FEATURES);
-        for f in Feature::ALL {
+        for &f in gpu_features() {
             assert_eq!(value(&code_name(f)) as usize, f.index(), "{}", f.name());
         }
     }

@@ -8,8 +8,9 @@
 use super::layout::{out_stride, BatchRec, InfoHeader, RegionRec, Term, WindowRec, NO_FEATURE, WG_1D};
 use crate::engine::WindowBatch;
 use crate::error::{Error, Result};
-use crate::features::{FeatureSet, MAX_FEATURES};
+use crate::features::FeatureSet;
 use crate::geometry::IRect;
+use crate::gpu::layout::MAX_FEATURES;
 use crate::image::Frame;
 
 /// Largest window (pixels) whose centred sums provably fit in 63 bits (see `mod.rs`).
@@ -50,6 +51,13 @@ impl Plan {
     /// Plans `batches` of `frame` over the union `set`; `cap` bounds any one buffer
     /// (bytes), `device` names the adapter in errors.
     pub fn new(frame: &Frame, set: FeatureSet, batches: &[WindowBatch], cap: u64, device: &str) -> Result<Plan> {
+        if set.has_depth() {
+            let depth: Vec<&str> = set.features().iter().filter(|f| f.is_depth()).map(|f| f.name()).collect();
+            return Err(Error::input(format!(
+                "GPU engine: depth features {} are not computed on the GPU yet (use --backend cpu)",
+                depth.join(",")
+            )));
+        }
         let feats = set.features();
         let d = feats.len();
         if d == 0 {

@@ -77,7 +77,8 @@ pub fn features(plan: &Plan) -> Vec<i32> {
                                 (dir_scale * (iy.abs() as f32).atan2(ix.abs() as f32)).round_ties_even() as i32
                             }
                         }
-                        None => 0,
+                        // depth features never reach the GPU (refused by `Plan::new`)
+                        Some(_) | None => 0,
                     };
                     feats[o + k * plane] = v;
                 }

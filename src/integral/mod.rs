@@ -31,8 +31,10 @@ macro_rules! dispatch_ds {
             7 => $f::<7, 35>($($args),*), 8 => $f::<8, 44>($($args),*), 9 => $f::<9, 54>($($args),*),
             10 => $f::<10, 65>($($args),*), 11 => $f::<11, 77>($($args),*), 12 => $f::<12, 90>($($args),*),
             13 => $f::<13, 104>($($args),*), 14 => $f::<14, 119>($($args),*), 15 => $f::<15, 135>($($args),*),
-            16 => $f::<16, 152>($($args),*),
-            d => panic!("descriptor dimension {d} outside 1..=16"),
+            16 => $f::<16, 152>($($args),*), 17 => $f::<17, 170>($($args),*), 18 => $f::<18, 189>($($args),*),
+            19 => $f::<19, 209>($($args),*), 20 => $f::<20, 230>($($args),*), 21 => $f::<21, 252>($($args),*),
+            22 => $f::<22, 275>($($args),*), 23 => $f::<23, 299>($($args),*), 24 => $f::<24, 324>($($args),*),
+            d => panic!("descriptor dimension {d} outside 1..=24"),
         }
     };
 }
@@ -47,4 +49,4 @@ mod tests;
 
 pub use full::{PAR_VALUES, SPLIT_VALUES};
 pub use rows::{PlaneCol, PlaneRows};
-pub use tensor::{upper_index, IntegralTensor, SplitTensor, SubIndex};
+pub use tensor::{guard_count, upper_index, IntegralTensor, SplitTensor, SubIndex};

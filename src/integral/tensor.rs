@@ -8,7 +8,7 @@ use super::rows::{Filled, Flat, PlaneRows, PlaneSource};
 use super::split::build_fused_split;
 use crate::covariance::packed_cov_from_sums;
 use crate::covariance::SymMat;
-use crate::features::{FeatureSet, FeatureStack, MAX_FEATURES};
+use crate::features::{FeatureSet, FeatureStack, MAX_FEATURES, MIN_VALID};
 use crate::geometry::IRect;
 
 #[derive(Clone, Debug, Default)]
@@ -43,13 +43,23 @@ pub struct SubIndex {
     pub p: Vec<usize>,
     /// offsets of the `d(d+1)/2` second-order sums, upper triangle row by row
     pub q: Vec<usize>,
+    /// where the sums hold the validity channel ([`crate::features::Feature::Valid`]:
+    /// a descriptor with depth features), the offset of its first-order sum, the
+    /// window's count of valid pixels, which is then its `n`
+    pub n: Option<usize>,
 }
 
 impl SubIndex {
-    /// Offsets for the sub-descriptor `sub` inside sums built for `sup`.
+    /// Offsets for the sub-descriptor `sub` inside sums built for `sup` (both as the
+    /// user names them: `sup`'s stored images hold the validity channel when it has
+    /// depth features, [`FeatureSet::stored`]).
     pub fn new(sub: FeatureSet, sup: FeatureSet) -> SubIndex {
+        let sup = sup.stored();
+        let sub = sub.visible();
         let idx = sub.indices_in(sup);
-        Self::from_indices(&idx, sup.len())
+        let mut si = Self::from_indices(&idx, sup.len());
+        si.n = sup.has_valid().then(|| sup.len() - 1);
+        si
     }
 
     pub fn from_indices(idx: &[usize], dsup: usize) -> SubIndex {
@@ -59,7 +69,14 @@ impl SubIndex {
                 q.push(dsup + upper_index(idx[a], idx[b], dsup));
             }
         }
-        SubIndex { d: idx.len(), p: idx.to_vec(), q }
+        SubIndex { d: idx.len(), p: idx.to_vec(), q, n: None }
+    }
+
+    /// The sub-index a read of sums built for `sup` (as stored) needs: `None` (all of
+    /// them) for a colour descriptor read whole, else the user's features of `sup` and
+    /// the valid count.
+    pub fn whole(sup: FeatureSet) -> Option<SubIndex> {
+        sup.has_valid().then(|| SubIndex::new(sup.visible(), sup))
     }
 }
 
@@ -220,6 +237,20 @@ impl IntegralTensor {
         }
     }
 
+    /// The `n` of window `r` (region-local) for a read through `sub`: its count of
+    /// valid pixels when the sums hold the validity channel, else its area.
+    #[inline]
+    pub fn window_count(&self, r: &IRect, sub: Option<&SubIndex>) -> f64 {
+        match sub.and_then(|si| si.n) {
+            Some(o) => {
+                let mut n = [0.0];
+                self.sums_at::<false>(r, std::iter::once(o), &mut n);
+                n[0]
+            }
+            None => r.area() as f64,
+        }
+    }
+
     /// Regularised covariance of window `r` (region-local) as a packed upper triangle,
     /// for all features (`sub = None`) or a sub-descriptor.
     #[inline]
@@ -230,6 +261,11 @@ impl IntegralTensor {
     /// [`Self::window_packed`], and with `mean` the window's feature means (`d` values).
     #[inline]
     pub fn window_moments(&self, r: &IRect, sub: Option<&SubIndex>, out: &mut [f64], mean: Option<&mut [f64]>) {
+        if sub.is_none() && self.set.has_valid() {
+            // a depth descriptor read whole: its visible features over the valid pixels
+            let si = SubIndex::whole(self.set);
+            return self.window_moments(r, si.as_ref(), out, mean);
+        }
         let d = sub.map_or(self.d, |si| si.d);
         dispatch_ds!(d, moments_fixed(self, r, sub, out, mean))
     }
@@ -332,7 +368,7 @@ impl IntegralTensor {
     pub fn covariance(&self, r: &IRect, out: &mut SymMat) {
         let mut u = [0.0f64; MAX_FEATURES * (MAX_FEATURES + 1) / 2];
         self.window_packed(r, None, &mut u);
-        *out = SymMat::from_upper(self.d, &u);
+        *out = SymMat::from_upper(self.set.visible().len(), &u);
     }
 
     /// Regularised covariance of window `r` for a sub-descriptor (principal sub-matrix),
@@ -372,6 +408,41 @@ impl SplitTensor<'_> {
         self.top.window_sums(&above.relative_to(&self.top.region), sub, out);
         self.bottom.window_sums_op::<true>(&below.relative_to(&self.bottom.region), sub, out);
     }
+
+    /// [`IntegralTensor::window_count`] of `r` (frame coordinates).
+    #[inline]
+    pub fn window_count(&self, r: &IRect, sub: Option<&SubIndex>) -> f64 {
+        let Some(o) = sub.and_then(|si| si.n) else { return r.area() as f64 };
+        let cut = self.bottom.region.y;
+        let mut n = [0.0];
+        let mut part = |it: &IntegralTensor, q: IRect| {
+            let mut v = [0.0];
+            it.sums_at::<false>(&q.relative_to(&it.region), std::iter::once(o), &mut v);
+            n[0] += v[0];
+        };
+        if r.y >= cut {
+            part(self.bottom, *r);
+        } else if r.y + r.h <= cut {
+            part(self.top, *r);
+        } else {
+            part(self.top, IRect::new(r.x, r.y, r.w, cut - r.y));
+            part(self.bottom, IRect::new(r.x, cut, r.w, r.y + r.h - cut));
+        }
+        n[0]
+    }
+}
+
+/// A window with fewer than [`MIN_VALID`] valid depth pixels: its sums cleared and `n`
+/// set so that the covariance is the regularisation alone (`C = 1e-6 I`, means 0).
+/// Returns the `n` to use.
+#[inline(always)]
+pub fn guard_count(n: f64, sums: &mut [f64]) -> f64 {
+    if n < MIN_VALID {
+        sums.iter_mut().for_each(|v| *v = 0.0);
+        MIN_VALID
+    } else {
+        n
+    }
 }
 
 /// [`IntegralTensor::window_moments`] for `D` features (`S` sums: a buffer of the size
@@ -385,10 +456,15 @@ pub(super) fn moments_fixed<const D: usize, const S: usize>(
     mean: Option<&mut [f64]>,
 ) {
     let mut sums = [0.0f64; S];
-    let n = r.area() as f64;
+    let mut n = r.area() as f64;
     match sub {
         None => it.sums_at::<false>(r, 0..S, &mut sums),
-        Some(si) => it.sums_at::<false>(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums),
+        Some(si) => {
+            it.sums_at::<false>(r, si.p.iter().copied().chain(si.q.iter().copied()), &mut sums);
+            if si.n.is_some() {
+                n = guard_count(it.window_count(r, sub), &mut sums);
+            }
+        }
     }
     let (p, q) = sums.split_at(D);
     packed_cov_from_sums::<D>(p, q, n, out);

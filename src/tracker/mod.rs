@@ -71,6 +71,7 @@ impl Tracker {
     /// Builds the model from `init` on the first frame.
     pub fn new(cfg: TrackerConfig, engine: &mut dyn CovEngine, frame: &Frame, init: BBox) -> Result<Tracker> {
         cfg.validate()?;
+        cfg.features.check_input(frame.depth.is_some(), "the frame")?;
         let conf = Confidence::new(&cfg.improved);
         let (model, bbox, inner) = match cfg.mode {
             Mode::Original => {
