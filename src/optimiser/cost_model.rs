@@ -63,7 +63,7 @@ impl ErrorStats {
 
 /// The model's inputs for a genotype: 1, the catalogue's bits, d^2, work / 1e6.
 pub fn inputs(set: FeatureSet, work: f64) -> Vec<f64> {
-    let n = FeatureSet::catalogue_len();
+    let n = super::chromosome::n_genes();
     let mut x = Vec::with_capacity(n + 3);
     x.push(1.0);
     x.extend((0..n).map(|i| ((set.0 >> i) & 1) as f64));

@@ -35,6 +35,26 @@ pub struct RunOptions {
     pub report: ReportOptions,
 }
 
+/// Most descriptors an exhaustive run scores (all 1981 of the 11 colour features; the
+/// 4194050 of the 22 RGB-D features are refused with the count).
+pub const EXHAUSTIVE_MAX: u64 = 100_000;
+
+/// The chromosome length of run `s`: the whole catalogue (22) when every training
+/// sequence is RGB-D, else the 11 colour features; an objectives table gives its own
+/// (the width of its bit strings).
+pub fn run_genes(s: &Settings) -> Result<usize> {
+    if let Some(t) = &s.table {
+        let map = table::read_map(t)?;
+        let wide = map.keys().any(|k| k.has_depth());
+        return Ok(if wide { FeatureSet::catalogue_len() } else { crate::features::COLOUR_FEATURES });
+    }
+    let mut all = !s.seqs.is_empty();
+    for p in &s.seqs {
+        all &= crate::sequence::Sequence::open(p)?.has_depth();
+    }
+    Ok(if all { FeatureSet::catalogue_len() } else { crate::features::COLOUR_FEATURES })
+}
+
 /// Runs the optimisation `s` (resuming from `resume`), writing reports as `a` says.
 pub fn optimise(s: &Settings, resume: Option<(checkpoint::Checkpoint, Cache)>, a: &RunOptions) -> Result<()> {
     let out = a.out.clone();
@@ -42,6 +62,21 @@ pub fn optimise(s: &Settings, resume: Option<(checkpoint::Checkpoint, Cache)>, a
         std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
     }
     let plots = a.plots;
+    // the chromosome: all 22 features when every sequence is RGB-D, else the colour 11
+    let n = run_genes(s)?;
+    let _genes = super::chromosome::use_genes(n);
+    if s.algorithm == Algorithm::Exhaustive {
+        let count = super::chromosome::count_descriptors(n, super::chromosome::MIN_GENES);
+        if count > EXHAUSTIVE_MAX {
+            return Err(Error::input(format!(
+                "--algorithm exhaustive over {n} features would score 2^{n} - 1 = {} descriptors ({count} of at \
+                 least {} features), more than the {EXHAUSTIVE_MAX} it can finish; use a GA (npga, nsga2), psa or \
+                 random",
+                (1u64 << n) - 1,
+                super::chromosome::MIN_GENES
+            )));
+        }
+    }
     if let Some(k) = a.compare {
         return run_compare(s, k, out.as_deref());
     }
@@ -112,10 +147,12 @@ pub fn optimise(s: &Settings, resume: Option<(checkpoint::Checkpoint, Cache)>, a
     let secs = t0.elapsed().as_secs_f64();
     let recs = cache.records();
     let header = format!(
-        "{}: {} generations, {} distinct evaluations, {:.1} s{}",
+        "{}: {} generations, {} distinct evaluations ({:.4}% of the 2^{} - 1 descriptors), {:.1} s{}",
         s.algorithm.name(),
         o.generations,
         cache.order.len(),
+        100.0 * cache.order.len() as f64 / ((1u64 << n) - 1) as f64,
+        n,
         secs,
         if o.stopped_by_quality { " (quality point reached)" } else { "" }
     );
@@ -174,7 +211,10 @@ pub fn merge_shards(dirs: &[PathBuf], out: &Path, plots: bool) -> Result<()> {
     let ff = report::final_front(&recs, &obj, None, None);
     report::write_front_csv(&out.join("front.csv"), &ff.front, &obj)?;
     if plots {
-        let knee = ff.picks.first().and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
+        let knee = ff
+            .picks
+            .first()
+            .and_then(|p| ff.front.iter().find(|r| crate::optimiser::chromosome::bits(r.set) == p.bits));
         report::plot_front(&out.join("front.png"), &recs, &ff.front, knee, &obj, "exact Pareto front (merged shards)")?;
     }
     println!("merged {} shards: {} descriptors -> {}", dirs.len(), recs.len(), out.join("objectives.csv").display());

@@ -120,7 +120,10 @@ impl Scorer for TableScorer {
                     Error::file(
                         &self.source,
                         None,
-                        format!("descriptor {s} ({}) is not in the objectives table", s.bit_string()),
+                        format!(
+                            "descriptor {s} ({}) is not in the objectives table",
+                            crate::optimiser::chromosome::bits(*s)
+                        ),
                     )
                 })
             })

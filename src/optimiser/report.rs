@@ -62,7 +62,7 @@ pub fn write_generation_csv(path: &Path, recs: &[Record], an: &[Analysis], obj: 
         s.push_str(&format!(
             "{},{},{},{},{},{},{:.6},{:.6},{},{},{:.6},{},{},{},{},{},{},{}\n",
             i,
-            r.set.bit_string(),
+            crate::optimiser::chromosome::bits(r.set),
             features_field(r.set),
             r.set.len(),
             obj.cost(r),
@@ -190,7 +190,7 @@ pub struct PickRow {
 pub fn pick_row(why: &str, r: &Record, obj: &Objectives) -> PickRow {
     PickRow {
         why: why.into(),
-        bits: r.set.bit_string(),
+        bits: crate::optimiser::chromosome::bits(r.set),
         features: r.set.to_string(),
         d: r.set.len(),
         cost: obj.cost(r),
@@ -250,7 +250,7 @@ pub fn write_front_csv(path: &Path, front: &[Record], obj: &Objectives) -> Resul
     for r in front {
         s.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.set.bit_string(),
+            crate::optimiser::chromosome::bits(r.set),
             features_field(r.set),
             r.set.len(),
             obj.cost(r),

@@ -97,13 +97,16 @@ impl Settings {
             return Ok(Box::new(TableScorer { table: table::read_map(t)?, source: t.clone() }));
         }
         let seqs = load_all(&self.seqs, self.frames)?;
+        // RGB-D sequences: each chromosome tracked on its own (the population pass's
+        // shared whole-frame images hold colour features only, see `engine::shared`)
+        let depth = seqs.iter().any(|q| q.frames.first().is_some_and(|f| f.depth.is_some()));
         let mut st = Study::new(seqs, self.tracker.clone(), self.backend, self.objectives.cost.is_mct());
         if self.objectives.cost == CostMode::Calibrated {
             st = st.with_calibration(self.calibration);
         }
         st.mct_samples = self.mct_samples;
         st.mct_repeats = self.mct_repeats;
-        st.independent = self.independent;
+        st.independent = self.independent || depth;
         Ok(Box::new(st))
     }
 }

@@ -40,6 +40,12 @@ pub struct Summary<'a> {
     pub mct: &'a str,
     pub generations: usize,
     pub evaluations: usize,
+    /// chromosome length of the run (11 colour features, 22 with depth)
+    pub genes: usize,
+    /// descriptors that exist, `2^genes - 1`
+    pub space: u64,
+    /// share of them scored: `evaluations / space`
+    pub visited: f64,
     pub stopped_by_quality: bool,
     pub front: Vec<report::PickRow>,
     pub picks: &'a [report::PickRow],
@@ -104,7 +110,7 @@ pub fn finish(
         let recs = st.score(&uniq, &mut |_| {})?;
         println!("evaluation set ({}):", names.join(", "));
         for p in &ff.picks {
-            let r = recs.iter().find(|r| r.set.bit_string() == p.bits).unwrap();
+            let r = recs.iter().find(|r| crate::optimiser::chromosome::bits(r.set) == p.bits).unwrap();
             println!(
                 "  {} ({}): train accuracy {:.4} -> eval accuracy {:.4}, eval cost {:.4}, CLE {:.2}, P@20 {:.3}, AUC {:.3}{}",
                 p.features,
@@ -123,7 +129,10 @@ pub fn finish(
     if let Some(dir) = out {
         report::write_front_csv(&dir.join("front.csv"), &ff.front, &obj)?;
         if plots {
-            let knee = ff.picks.first().and_then(|p| ff.front.iter().find(|r| r.set.bit_string() == p.bits));
+            let knee = ff
+                .picks
+                .first()
+                .and_then(|p| ff.front.iter().find(|r| crate::optimiser::chromosome::bits(r.set) == p.bits));
             report::plot_front(
                 &dir.join("front.png"),
                 all,
@@ -145,6 +154,9 @@ pub fn finish(
             },
             generations: 0,
             evaluations: all.len(),
+            genes: super::chromosome::n_genes(),
+            space: (1u64 << super::chromosome::n_genes()) - 1,
+            visited: all.len() as f64 / ((1u64 << super::chromosome::n_genes()) - 1) as f64,
             stopped_by_quality: false,
             front: ff.front.iter().map(|r| report::pick_row("front", r, &obj)).collect(),
             picks: &ff.picks,

@@ -24,7 +24,7 @@ pub fn to_csv(records: &[Record]) -> String {
     for r in records {
         s.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.set.bit_string(),
+            crate::optimiser::chromosome::bits(r.set),
             features_field(r.set),
             r.set.len(),
             r.mct_ms,
@@ -70,11 +70,17 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<Record>> {
             return Err(Error::file(path, Some(ln), format!("{} fields, expected {fields}", v.len())));
         }
         let set = FeatureSet::parse(v[0]).map_err(|e| Error::file(path, Some(ln), e.to_string()))?;
-        if v[0].len() != FeatureSet::catalogue_len() {
+        let n = v[0].len();
+        if n != crate::features::COLOUR_FEATURES && n != FeatureSet::catalogue_len() {
             return Err(Error::file(
                 path,
                 Some(ln),
-                format!("'{}' is not a {}-bit descriptor", v[0], FeatureSet::catalogue_len()),
+                format!(
+                    "'{}' is not a {}- or {}-bit descriptor",
+                    v[0],
+                    crate::features::COLOUR_FEATURES,
+                    FeatureSet::catalogue_len()
+                ),
             ));
         }
         let f = |k: usize, name: &str| -> Result<f64> {

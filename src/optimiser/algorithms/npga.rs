@@ -170,8 +170,10 @@ fn push_distinct(out: &mut Vec<FeatureSet>, c: FeatureSet, tries: &mut usize, rn
 
 /// The next population from the evaluated current one.
 pub fn next_generation(p: &NpgaParams, sets: &[FeatureSet], pts: &[[f64; 2]], rng: &mut ChaCha8Rng) -> Vec<FeatureSet> {
-    let n =
-        p.population.min(crate::optimiser::chromosome::all_descriptors(crate::optimiser::chromosome::MIN_GENES).len());
+    let n = p.population.min(crate::optimiser::chromosome::count_descriptors(
+        crate::optimiser::chromosome::n_genes(),
+        crate::optimiser::chromosome::MIN_GENES,
+    ) as usize);
     let an = analyse(pts, p.niche_radius);
     let order = fitness_order(sets, &an);
     let mut out: Vec<FeatureSet> = Vec::with_capacity(n);

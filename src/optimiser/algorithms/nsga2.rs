@@ -6,7 +6,7 @@
 
 use super::ask_tell::{AskTell, Generation, Generational};
 use crate::features::FeatureSet;
-use crate::optimiser::chromosome::{all_descriptors, n_genes, random_chromosome, repair, MIN_GENES};
+use crate::optimiser::chromosome::{count_descriptors, n_genes, random_chromosome, repair, MIN_GENES};
 use crate::optimiser::indicators::pareto_ranks;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -66,7 +66,7 @@ impl Generational for Nsga2 {
         let pm = 1.0 / n_genes() as f64;
         // offspring differ from the parents and from each other: with more than half of
         // the distinct descriptors in the population, fewer than N exist
-        let want = n.min(all_descriptors(MIN_GENES).len().saturating_sub(n));
+        let want = n.min((count_descriptors(n_genes(), MIN_GENES) as usize).saturating_sub(n));
         let mut kids: Vec<FeatureSet> = Vec::with_capacity(want);
         let mut tries = 0;
         while kids.len() < want {

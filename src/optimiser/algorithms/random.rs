@@ -4,7 +4,7 @@
 
 use super::ask_tell::{AskTell, Generation, Generational};
 use crate::features::FeatureSet;
-use crate::optimiser::chromosome::{all_descriptors, random_chromosome, MIN_GENES};
+use crate::optimiser::chromosome::{random_chromosome, MIN_GENES};
 
 /// Random search with populations of `n`.
 pub struct RandomSearch {
@@ -21,7 +21,8 @@ impl RandomSearch {
 impl Generational for RandomSearch {
     fn begin(&mut self, g: Generation) {
         let (n, mut rng) = (self.n, g.rng);
-        let total = all_descriptors(MIN_GENES).len();
+        let total = crate::optimiser::chromosome::count_descriptors(crate::optimiser::chromosome::n_genes(), MIN_GENES)
+            as usize;
         let mut next = Vec::with_capacity(n);
         while next.len() < n && g.evaluations + next.len() < total {
             let c = random_chromosome(&mut rng);
