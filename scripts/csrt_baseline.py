@@ -9,10 +9,12 @@ unlabelled frames (zeros / NaN) skipped. Frames are decoded before the clock sta
 frames/s times `tracker.update` only, as eval-all times only the tracker.
 
     python3 -m venv /tmp/cv && /tmp/cv/bin/pip install opencv-contrib-python-headless
-    /tmp/cv/bin/python scripts/csrt_baseline.py ../shared/datasets/{Crossing,Tiger1} [--threads 1] [--repeat N] [--json out.json]
+    /tmp/cv/bin/python scripts/csrt_baseline.py ../shared/datasets/{Crossing,Tiger1} [--threads 1] [--repeat N] [--json out.json] [--boxes DIR]
 
 Prints one row per sequence and the mean AUC / P@20 / Pnorm / median frames/s, in the layout of
-eval-all, so the two tables can be read side by side.
+eval-all, so the two tables can be read side by side. `--boxes DIR` writes each sequence's boxes
+to DIR/SEQ.txt (one x,y,w,h line per frame, 0,0,0,0 where CSRT lost the target), the layout
+`covtrack report` reads (`--json DIR/csrt.json` beside them gives it the frames/s).
 """
 import argparse
 import json
@@ -114,7 +116,7 @@ def track(seq, repeat=1):
             best = (results, secs)
     results, secs = best
     auc, p20, pnorm = evaluate(results, gt)
-    return {"sequence": os.path.basename(os.path.normpath(seq)), "frames": len(imgs), "success_auc": auc,
+    return results, {"sequence": os.path.basename(os.path.normpath(seq)), "frames": len(imgs), "success_auc": auc,
             "precision_at_20": p20, "norm_precision": pnorm, "fps": (len(imgs) - 1) / secs}
 
 
@@ -124,14 +126,20 @@ def main():
     ap.add_argument("--threads", type=int, default=1, help="OpenCV threads (default 1, as the issue's figures)")
     ap.add_argument("--repeat", type=int, default=1, help="runs per sequence, the fastest reported (as eval-all --repeat)")
     ap.add_argument("--json")
+    ap.add_argument("--boxes", help="write DIR/SEQ.txt, one x,y,w,h line per frame")
     a = ap.parse_args()
     cv2.setNumThreads(a.threads)
     print(f"OpenCV {cv2.__version__} CSRT, {cv2.getNumThreads()} thread(s)")
     print(f"{'sequence':<12} {'frames':>6} {'AUC':>7} {'P@20':>7} {'Pnorm':>7} {'frames/s':>9}")
     rows = []
     for s in a.seqs:
-        r = track(s, a.repeat)
+        boxes, r = track(s, a.repeat)
         rows.append(r)
+        if a.boxes:
+            os.makedirs(a.boxes, exist_ok=True)
+            with open(os.path.join(a.boxes, r["sequence"] + ".txt"), "w") as f:
+                for b in boxes:
+                    f.write(",".join(f"{v:g}" for v in (b if b is not None else [0, 0, 0, 0])) + "\n")
         print(f"{r['sequence']:<12} {r['frames']:>6} {r['success_auc']:>7.3f} {r['precision_at_20']:>7.3f} {r['norm_precision']:>7.3f} {r['fps']:>9.1f}", flush=True)
     n = len(rows)
     fps = sorted(r["fps"] for r in rows)

@@ -133,6 +133,10 @@ pub struct EvalRow {
     pub recoveries: usize,
     pub mean_confidence: f64,
     pub candidates_per_frame: f64,
+    /// the boxes of the run from frame 1 with the ground truth's box (the one-pass run;
+    /// `None` under SRE, or when frame 1 is unlabelled), for `eval-all --boxes`
+    #[serde(skip)]
+    pub boxes: Option<Vec<BBox>>,
 }
 
 /// Means over some of the rows.
@@ -288,6 +292,7 @@ pub fn evaluate_sequence_with(
     let cand = runs.iter().flat_map(|r| r.per_frame.iter().skip(1)).map(|f| f.candidates as f64).sum::<f64>()
         / (frames as f64 - k).max(1.0);
     let r0 = &runs[0];
+    let boxes = (plan[0] == (0, None)).then(|| r0.per_frame.iter().map(|f| f.bbox).collect());
     let row = EvalRow {
         sequence: r0.sequence.clone(),
         frames: r0.frames,
@@ -300,6 +305,7 @@ pub fn evaluate_sequence_with(
         recoveries: runs.iter().map(|r| r.recoveries).sum(),
         mean_confidence: mean(&|r| r.mean_confidence),
         candidates_per_frame: cand,
+        boxes,
     };
     Ok(row)
 }

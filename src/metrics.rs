@@ -94,6 +94,51 @@ pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
     }
 }
 
+/// Precision-plot thresholds 0, 1, ..., 50 px (as the OTB toolkits draw the plot).
+pub fn precision_thresholds() -> Vec<f64> {
+    (0..=50).map(f64::from).collect()
+}
+
+/// The curves the OTB plots draw for one sequence: the fraction of labelled frames with
+/// IoU > t at each of [`success_thresholds`] (its mean is [`Metrics::success_auc`]) and
+/// with centre error <= t px at each of [`precision_thresholds`] (at 20 px:
+/// [`Metrics::precision_at_20`]). Frames are counted as [`evaluate`] counts them (a
+/// missing or invalid result box is a total miss); empty for no labelled frame.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Curves {
+    pub success: Vec<f64>,
+    pub precision: Vec<f64>,
+}
+
+pub fn curves(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Curves {
+    let mut errs = Vec::new();
+    let mut ious = Vec::new();
+    for (r, g) in results.iter().zip(gt) {
+        let Some(g) = g else { continue };
+        match r {
+            Some(r) if r.is_valid() => {
+                errs.push(centre_error(r, g));
+                ious.push(r.iou(g));
+            }
+            _ => {
+                errs.push(f64::INFINITY);
+                ious.push(0.0);
+            }
+        }
+    }
+    let n = errs.len() as f64;
+    if errs.is_empty() {
+        return Curves::default();
+    }
+    Curves {
+        success: success_thresholds().iter().map(|&t| ious.iter().filter(|&&v| v > t).count() as f64 / n).collect(),
+        precision: precision_thresholds()
+            .iter()
+            .map(|&t| errs.iter().filter(|&&e| e <= t).count() as f64 / n)
+            .collect(),
+    }
+}
+
 /// The median of `v` (0 for none): the middle value, or the mean of the two middle ones.
 pub fn median(v: &[f64]) -> f64 {
     if v.is_empty() {
@@ -132,6 +177,30 @@ mod tests {
         let mut g2 = g.clone();
         g2[0] = None;
         assert_eq!(evaluate(&g, &g2).frames, 9);
+    }
+
+    #[test]
+    fn curves_agree_with_the_metrics() {
+        let g: Vec<Option<BBox>> = (0..12).map(|i| Some(BBox::new(10.0 + i as f64, 10.0, 20.0, 20.0))).collect();
+        // shifts 0, 3, 6, ... px along x; one frame unlabelled, one result missing
+        let mut r: Vec<Option<BBox>> =
+            g.iter().enumerate().map(|(i, b)| b.map(|b| BBox::new(b.x + 3.0 * i as f64, b.y, b.w, b.h))).collect();
+        r[5] = None;
+        let mut g2 = g.clone();
+        g2[2] = None;
+        let m = evaluate(&r, &g2);
+        let c = curves(&r, &g2);
+        assert_eq!(c.success.len(), 21);
+        assert_eq!(c.precision.len(), 51);
+        let mean = c.success.iter().sum::<f64>() / 21.0;
+        assert!((mean - m.success_auc).abs() < 1e-12, "{mean} vs {}", m.success_auc);
+        assert_eq!(c.precision[20], m.precision_at_20);
+        // non-increasing in the overlap threshold, non-decreasing in the error threshold
+        assert!(c.success.windows(2).all(|w| w[1] <= w[0]));
+        assert!(c.precision.windows(2).all(|w| w[1] >= w[0]));
+        // 11 labelled frames, one missing: at most 10/11 within any distance
+        assert_eq!(c.precision[50], 10.0 / 11.0);
+        assert_eq!(curves(&r, &[None; 12]), Curves::default());
     }
 
     #[test]

@@ -6,6 +6,7 @@ use super::opts::TrackerOpts;
 use crate::backend::make_engine;
 use crate::error::{Error, Result};
 use crate::evaluate::{dataset_folders, evaluate_all, summarise, Attributes, EvalOptions, EvalRow, Means, Split};
+use crate::sequence::write_boxes;
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -31,6 +32,11 @@ pub struct EvalAllArgs {
     /// Write the table as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Write each sequence's boxes of the one-pass run (from frame 1) to DIR/SEQ.txt, one
+    /// `x,y,w,h` line per frame (OTB's results layout, what `covtrack report` reads).
+    /// Refused with --sre, which has no such run.
+    #[arg(long, value_name = "DIR")]
+    pub boxes: Option<PathBuf>,
     /// Temporal robustness (OTB's TRE): also start at K-1 later frames, evenly spaced
     /// over the first 80% of each sequence (at the first labelled frame from there,
     /// initialised with its ground truth), each run to the end; AUC and P@20 are the mean
@@ -68,6 +74,12 @@ pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
     let cfg = a.tracker.config()?;
     let opts = EvalOptions { tre: a.tre, sre: a.sre, repeat: a.repeat, frames: a.frames };
     opts.validate()?;
+    if a.sre && a.boxes.is_some() {
+        return Err(Error::input("--boxes writes the one-pass run from frame 1, which --sre does not make"));
+    }
+    if let Some(d) = &a.boxes {
+        std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
+    }
     // the tables are read first, so a bad one fails before any tracking
     let attr_path = a.attributes.clone().or_else(|| Some(PathBuf::from(DEFAULT_ATTRIBUTES)).filter(|p| p.is_file()));
     let attrs = attr_path.as_deref().map(Attributes::load).transpose()?;
@@ -93,7 +105,12 @@ pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
         "{:<12} {:>6} {:>7} {:>7} {:>7} {:>9} {:>6} {:>5} {:>6} {:>8}",
         "sequence", "frames", "AUC", "P@20", "Pnorm", "frames/s", "lost", "recov", "conf", "cand/fr"
     );
+    let mut written: Result<()> = Ok(());
     let rows = evaluate_all(&seqs, &cfg, engine.as_mut(), &opts, &mut |row: &EvalRow| {
+        if let (Some(d), Some(b), true) = (&a.boxes, &row.boxes, written.is_ok()) {
+            let boxes: Vec<_> = b.iter().copied().map(Some).collect();
+            written = write_boxes(&d.join(format!("{}.txt", row.sequence)), &boxes);
+        }
         println!(
             "{:<12} {:>6} {:>7.3} {:>7.3} {:>7.3} {:>9.1} {:>6} {:>5} {:>6.3} {:>8.0}",
             row.sequence,
@@ -108,6 +125,7 @@ pub fn cmd_eval_all(a: &EvalAllArgs) -> Result<()> {
             row.candidates_per_frame
         );
     })?;
+    written?;
     let mut s = summarise(rows, &cfg, engine.as_ref());
     s.protocol = opts.protocol();
     println!(
