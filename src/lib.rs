@@ -26,6 +26,7 @@ pub mod integral;
 pub mod metrics;
 pub mod optimiser;
 pub mod overlay;
+pub mod report;
 pub mod rgbd;
 pub mod runner;
 pub mod sequence;

@@ -22,6 +22,7 @@ const LAYERS: &[&[&str]] = &[
     &["runner"],
     &["evaluate"],
     &["optimiser", "camera"],
+    &["report"],
     &["cli"],
 ];
 

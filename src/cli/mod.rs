@@ -8,6 +8,7 @@ pub mod eval;
 pub mod gpu;
 pub mod optimise;
 pub mod opts;
+pub mod report;
 pub mod track;
 
 pub use opts::{parse_box, SeqOpts, TrackerOpts};
@@ -44,6 +45,9 @@ pub enum Cmd {
     GpuBench(gpu::GpuBenchArgs),
     /// Track several sequences and print a per-sequence accuracy/speed table.
     EvalAll(eval::EvalAllArgs),
+    /// One self-contained HTML page: success/precision plots, per-sequence table, speed,
+    /// per-attribute plots, optimisation runs.
+    Report(report::ReportArgs),
     #[command(flatten)]
     Opt(optimise::OptCmd),
     #[command(flatten)]
@@ -65,6 +69,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         }
         Cmd::GpuBench(a) => gpu::cmd_gpu_bench(a),
         Cmd::EvalAll(a) => eval::cmd_eval_all(a),
+        Cmd::Report(a) => report::cmd_report(a),
         Cmd::Opt(c) => optimise::run(c),
         Cmd::Camera(c) => camera::run(c),
     }
