@@ -1,8 +1,9 @@
 //! Preset planning (the original work's simulation): how many preset positions cover a
 //! pan x tilt range at each zoom level with a given overlap, from the field of view at
 //! zoom 1 and the zoom law (FOV(m) = 2 atan(tan(FOV1 / 2) / m)); the total against the
-//! camera's preset limit; a PNG of the layout (one panel per zoom level, drawn without
-//! text so that no font is needed).
+//! camera's preset limit; a PNG of the layout (one panel per zoom level, each labelled
+//! with its zoom and preset count in the overlays' built-in bitmap font, so no font file
+//! is needed).
 
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -92,8 +93,13 @@ pub fn plan(p: &PlanInput) -> Result<Plan> {
     Ok(Plan { levels, total, limit: p.limit, fits: total <= p.limit })
 }
 
+/// The label of a level's panel: `ZOOM 2X: 12 PRESETS`.
+pub fn panel_label(lvl: &Level) -> String {
+    format!("ZOOM {}X: {} PRESET{}", lvl.mag, lvl.presets, if lvl.presets == 1 { "" } else { "S" })
+}
+
 /// One panel per level (left to right), each view a translucent rectangle, the range
-/// in black.
+/// in black, the panel's [`panel_label`] above.
 pub fn draw_png(p: &PlanInput, plan: &Plan, out: &Path) -> Result<()> {
     use plotters::prelude::*;
     let n = plan.levels.len().max(1) as u32;
@@ -105,14 +111,15 @@ pub fn draw_png(p: &PlanInput, plan: &Plan, out: &Path) -> Result<()> {
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         let panels = root.split_evenly((1, n as usize));
         let margin = 12.0;
+        let top = 24.0;
         for (lvl, area) in plan.levels.iter().zip(panels) {
-            let (w, h) = (pw as f64 - 2.0 * margin, ph as f64 - 2.0 * margin);
+            let (w, h) = (pw as f64 - 2.0 * margin, ph as f64 - top - margin);
             let px0 = p.pan.0 - lvl.hfov;
             let px1 = p.pan.1 + lvl.hfov;
             let ty0 = p.tilt.0 - lvl.vfov;
             let ty1 = p.tilt.1 + lvl.vfov;
             let map = |pan: f64, tilt: f64| -> (i32, i32) {
-                ((margin + (pan - px0) / (px1 - px0) * w) as i32, (margin + (ty1 - tilt) / (ty1 - ty0) * h) as i32)
+                ((margin + (pan - px0) / (px1 - px0) * w) as i32, (top + (ty1 - tilt) / (ty1 - ty0) * h) as i32)
             };
             for (i, &(c_p, c_t)) in lvl.centres.iter().enumerate() {
                 let a = map(c_p - lvl.hfov / 2.0, c_t + lvl.vfov / 2.0);
@@ -132,13 +139,53 @@ pub fn draw_png(p: &PlanInput, plan: &Plan, out: &Path) -> Result<()> {
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    image::save_buffer(out, &buf, pw * n, ph, image::ExtendedColorType::Rgb8).map_err(|e| err(e.to_string()))?;
+    let mut img = image::RgbImage::from_raw(pw * n, ph, buf).ok_or_else(|| err("buffer size".into()))?;
+    for (i, lvl) in plan.levels.iter().enumerate() {
+        crate::overlay::draw_text(&mut img, (i as u32 * pw) as i32 + 8, 8, &panel_label(lvl), 1, [0, 0, 0]);
+    }
+    img.save(out).map_err(|e| err(e.to_string()))?;
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn panels_are_labelled() {
+        let p = PlanInput {
+            pan: (-90.0, 90.0),
+            tilt: (-45.0, 0.0),
+            hfov1: 55.0,
+            vfov1: 31.0,
+            mags: vec![1.0, 4.0],
+            overlap: 0.2,
+            limit: 256,
+        };
+        let plan = plan(&p).unwrap();
+        assert_eq!(panel_label(&plan.levels[0]), format!("ZOOM 1X: {} PRESETS", plan.levels[0].presets));
+        let dir = std::env::temp_dir().join(format!("covtrack-presets-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("p.png");
+        draw_png(&p, &plan, &out).unwrap();
+        let img = image::open(&out).unwrap().to_rgb8();
+        std::fs::remove_dir_all(&dir).ok();
+        assert_eq!(img.width(), 720);
+        // each panel's label strip (8..15 px from the top, where nothing else is drawn)
+        // holds the label's black pixels, as the font draws them
+        for (i, lvl) in plan.levels.iter().enumerate() {
+            let mut want = image::RgbImage::from_pixel(360, 8, image::Rgb([255, 255, 255]));
+            crate::overlay::draw_text(&mut want, 8, 0, &panel_label(lvl), 1, [0, 0, 0]);
+            let (tw, _) = crate::overlay::text_size(&panel_label(lvl), 1);
+            for y in 0..7 {
+                for x in 8..8 + tw {
+                    let got = img.get_pixel(i as u32 * 360 + x, 8 + y).0 == [0, 0, 0];
+                    let exp = want.get_pixel(x, y).0 == [0, 0, 0];
+                    assert_eq!(got, exp, "panel {i} label pixel ({x}, {y})");
+                }
+            }
+        }
+    }
 
     #[test]
     fn cover_counts() {
