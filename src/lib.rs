@@ -23,6 +23,7 @@ pub mod geometry;
 pub mod gpu;
 pub mod image;
 pub mod integral;
+pub mod lab;
 pub mod metrics;
 pub mod optimiser;
 pub mod overlay;

@@ -10,6 +10,7 @@ use std::path::Path;
 const LAYERS: &[&[&str]] = &[
     &["error", "geometry", "duo", "rgbd"],
     &["image"],
+    &["lab"],
     &["features", "sequence"],
     &["covariance"],
     &["integral"],

@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod eval;
 pub mod gpu;
+pub mod lab;
 pub mod optimise;
 pub mod opts;
 pub mod track;
@@ -44,6 +45,8 @@ pub enum Cmd {
     GpuBench(gpu::GpuBenchArgs),
     /// Track several sequences and print a per-sequence accuracy/speed table.
     EvalAll(eval::EvalAllArgs),
+    /// Simulate the lab school: RGB-D recordings of walking children with ground truth.
+    LabSim(lab::LabSimArgs),
     #[command(flatten)]
     Opt(optimise::OptCmd),
     #[command(flatten)]
@@ -65,6 +68,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         }
         Cmd::GpuBench(a) => gpu::cmd_gpu_bench(a),
         Cmd::EvalAll(a) => eval::cmd_eval_all(a),
+        Cmd::LabSim(a) => lab::cmd_lab_sim(a),
         Cmd::Opt(c) => optimise::run(c),
         Cmd::Camera(c) => camera::run(c),
     }
