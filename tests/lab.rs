@@ -121,13 +121,13 @@ fn holes_are_zero_never_a_distance() {
                 dark += 1;
             }
         }
-        for i in 0..depth.len() {
+        for (i, &raw) in depth.iter().enumerate() {
             if out.albedo[i] < 20 {
-                dark_lost += (depth[i] == 0) as usize;
+                dark_lost += (raw == 0) as usize;
             }
             if out.depth[i] > 4.75 {
                 far += 1;
-                assert_eq!(depth[i], 0);
+                assert_eq!(raw, 0);
             }
         }
     }

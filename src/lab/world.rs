@@ -55,7 +55,7 @@ impl WorldSettings {
             return Err(Error::input(format!("--fps {}: must be in (0, 240]", self.fps)));
         }
         let [w, d, h] = self.room;
-        if !(w >= 4.0 && w <= 20.0 && d >= 4.0 && d <= 20.0 && h >= 2.4 && h <= 5.0) {
+        if !((4.0..=20.0).contains(&w) && (4.0..=20.0).contains(&d) && (2.4..=5.0).contains(&h)) {
             return Err(Error::input(format!("room {w}x{d}x{h} m: width and depth must be 4-20 m, height 2.4-5 m")));
         }
         Ok(())
