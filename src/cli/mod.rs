@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod eval;
 pub mod gpu;
+pub mod lab;
 pub mod optimise;
 pub mod opts;
 pub mod report;
@@ -48,6 +49,8 @@ pub enum Cmd {
     /// One self-contained HTML page: success/precision plots, per-sequence table, speed,
     /// per-attribute plots, optimisation runs.
     Report(report::ReportArgs),
+    /// Simulate the lab school: RGB-D recordings of walking children with ground truth.
+    LabSim(lab::LabSimArgs),
     #[command(flatten)]
     Opt(optimise::OptCmd),
     #[command(flatten)]
@@ -70,6 +73,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Cmd::GpuBench(a) => gpu::cmd_gpu_bench(a),
         Cmd::EvalAll(a) => eval::cmd_eval_all(a),
         Cmd::Report(a) => report::cmd_report(a),
+        Cmd::LabSim(a) => lab::cmd_lab_sim(a),
         Cmd::Opt(c) => optimise::run(c),
         Cmd::Camera(c) => camera::run(c),
     }
