@@ -451,8 +451,10 @@ mod tests {
         let sphere = Prim { a: [0.0, 0.0, 3.0], b: [0.0, 0.0, 3.0], r: 0.5, part: super::super::world::Part::Head };
         let t = hit_prim(o, [0.0, 0.0, 1.0], 1.0, &sphere).unwrap();
         assert!((t - 2.5).abs() < 1e-12);
-        assert!(hit_prim(o, [0.2, 0.0, 1.0], 1.04, &sphere).is_some());
-        assert!(hit_prim(o, [0.3, 0.0, 1.0], 1.09, &sphere).is_none());
+        // rays passing 3 |d x z| / |d| from the centre: 0.445 m (inside the 0.5 m radius),
+        // 0.588 m (outside)
+        assert!(hit_prim(o, [0.15, 0.0, 1.0], 1.0225, &sphere).is_some());
+        assert!(hit_prim(o, [0.2, 0.0, 1.0], 1.04, &sphere).is_none());
         // a vertical capsule 2 m ahead: the body, and a cap seen from below its end
         let cap = Prim { a: [0.0, -0.5, 2.0], b: [0.0, 0.5, 2.0], r: 0.2, part: super::super::world::Part::Leg };
         let t = hit_prim(o, [0.0, 0.0, 1.0], 1.0, &cap).unwrap();

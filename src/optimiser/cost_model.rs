@@ -191,8 +191,11 @@ impl Calibration {
 
     /// The summary's account of the model: coefficients by input, errors.
     pub fn report(&self) -> serde_json::Value {
+        // the genes the model was fitted over (11 colour features, or the whole catalogue
+        // on an RGB-D run): its inputs are 1, those bits, d^2 and work
+        let genes = self.coef.as_ref().map_or(0, |c| c.len().saturating_sub(3));
         let mut names = vec!["constant".to_string()];
-        names.extend(crate::features::Feature::ALL.iter().map(|f| f.name().to_string()));
+        names.extend(crate::features::Feature::ALL.iter().take(genes).map(|f| f.name().to_string()));
         names.push("d^2".into());
         names.push("work/1e6".into());
         let coef: serde_json::Map<String, serde_json::Value> = match &self.coef {
