@@ -129,7 +129,8 @@ fn table_section(out: &mut String, r: &Report) {
     }
     out.push_str("</tr>\n");
     type Get = fn(&super::SeqScore) -> Option<f64>;
-    let cols: [(Get, fn(f64) -> String); 3] =
+    type Fmt = fn(f64) -> String;
+    let cols: [(Get, Fmt); 3] =
         [(|s| Some(s.metrics.success_auc), f3), (|s| Some(s.metrics.precision_at_20), f3), (|s| s.fps, f1)];
     for seq in &r.all {
         let frames = r.trackers.iter().find_map(|t| t.seqs.get(seq).map(|s| s.frames)).unwrap_or(0);
@@ -229,10 +230,9 @@ fn descriptor_table(out: &mut String, run: &OptRun, rows: &[super::inputs::Descr
 fn run_section(out: &mut String, run: &OptRun) {
     let _ = writeln!(
         out,
-        "<h2>Optimisation: {}</h2>\n<p class=\"note\">{} ({}): {}, {} generations, {} evaluations.</p>",
+        "<h2>Optimisation: {}</h2>\n<p class=\"note\">{} (summary.json, gen_NNN.csv): {}, {} generations, {} evaluations.</p>",
         esc(&run.name),
         esc(&run.path.display().to_string()),
-        "summary.json, gen_NNN.csv",
         esc(&run.algorithm),
         run.generations,
         run.evaluations
