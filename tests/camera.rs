@@ -7,7 +7,7 @@ mod common;
 use covtrack::camera::calibrate::{self_calibrate_focal, settle};
 use covtrack::camera::follow::{follow, FollowConfig, Init, Strategy};
 use covtrack::camera::geometry::ZoomTable;
-use covtrack::camera::master::{run_strict, Mapper};
+use covtrack::camera::master::{run_strict, Mapper, StrictOptions};
 use covtrack::camera::sim::{self, Clock, Faults, SimConfig, World};
 use covtrack::camera::vapix::{Credentials, VapixCamera, VapixConfig};
 use covtrack::camera::{Camera, PtzPosition};
@@ -372,7 +372,8 @@ fn master_strict_aims_at_world_points() {
     // camera at the origin, base frame = world frame
     let pose = PtzPose { r0: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], c: [0.0, 0.0, 0.0] };
     let input = "{\"x\": 1, \"y\": 0, \"z\": 1}\n# comment\nnot json\n{\"x\": 0, \"y\": -1, \"z\": 1}\n";
-    let s = run_strict(&mut cam, &Mapper::Pose(pose), input.as_bytes(), "master.jsonl", None).unwrap();
+    let s =
+        run_strict(&mut cam, &Mapper::Pose(pose), input.as_bytes(), "master.jsonl", &StrictOptions::default()).unwrap();
     assert_eq!((s.messages, s.bad_lines, s.commands), (2, 1, 2));
     assert!(s.last_error.as_deref().unwrap().contains("master.jsonl:3"), "{:?}", s.last_error);
     assert!((s.aims[0].0 - 45.0).abs() < 1e-9 && s.aims[0].1.abs() < 1e-9);
@@ -483,7 +484,7 @@ fn master_hybrid_hands_over_to_the_tracker() {
     let line = format!("{{\"x\": {}, \"y\": {}, \"z\": {}, \"w\": 17, \"h\": 50}}\n", ray.x, ray.y, ray.z);
     let mut fc = FollowConfig::new(Strategy::Servo, table);
     fc.frames = Some(30);
-    let (m, r) = run_hybrid(&mut cam, &Mapper::Pose(pose), line.as_bytes(), "tcp", (20.0, 40.0), &fc).unwrap();
+    let (m, r) = run_hybrid(&mut cam, &Mapper::Pose(pose), line.as_bytes(), "tcp", (20.0, 40.0), None, &fc).unwrap();
     assert_eq!(m.w, Some(17.0));
     assert_eq!(r.frames, 30);
     // handed over at the image centre onto the target (it walks ~1 px/frame while settling)
@@ -1018,7 +1019,7 @@ fn master_strict_warns_about_clamped_aims() {
     let pose = PtzPose { r0: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], c: [0.0, 0.0, 0.0] };
     // tilt 45 > MaxTilt 30 (before: clamped without a word)
     let input = "{\"x\": 0, \"y\": -1, \"z\": 1}\n{\"x\": 0.1, \"y\": 0, \"z\": 1}\n";
-    let s = run_strict(&mut cam, &Mapper::Pose(pose), input.as_bytes(), "m.jsonl", None).unwrap();
+    let s = run_strict(&mut cam, &Mapper::Pose(pose), input.as_bytes(), "m.jsonl", &StrictOptions::default()).unwrap();
     assert_eq!(s.clamped, 1);
     assert!(s.warnings[0].contains("m.jsonl:1") && s.warnings[0].contains("outside the camera's limits"), "{:?}", s);
 }
@@ -1127,4 +1128,121 @@ fn follow_woman_real_clock_snapshot_mode() {
         );
         assert_eq!(r["complete"], true);
     }
+}
+
+// ------------------------------------------------------------ the lab school in 3D
+
+/// A short lab-sim recording (tiny sensor images: only the world, the PTZ mount, its
+/// markers and the tracks are used here) in a temp folder.
+fn lab_recording(frames: usize) -> PathBuf {
+    use covtrack::lab::{record, DepthModel, RecordOptions, RgbFormat, WorldSettings};
+    let dir = std::env::temp_dir().join(format!("covtrack-labptz-{}-{frames}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let opts = RecordOptions {
+        world: WorldSettings { seed: 3, people: 4, frames, ..Default::default() },
+        sensors: 1,
+        width: 64,
+        height: 48,
+        target: 1,
+        rgb: RgbFormat::Png,
+        jpeg_quality: 90,
+        model: DepthModel::kinect_v1(),
+    };
+    record(&opts, &dir, &|_| {}).unwrap();
+    dir
+}
+
+/// The pose a researcher gets from `calibrate pose` on the recording's clicked markers.
+fn lab_calibrated_pose(dir: &std::path::Path) -> covtrack::camera::geometry::PtzPose {
+    use covtrack::camera::geometry::{dlt, PtzPose};
+    use nalgebra::{Vector2, Vector3};
+    let text = std::fs::read_to_string(dir.join("ptz_markers.csv")).unwrap();
+    let (mut w, mut im) = (Vec::new(), Vec::new());
+    for l in text.lines().skip(1) {
+        let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+        w.push(Vector3::new(v[0], v[1], v[2]));
+        im.push(Vector2::new(v[3], v[4]));
+    }
+    assert!(w.len() >= 8, "{} markers", w.len());
+    PtzPose::from_projection(&dlt(&w, &im).unwrap(), 0.0, 0.0).unwrap()
+}
+
+/// Master lines for every child, frame by frame, from the world's own tracks (what a
+/// perfect master would send; the master system's own output is tested in its module).
+fn lab_master_lines(dir: &std::path::Path) -> String {
+    let text = std::fs::read_to_string(dir.join("world_tracks.csv")).unwrap();
+    let mut s = String::new();
+    for l in text.lines().skip(1) {
+        let v: Vec<&str> = l.split(',').collect();
+        s.push_str(&format!(
+            "{{\"frame\":{},\"id\":{},\"x\":{},\"y\":{},\"z\":{},\"height\":{}}}\n",
+            v[0], v[1], v[2], v[3], v[4], v[5]
+        ));
+    }
+    s
+}
+
+#[test]
+fn lab_world_calibrated_strict_master_keeps_the_child_in_view() {
+    use covtrack::camera::master::ZoomAim;
+    use covtrack::lab::PtzMount;
+    let dir = lab_recording(120);
+    let pose = lab_calibrated_pose(&dir);
+    let mount = PtzMount::load(&dir.join("ptz.json")).unwrap();
+    let eye = mount.base_from_world.eye();
+    let off = ((pose.c[0] - eye[0]).powi(2) + (pose.c[1] - eye[1]).powi(2) + (pose.c[2] - eye[2]).powi(2)).sqrt();
+    assert!(off < 0.05, "calibrated camera centre {:?} is {off:.3} m from the mount {eye:?}", pose.c);
+
+    let mut cfg = SimConfig::new(World::open(&PathBuf::from(format!("lab:{}", dir.display()))).unwrap());
+    cfg.out_size = Some((320, 240));
+    cfg.clock = Clock::Step;
+    cfg.faults = Faults::default_faults();
+    let table = ZoomTable::from_zoom_law(cfg.hfov1, 320, 240, cfg.max_mag, 11);
+    let h = sim::start(cfg, "127.0.0.1:0").unwrap();
+    let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
+    let zoom = ZoomAim { target: 0.5, table, frame_height: 240, pose: pose.clone() };
+    let opts = StrictOptions { target_id: Some(1), observe: true, zoom: Some(zoom), ..Default::default() };
+    let lines = lab_master_lines(&dir);
+    let s = run_strict(&mut cam, &Mapper::Pose(pose), lines.as_bytes(), "tracks", &opts).unwrap();
+    eprintln!(
+        "strict: {} aims, {} other ids, in view {:?}, height {:?}",
+        s.messages, s.other_ids, s.in_view_fraction, s.mean_height_fraction
+    );
+    assert_eq!((s.messages, s.other_ids), (120, 360));
+    assert_eq!(s.frames_with_truth, 120);
+    assert!(s.in_view_fraction.unwrap() >= 0.95, "in view {:?}", s.in_view_fraction);
+    let hf = s.mean_height_fraction.unwrap();
+    assert!((0.3..0.7).contains(&hf), "the child fills {hf:.2} of the frame height, asked 0.5");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn lab_world_hybrid_master_hands_the_child_over_to_the_tracker() {
+    use covtrack::camera::master::run_hybrid;
+    let dir = lab_recording(150);
+    let pose = lab_calibrated_pose(&dir);
+    // the simulator's truth is child 2 (the same clothes as child 1, whose path it crosses)
+    let scene = covtrack::camera::sim::LabScene::open(&dir, Some(2)).unwrap();
+    let mut cfg = SimConfig::new(World::Lab(Arc::new(scene)));
+    cfg.out_size = Some((320, 240));
+    cfg.clock = Clock::Step;
+    cfg.faults = Faults::default_faults();
+    let table = ZoomTable::from_zoom_law(cfg.hfov1, 320, 240, cfg.max_mag, 11);
+    let h = sim::start(cfg, "127.0.0.1:0").unwrap();
+    let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
+    let mut fc = FollowConfig::new(Strategy::Servo, table);
+    fc.frames = Some(120);
+    fc.zoom_target = Some(0.5);
+    // only child 2's lines are used
+    let lines = lab_master_lines(&dir);
+    let (m, r) =
+        run_hybrid(&mut cam, &Mapper::Pose(pose), lines.as_bytes(), "tracks", (20.0, 40.0), Some(2), &fc).unwrap();
+    eprintln!(
+        "hybrid: in view {:?}, height {:?}, centring {:?}, tracking error {:?} px",
+        r.in_view_fraction, r.mean_height_fraction, r.mean_centring_error_rel, r.mean_tracking_error_px
+    );
+    assert_eq!(m.id, Some(2));
+    assert_eq!(r.frames, 120);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(r.in_view_fraction.unwrap() >= 0.95, "in view {:?}", r.in_view_fraction);
 }

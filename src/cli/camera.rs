@@ -5,7 +5,7 @@
 use super::opts::{parse_box, TrackerOpts};
 use crate::camera::follow::{follow, FollowConfig, FollowReport, Init, Strategy};
 use crate::camera::geometry::{PanTiltLut, PtzPose, ZoomTable};
-use crate::camera::master::{run_hybrid, run_strict, tcp_input, Mapper};
+use crate::camera::master::{run_hybrid, run_strict, tcp_input, Mapper, StrictOptions, ZoomAim};
 use crate::camera::presets::{draw_png, plan, PlanInput};
 use crate::camera::ptz::PtzPosition;
 use crate::camera::sim::{self, Clock, Faults, SimConfig, World};
@@ -33,7 +33,8 @@ pub enum CameraCmd {
 
 #[derive(Args)]
 pub struct SimArgs {
-    /// World: an OTB sequence folder, a folder of frames, or a still image.
+    /// World: an OTB sequence folder, a folder of frames, a still image, or `lab:DIR`
+    /// (a `lab-sim` recording's room in 3D, seen from the mount in DIR/ptz.json).
     #[arg(long)]
     pub world: PathBuf,
     #[arg(long, default_value = "127.0.0.1:0")]
@@ -87,7 +88,8 @@ pub struct SimArgs {
     /// Pan/tilt speed at VAPIX speed 100, degrees/s.
     #[arg(long, default_value_t = 40.0)]
     pub max_speed: f64,
-    /// Ground-truth box of the target in a still world image (x,y,w,h).
+    /// Ground-truth box of the target in a still world image (x,y,w,h); in a lab world,
+    /// the child id whose box is the truth (default: the recording's target).
     #[arg(long)]
     pub target: Option<String>,
     /// Start position pan,tilt,zoom (default: aimed at the first ground-truth box, zoom 1).
@@ -158,6 +160,13 @@ pub struct FollowArgs {
     /// Look-up table JSON {records: [[[x,y,z], pan, tilt], ...]} for master points.
     #[arg(long)]
     pub lut: Option<PathBuf>,
+    /// Use only the master's points of this identity (`"id"` in its lines).
+    #[arg(long)]
+    pub target_id: Option<u32>,
+    /// strict: grab an image after each aim and report how often the target is in view
+    /// (the simulator's truth).
+    #[arg(long)]
+    pub observe: bool,
     /// hybrid: box size w,h handed to the tracker when the point gives none.
     #[arg(long, default_value = "24,64")]
     pub handover_size: String,
@@ -227,9 +236,15 @@ fn prob(p: Option<f64>, what: &str, dflt: f64) -> Result<f64> {
 pub fn sim_config(a: &SimArgs) -> Result<SimConfig> {
     let mut world = World::open(&a.world)?;
     if let Some(t) = &a.target {
-        let b = parse_box(t)?;
         match &mut world {
-            World::Still { target, .. } => *target = Some(b),
+            World::Still { target, .. } => *target = Some(parse_box(t)?),
+            World::Lab(scene) => {
+                let id: u16 = t.trim().parse().map_err(|_| {
+                    Error::input(format!("--target '{t}': a lab world's target is a child id (1, 2, ...)"))
+                })?;
+                let dir = a.world.to_str().and_then(|s| s.strip_prefix("lab:")).unwrap_or_default();
+                *scene = std::sync::Arc::new(sim::LabScene::open(std::path::Path::new(dir), Some(id))?);
+            }
             _ => return Err(Error::input("--target is for a still world image; a sequence has its own ground truth")),
         }
     }
@@ -371,11 +386,29 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
         };
         match a.master_mode.as_str() {
             "strict" => {
-                let s = run_strict(&mut cam, &mapper, input, &name, a.frames)?;
+                let zoom = match (a.zoom_target, &mapper) {
+                    (Some(z), Mapper::Pose(pose)) => Some(ZoomAim {
+                        target: z,
+                        table: cfg.intrinsics.clone(),
+                        frame_height: crate::camera::ptz::Camera::snapshot(&mut cam)?.frame.height,
+                        pose: pose.clone(),
+                    }),
+                    (Some(_), Mapper::Lut(_)) => {
+                        return Err(Error::input(
+                            "--zoom-target with a strict master needs --pose (distances), not --lut",
+                        ))
+                    }
+                    _ => None,
+                };
+                let opts = StrictOptions { max: a.frames, target_id: a.target_id, observe: a.observe, zoom };
+                let s = run_strict(&mut cam, &mapper, input, &name, &opts)?;
                 println!(
                     "master (strict): {} points, {} commands, {} bad lines, {} camera errors, {} aims clamped to the limits",
                     s.messages, s.commands, s.bad_lines, s.camera_errors, s.clamped
                 );
+                if let Some(f) = s.in_view_fraction {
+                    println!("  target in view on {:.3} of {} observed frames", f, s.frames_with_truth);
+                }
                 if let Some(e) = &s.last_error {
                     println!("  last error: {e}");
                 }
@@ -387,7 +420,7 @@ fn cmd_follow(a: &FollowArgs) -> Result<()> {
             }
             "hybrid" => {
                 let hs = floats(&a.handover_size, 2, "--handover-size")?;
-                let (m, r) = run_hybrid(&mut cam, &mapper, input, &name, (hs[0], hs[1]), &cfg)?;
+                let (m, r) = run_hybrid(&mut cam, &mapper, input, &name, (hs[0], hs[1]), a.target_id, &cfg)?;
                 println!("master (hybrid): handed over at world point ({}, {}, {})", m.x, m.y, m.z);
                 print_follow(&r);
                 write_report(a, &r)?;

@@ -1,18 +1,20 @@
 //! The simulated lab school: a seeded 3D room with furniture and walking children
 //! (`world`), a deterministic ray caster that renders it from any pinhole camera with a
 //! per-pixel object id for ground truth (`render`), a Kinect v1-like depth sensor model
-//! (`sensor`), and the writer of the recording layout `covtrack lab-sim` produces
+//! (`sensor`), the PTZ camera's mount and calibration markers (`ptz`), and the writer of the recording layout `covtrack lab-sim` produces
 //! (`record`). It exists because no public RGB-D tracking data with ground truth is small
 //! and free enough to ship; the same layout from real sensors is read the same way.
 //!
 //! Units are metres; world axes `x`, `y` on the floor, `z` up, the origin at a room corner.
 //! Sensor calibration (`calib.json`) is [`crate::rgbd::SensorCalib`], not redefined here.
 
+pub mod ptz;
 pub mod record;
 pub mod render;
 pub mod sensor;
 pub mod world;
 
+pub use ptz::{markers, PtzMount};
 pub use record::{record, RecordOptions, RgbFormat};
 pub use render::{Render, Renderer};
 pub use sensor::{default_sensors, DepthModel};
@@ -20,26 +22,7 @@ pub use world::{Body, World, WorldSettings};
 
 pub(crate) type V3 = [f64; 3];
 
-#[inline]
-pub(crate) fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-#[inline]
-pub(crate) fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-#[inline]
-pub(crate) fn mul(a: V3, s: f64) -> V3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-#[inline]
-pub(crate) fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-#[inline]
-pub(crate) fn norm(a: V3) -> f64 {
-    dot(a, a).sqrt()
-}
+pub(crate) use crate::rgbd::{add, dot, mul, norm, sub};
 
 /// A 64-bit mix (splitmix64's finaliser): the per-pixel noise of the renderer and the
 /// sensor is a pure function of (seed, sensor, frame, pixel), so it does not depend on

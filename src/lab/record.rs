@@ -3,6 +3,8 @@
 //! ```text
 //! DIR/world.json                 settings, seed, room, children, furniture, sensor model
 //! DIR/world_tracks.csv           frame,id,x,y,z,height (frame 1-based; body centroid, metres)
+//! DIR/ptz.json                   the PTZ camera's mount (truth for the simulator only)
+//! DIR/ptz_markers.csv            X,Y,Z,u,v landmarks clicked in its zoom-1 view (`calibrate pose`)
 //! DIR/sensorK/calib.json         rgbd::SensorCalib (intrinsics, depth scale, pose)
 //! DIR/sensorK/rgb/NNNN.jpg|png   colour, 1-based, 4 digits (as OTB's img/)
 //! DIR/sensorK/depth/NNNN.png     16-bit grey, depth_scale metres per unit, 0 = hole
@@ -21,11 +23,17 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::ptz::{markers, markers_csv, PtzMount};
 use super::render::{extent, Render, Renderer};
 use super::sensor::{default_sensors, kinect_intrinsics, DepthModel};
 use super::world::{Block, Clothes, World, WorldSettings};
 use crate::error::{Error, Result};
 use crate::rgbd::SensorCalib;
+
+/// The PTZ camera's image size and zoom-1 horizontal field of view (the simulator's
+/// defaults).
+pub const PTZ_SIZE: (u32, u32) = (640, 480);
+pub const PTZ_HFOV: f64 = 60.0;
 
 /// A target showing fewer pixels than this is absent in the ground truth.
 pub const MIN_VISIBLE_PX: usize = 10;
@@ -229,6 +237,9 @@ pub fn record(opts: &RecordOptions, out: &Path, progress: &(dyn Fn(u64) + Sync))
         furniture: &world.blocks,
     };
     write(&out.join("world.json"), (serde_json::to_string_pretty(&info)? + "\n").as_bytes())?;
+    let mount = PtzMount::default_for(opts.world.room, PTZ_SIZE.0, PTZ_SIZE.1, PTZ_HFOV)?;
+    write(&out.join("ptz.json"), (serde_json::to_string_pretty(&mount)? + "\n").as_bytes())?;
+    write(&out.join("ptz_markers.csv"), markers_csv(&markers(&world, &mount, opts.world.seed)).as_bytes())?;
 
     let mut states = Vec::new();
     for calib in calibs {

@@ -1,11 +1,13 @@
-//! The simulator's settings: the world it looks at (a still image or a sequence), its
-//! clock, the injected faults and the camera model.
+//! The simulator's settings: the world it looks at (a still image, a sequence, or the
+//! lab school's 3D room of a `lab-sim` recording), its clock, the injected faults and the
+//! camera model.
 
 use crate::camera::geometry::{magnification, Intrinsics};
 use crate::camera::ptz::{PtzLimits, PtzPosition};
 use crate::error::{Error, Result};
 use crate::geometry::BBox;
 use crate::image::Frame;
+use crate::lab::PtzMount;
 use crate::sequence::{load_image, Sequence};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -91,13 +93,71 @@ pub enum Clock {
 /// What the camera looks at.
 #[derive(Clone)]
 pub enum World {
-    Still { frame: Arc<Frame>, target: Option<BBox> },
-    Sequence { frames: Vec<PathBuf>, gt: Option<Vec<Option<BBox>>>, width: u32, height: u32 },
+    Still {
+        frame: Arc<Frame>,
+        target: Option<BBox>,
+    },
+    Sequence {
+        frames: Vec<PathBuf>,
+        gt: Option<Vec<Option<BBox>>>,
+        width: u32,
+        height: u32,
+    },
+    /// The lab school in 3D, rendered from the head's pose (`camera-sim --world lab:DIR`).
+    Lab(Arc<LabScene>),
+}
+
+/// A lab-school recording's room, re-built from its `world.json` settings (the world is
+/// a pure function of them), the PTZ mount of its `ptz.json` (the truth the renderer
+/// uses; the follow loop calibrates its own), and the child whose box is the truth.
+pub struct LabScene {
+    pub world: crate::lab::World,
+    pub mount: PtzMount,
+    pub target: u16,
+}
+
+impl LabScene {
+    /// Opens recording `dir` (`world.json`, `ptz.json`; a recording without `ptz.json`
+    /// gets the default mount). `target`: a child id, default `world.json`'s target.
+    pub fn open(dir: &Path, target: Option<u16>) -> Result<LabScene> {
+        let wj = dir.join("world.json");
+        let text = std::fs::read_to_string(&wj).map_err(|e| Error::io(&wj, e))?;
+        #[derive(Deserialize)]
+        struct Head {
+            settings: crate::lab::WorldSettings,
+            #[serde(default)]
+            target: Option<u16>,
+        }
+        let head: Head = serde_json::from_str(&text)
+            .map_err(|e| Error::file(&wj, Some(e.line()), format!("not a lab-sim world.json: {e}")))?;
+        head.settings.check().map_err(|e| Error::file(&wj, None, e.to_string()))?;
+        let world = crate::lab::World::new(&head.settings)?;
+        let pj = dir.join("ptz.json");
+        let mount = if pj.exists() {
+            PtzMount::load(&pj)?
+        } else {
+            let (w, h) = crate::lab::record::PTZ_SIZE;
+            PtzMount::default_for(head.settings.room, w, h, crate::lab::record::PTZ_HFOV)?
+        };
+        let target = target.or(head.target).unwrap_or(1);
+        if world.child(target).is_none() {
+            return Err(Error::file(
+                &wj,
+                None,
+                format!("target child {target} is not in this world (ids 1..={})", world.children.len()),
+            ));
+        }
+        Ok(LabScene { world, mount, target })
+    }
 }
 
 impl World {
-    /// A still image or an image-folder sequence (OTB folder or folder of frames).
+    /// A still image, an image-folder sequence (OTB folder or folder of frames), or
+    /// `lab:DIR`, a `lab-sim` recording's room.
     pub fn open(p: &Path) -> Result<World> {
+        if let Some(dir) = p.to_str().and_then(|s| s.strip_prefix("lab:")) {
+            return Ok(World::Lab(Arc::new(LabScene::open(Path::new(dir), None)?)));
+        }
         if p.is_file() {
             let f = load_image(p)?;
             return Ok(World::Still { frame: Arc::new(f), target: None });
@@ -117,12 +177,14 @@ impl World {
         match self {
             World::Still { frame, .. } => (frame.width, frame.height),
             World::Sequence { width, height, .. } => (*width, *height),
+            World::Lab(s) => (s.mount.width, s.mount.height),
         }
     }
     pub fn len(&self) -> usize {
         match self {
             World::Still { .. } => 1,
             World::Sequence { frames, .. } => frames.len(),
+            World::Lab(s) => s.world.settings.frames,
         }
     }
     pub fn is_empty(&self) -> bool {
@@ -132,6 +194,8 @@ impl World {
         match self {
             World::Still { target, .. } => *target,
             World::Sequence { gt, .. } => gt.as_ref().and_then(|g| g.get(i).copied().flatten()),
+            // a lab world's truth is projected from the child's body at render time
+            World::Lab(_) => None,
         }
     }
 }

@@ -1,20 +1,23 @@
 //! The simulated head: position, motion at finite speed, fault-injected moves, presets,
-//! and rendering of the view from the world through a pinhole model.
+//! and rendering of the view from the world through a pinhole model (a lab world is
+//! ray cast in 3D from the head's pose instead).
 
-use crate::camera::geometry::{pixel_to_pan_tilt, rot};
+use crate::camera::geometry::{dir_to_pan_tilt, pixel_to_pan_tilt, rot};
 use crate::camera::ptz::PtzPosition;
 use crate::error::{Error, Result};
 use crate::geometry::BBox;
 use crate::image::Frame;
+use crate::lab::{PtzMount, Renderer};
+use crate::rgbd::Extrinsics;
 use crate::sequence::load_image;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-use super::config::{Clock, SimConfig, World};
+use super::config::{Clock, LabScene, SimConfig, World};
 
 #[derive(Clone, Copy, Debug)]
 pub(super) enum Motion {
@@ -73,6 +76,12 @@ impl State {
         // themselves come from per-process entropy (see `auth::Nonces`)
         let _ = (rng.gen::<u64>(), rng.gen::<u64>());
         let start = cfg.start.unwrap_or_else(|| {
+            if let World::Lab(scene) = &cfg.world {
+                // aimed at the target child's centroid in the first frame, zoom 1
+                let body = &scene.world.bodies(0)[scene.target as usize - 1];
+                let (p, t) = dir_to_pan_tilt(&lab_base(&scene.mount, body.centroid()));
+                return PtzPosition { pan: p, tilt: t, zoom: 1.0 };
+            }
             let wk = cfg.world_k();
             match cfg.world.target(0) {
                 Some(b) => {
@@ -198,6 +207,7 @@ impl State {
         let f = match &self.cfg.world {
             World::Still { frame, .. } => frame.clone(),
             World::Sequence { frames, .. } => Arc::new(load_image(&frames[i])?),
+            World::Lab(_) => return Err(Error::input("a lab world has no world image: its views are rendered in 3D")),
         };
         self.cache = Some((i, f.clone()));
         Ok(f)
@@ -229,6 +239,9 @@ impl State {
 
     /// Renders the view and the projected target box.
     pub(super) fn render(&mut self, i: usize) -> Result<(Frame, Option<BBox>)> {
+        if let World::Lab(scene) = &self.cfg.world {
+            return Ok(self.render_lab(&scene.clone(), i));
+        }
         let wf = self.world_frame(i)?;
         let (w, h) = self.cfg.out_size();
         let k = self.cfg.intrinsics(self.pos.zoom);
@@ -281,6 +294,58 @@ impl State {
         Ok((Frame::new(w, h, rgb), target))
     }
 
+    /// The lab room from the head's pose: camera-from-world rotation
+    /// `rot(pan, tilt)^T R0` about the mount's centre, the zoom's intrinsics. The truth box
+    /// is the projection of the child's body bounds (occluded or not, as a sequence
+    /// world's ground truth is), `None` when a corner is behind the camera.
+    fn render_lab(&self, scene: &LabScene, i: usize) -> (Frame, Option<BBox>) {
+        let (w, h) = self.cfg.out_size();
+        let k = self.cfg.intrinsics(self.pos.zoom);
+        let e0 = scene.mount.base_from_world;
+        let r0 = Matrix3::from_fn(|r, c| e0.r[r][c]);
+        let r = rot(self.pos.pan, self.pos.tilt).transpose() * r0;
+        let eye = Vector3::from(e0.eye());
+        let t = -(r * eye);
+        let ext = Extrinsics {
+            r: [
+                [r[(0, 0)], r[(0, 1)], r[(0, 2)]],
+                [r[(1, 0)], r[(1, 1)], r[(1, 2)]],
+                [r[(2, 0)], r[(2, 1)], r[(2, 2)]],
+            ],
+            t: [t.x, t.y, t.z],
+        };
+        let ki = crate::rgbd::Intrinsics { width: w, height: h, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+        let bodies = scene.world.bodies(i);
+        let out = Renderer::new(&scene.world, ki, ext).render_new(&scene.world, &bodies);
+        let target = bodies.iter().find(|b| b.id == scene.target).and_then(|b| {
+            let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+            for p in &b.prims {
+                for q in [p.a, p.b] {
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(q[a] - p.r);
+                        hi[a] = hi[a].max(q[a] + p.r);
+                    }
+                }
+            }
+            let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+            for c in 0..8 {
+                let p = [
+                    if c & 1 == 0 { lo[0] } else { hi[0] },
+                    if c & 2 == 0 { lo[1] } else { hi[1] },
+                    if c & 4 == 0 { lo[2] } else { hi[2] },
+                ];
+                let s = ext.to_sensor(p);
+                if s[2] <= 1e-6 {
+                    return None;
+                }
+                let (u, v) = (k.cx + k.fx * s[0] / s[2], k.cy + k.fy * s[1] / s[2]);
+                (x0, y0, x1, y1) = (x0.min(u), y0.min(v), x1.max(u), y1.max(v));
+            }
+            Some(BBox::new(x0 + 1.0, y0 + 1.0, x1 - x0 + 1.0, y1 - y0 + 1.0))
+        });
+        (Frame::new(w, h, out.rgb), target)
+    }
+
     pub(super) fn truth_headers(&self, i: usize, target: Option<BBox>) -> Vec<(String, String)> {
         let mut v = vec![
             ("X-Sim-Frame".to_string(), i.to_string()),
@@ -307,6 +372,11 @@ impl State {
             .map_err(|e| Error::Output(format!("JPEG encoding: {e}")))?;
         Ok((buf, self.truth_headers(i, target)))
     }
+}
+
+/// World point `p` in the lab mount's base frame (the camera frame at pan = tilt = 0).
+fn lab_base(mount: &PtzMount, p: [f64; 3]) -> Vector3<f64> {
+    Vector3::from(mount.base_from_world.to_sensor(p))
 }
 
 #[inline]
