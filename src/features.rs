@@ -477,19 +477,7 @@ pub fn compute_features_with(
     }
     // Sobel responses, per row: Ix, Iy, Ixx, Iyy (w values each)
     let grad_row = |(y, out): (usize, &mut [f64])| {
-        let (r0, r1, r2) = (&inten[y * gw..][..gw], &inten[(y + 1) * gw..][..gw], &inten[(y + 2) * gw..][..gw]);
-        let (gx, rest) = out.split_at_mut(w);
-        let (gy, rest) = rest.split_at_mut(w);
-        let (gxx, gyy) = rest.split_at_mut(w);
-        for x in 0..w {
-            let (a, b_, c) = (r0[x], r0[x + 1], r0[x + 2]);
-            let (d_, e, f) = (r1[x], r1[x + 1], r1[x + 2]);
-            let (g, h_, i) = (r2[x], r2[x + 1], r2[x + 2]);
-            gx[x] = ((c + 2.0 * f + i) - (a + 2.0 * d_ + g)) / 8.0;
-            gy[x] = ((g + 2.0 * h_ + i) - (a + 2.0 * b_ + c)) / 8.0;
-            gxx[x] = ((a - 2.0 * b_ + c) + 2.0 * (d_ - 2.0 * e + f) + (g - 2.0 * h_ + i)) / 4.0;
-            gyy[x] = ((a - 2.0 * d_ + g) + 2.0 * (b_ - 2.0 * e + h_) + (c - 2.0 * f + i)) / 4.0;
-        }
+        sobel_row(&inten[y * gw..][..gw], &inten[(y + 1) * gw..][..gw], &inten[(y + 2) * gw..][..gw], w, out)
     };
     let work = w * h * (d + if need_grad { 8 } else { 0 });
     let par = work >= PAR_WORK;
@@ -683,6 +671,7 @@ impl<'a> DepthRows<'a> {
 
 /// One row of 3x3 Sobel responses (`Ix, Iy, Ixx, Iyy`, `w` values each, into `out`)
 /// from three bordered rows: the formulas of the module header.
+#[inline(always)]
 fn sobel_row(r0: &[f64], r1: &[f64], r2: &[f64], w: usize, out: &mut [f64]) {
     let (gx, rest) = out.split_at_mut(w);
     let (gy, rest) = rest.split_at_mut(w);

@@ -48,27 +48,39 @@ pub fn success_thresholds() -> Vec<f64> {
     (0..=20).map(|i| i as f64 * 0.05).collect()
 }
 
-/// Metrics of `results` against `gt` (same length; unlabelled ground truth skipped, and
-/// a missing result box counts as a total miss).
-pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
-    let mut errs = Vec::new();
-    let mut ious = Vec::new();
-    let mut norm = Vec::new();
+/// Per labelled frame: centre error, IoU and normalised centre error (a missing or
+/// invalid result box is a total miss: infinite errors, IoU 0). What [`evaluate`] and
+/// [`curves`] both count.
+struct PerFrame {
+    errs: Vec<f64>,
+    ious: Vec<f64>,
+    norm: Vec<f64>,
+}
+
+fn per_frame(results: &[Option<BBox>], gt: &[Option<BBox>]) -> PerFrame {
+    let mut p = PerFrame { errs: Vec::new(), ious: Vec::new(), norm: Vec::new() };
     for (r, g) in results.iter().zip(gt) {
         let Some(g) = g else { continue };
         match r {
             Some(r) if r.is_valid() => {
-                errs.push(centre_error(r, g));
-                ious.push(r.iou(g));
-                norm.push(norm_centre_error(r, g));
+                p.errs.push(centre_error(r, g));
+                p.ious.push(r.iou(g));
+                p.norm.push(norm_centre_error(r, g));
             }
             _ => {
-                errs.push(f64::INFINITY);
-                norm.push(f64::INFINITY);
-                ious.push(0.0);
+                p.errs.push(f64::INFINITY);
+                p.norm.push(f64::INFINITY);
+                p.ious.push(0.0);
             }
         }
     }
+    p
+}
+
+/// Metrics of `results` against `gt` (same length; unlabelled ground truth skipped, and
+/// a missing result box counts as a total miss).
+pub fn evaluate(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Metrics {
+    let PerFrame { errs, ious, norm } = per_frame(results, gt);
     let n = errs.len();
     if n == 0 {
         return Metrics::default();
@@ -111,21 +123,7 @@ pub struct Curves {
 }
 
 pub fn curves(results: &[Option<BBox>], gt: &[Option<BBox>]) -> Curves {
-    let mut errs = Vec::new();
-    let mut ious = Vec::new();
-    for (r, g) in results.iter().zip(gt) {
-        let Some(g) = g else { continue };
-        match r {
-            Some(r) if r.is_valid() => {
-                errs.push(centre_error(r, g));
-                ious.push(r.iou(g));
-            }
-            _ => {
-                errs.push(f64::INFINITY);
-                ious.push(0.0);
-            }
-        }
-    }
+    let PerFrame { errs, ious, .. } = per_frame(results, gt);
     let n = errs.len() as f64;
     if errs.is_empty() {
         return Curves::default();

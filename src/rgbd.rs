@@ -170,20 +170,33 @@ impl SensorCalib {
     }
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+// Small 3-vector helpers, shared with the lab world (one copy in the crate).
+#[inline]
+pub(crate) fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+#[inline]
+pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+#[inline]
+pub(crate) fn mul(a: [f64; 3], s: f64) -> [f64; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+#[inline]
+pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+#[inline]
+pub(crate) fn norm(a: [f64; 3]) -> f64 {
+    dot(a, a).sqrt()
+}
+#[inline]
+pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
-
-fn normalise(a: [f64; 3]) -> Option<[f64; 3]> {
-    let n = dot(a, a).sqrt();
+pub(crate) fn normalise(a: [f64; 3]) -> Option<[f64; 3]> {
+    let n = norm(a);
     (n > 1e-12).then(|| [a[0] / n, a[1] / n, a[2] / n])
 }
 
