@@ -24,6 +24,7 @@ pub mod gpu;
 pub mod image;
 pub mod integral;
 pub mod lab;
+pub mod master;
 pub mod metrics;
 pub mod optimiser;
 pub mod overlay;

@@ -15,7 +15,7 @@ const LAYERS: &[&[&str]] = &[
     &["covariance"],
     &["integral"],
     &["distance"],
-    &["metrics", "overlay"],
+    &["metrics", "overlay", "master"],
     &["engine"],
     &["gpu"],
     &["backend"],

@@ -7,6 +7,7 @@ pub mod camera;
 pub mod eval;
 pub mod gpu;
 pub mod lab;
+pub mod master;
 pub mod optimise;
 pub mod opts;
 pub mod report;
@@ -51,6 +52,13 @@ pub enum Cmd {
     Report(report::ReportArgs),
     /// Simulate the lab school: RGB-D recordings of walking children with ground truth.
     LabSim(lab::LabSimArgs),
+    /// The master system: RGB-D recording -> people tracked on the floor with ids,
+    /// streamed as JSON lines (`--emit stdout|tcp:ADDR`) and written as a track CSV.
+    Master(master::MasterArgs),
+    /// CLEAR MOT (MOTA, MOTP), IDF1 and identity switches of a track CSV, as JSON.
+    MotEval(master::MotEvalArgs),
+    /// Occupancy grid, activity, proximity and returns of a track CSV: PNGs with CSV/JSON.
+    Analytics(master::AnalyticsArgs),
     #[command(flatten)]
     Opt(optimise::OptCmd),
     #[command(flatten)]
@@ -74,6 +82,9 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Cmd::EvalAll(a) => eval::cmd_eval_all(a),
         Cmd::Report(a) => report::cmd_report(a),
         Cmd::LabSim(a) => lab::cmd_lab_sim(a),
+        Cmd::Master(a) => master::cmd_master(a),
+        Cmd::MotEval(a) => master::cmd_mot_eval(a),
+        Cmd::Analytics(a) => master::cmd_analytics(a),
         Cmd::Opt(c) => optimise::run(c),
         Cmd::Camera(c) => camera::run(c),
     }
