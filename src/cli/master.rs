@@ -38,11 +38,18 @@ pub struct MasterArgs {
     #[arg(long)]
     pub stride: Option<usize>,
     /// Weight of the covariance-descriptor distance in the association cost.
-    #[arg(long, default_value_t = 1.0)]
-    pub lambda: f64,
+    #[arg(long)]
+    pub lambda: Option<f64>,
     /// Do not split clusters holding several tracks' predictions.
     #[arg(long)]
     pub no_split: bool,
+    /// Settings as JSON (a `MasterConfig`, fields left out keep their defaults; the
+    /// summary JSON shows them all); the options above override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Also write every frame's clusters as CSV (frame,x,y,z,top,points), for diagnosis.
+    #[arg(long)]
+    pub detections: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -111,11 +118,32 @@ pub fn cmd_master(a: &MasterArgs) -> Result<()> {
     for dir in &a.dirs {
         let rec = Recording::open(dir)?;
         let width = rec.sensors[0].calib.intrinsics.width;
-        let mut cfg = MasterConfig { split: !a.no_split, ..Default::default() };
-        cfg.stride = a.stride.unwrap_or(if width > 320 { 2 } else { 1 });
-        cfg.tracker.lambda = a.lambda;
+        let mut cfg = match &a.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+                serde_json::from_str::<MasterConfig>(&text)
+                    .map_err(|e| Error::file(p, Some(e.line()), format!("not a master configuration: {e}")))?
+            }
+            None => MasterConfig { stride: if width > 320 { 2 } else { 1 }, ..Default::default() },
+        };
+        if a.no_split {
+            cfg.split = false;
+        }
+        if let Some(s) = a.stride {
+            cfg.stride = s;
+        }
+        if let Some(l) = a.lambda {
+            cfg.tracker.lambda = l;
+        }
         let stdout = std::io::stdout();
+        let mut dets = String::from("frame,x,y,z,top,points\n");
+        let keep_dets = a.detections.is_some();
         let mut emit = |r: &crate::master::FrameResult| -> Result<()> {
+            if keep_dets {
+                for d in &r.detections {
+                    dets.push_str(&format!("{},{:.4},{:.4},{:.4},{:.4},{}\n", r.frame, d.x, d.y, d.z, d.top, d.n));
+                }
+            }
             let Some(sink) = sink.as_mut() else { return Ok(()) };
             let mut text = String::new();
             for t in &r.targets {
@@ -132,6 +160,9 @@ pub fn cmd_master(a: &MasterArgs) -> Result<()> {
             .map_err(|e| Error::Output(format!("--emit: {e}")))
         };
         let (summary, rows) = run_recording(&rec, cfg, a.frames, a.realtime, &mut emit)?;
+        if let Some(p) = &a.detections {
+            std::fs::write(p, &dets).map_err(|e| Error::io(p, e))?;
+        }
         if let Some(out) = &a.out {
             let path = if a.dirs.len() > 1 {
                 let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();

@@ -22,6 +22,7 @@ use crate::rgbd::SensorCalib;
 
 /// Settings of the background model and the foreground test.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct BackgroundConfig {
     /// Quantile of a pixel's valid readings taken as its background (0.5 = median).
     pub quantile: f64,

@@ -20,6 +20,7 @@ pub struct Point {
 
 /// Settings of the cloud.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct CloudConfig {
     /// Voxel side, metres.
     pub voxel: f64,
@@ -27,13 +28,14 @@ pub struct CloudConfig {
     pub min_z: f64,
     /// Points above this height are dropped (metres; the children are under 1.3 m).
     pub max_z: f64,
-    /// Points farther than this outside the room's floor are dropped (metres).
-    pub room_margin: f64,
+    /// Points closer than this to a wall (or outside the room) are dropped (metres): a
+    /// wall beyond a sensor's range flickers between a hole and a reading.
+    pub wall_margin: f64,
 }
 
 impl Default for CloudConfig {
     fn default() -> Self {
-        CloudConfig { voxel: 0.05, min_z: 0.15, max_z: 1.8, room_margin: 0.1 }
+        CloudConfig { voxel: 0.05, min_z: 0.15, max_z: 1.8, wall_margin: 0.1 }
     }
 }
 
@@ -55,18 +57,14 @@ pub fn back_project(
     out: &mut Vec<Point>,
 ) {
     let bit = 1u8 << (sensor.min(7));
-    let m = cfg.room_margin;
+    let m = cfg.wall_margin;
     for (i, (&f, &z)) in mask.iter().zip(depth).enumerate() {
         if f == 0 {
             continue;
         }
         let (u, v) = ((i % gw) * stride, (i / gw) * stride);
         let p = calib.back_project(u as f64, v as f64, z as f64);
-        if !(p[2] > cfg.min_z && p[2] <= cfg.max_z)
-            || p[0] < -m
-            || p[1] < -m
-            || p[0] > room[0] + m
-            || p[1] > room[1] + m
+        if !(p[2] > cfg.min_z && p[2] <= cfg.max_z) || p[0] < m || p[1] < m || p[0] > room[0] - m || p[1] > room[1] - m
         {
             continue;
         }

@@ -12,6 +12,7 @@ use crate::rgbd::SensorCalib;
 
 /// Settings of the clustering.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct ClusterConfig {
     /// Points closer than this join one cluster (metres).
     pub tolerance: f64,

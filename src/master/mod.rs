@@ -36,6 +36,7 @@ use tracks::TrackRow;
 
 /// Settings of the whole master.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct MasterConfig {
     /// Every `stride`-th pixel in each direction is used (2 at 640x480).
     pub stride: usize,

@@ -16,6 +16,7 @@ use crate::distance::{distance, Metric};
 
 /// Settings of the tracker.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct TrackerConfig {
     /// Frames per second of the input.
     pub fps: f64,
@@ -38,6 +39,9 @@ pub struct TrackerConfig {
     pub report_coast: u32,
     /// No track is born this close to a confirmed one (m).
     pub birth_clearance: f64,
+    /// A coasting track may take a cluster left over within this floor distance (m),
+    /// before that cluster starts a new track: identities survive long occlusions.
+    pub recover_radius: f64,
 }
 
 impl Default for TrackerConfig {
@@ -45,15 +49,16 @@ impl Default for TrackerConfig {
         TrackerConfig {
             fps: 30.0,
             accel_noise: 2.0,
-            meas_noise: 0.06,
+            meas_noise: 0.1,
             gate: 13.8,
             lambda: 1.0,
             metric: Metric::Jbld,
             descriptor_alpha: 0.05,
             birth_hits: 3,
             max_coast: 60,
-            report_coast: 30,
+            report_coast: 15,
             birth_clearance: 0.45,
+            recover_radius: 1.0,
         }
     }
 }
@@ -138,9 +143,14 @@ impl Tracker {
         (y, s)
     }
 
-    fn cost(&self, t: &Track, d: &Detection) -> Option<f64> {
+    fn cost(&self, t: &Track, d: &Detection, wide: bool) -> Option<f64> {
         let (y, s) = self.innovation(t, d);
-        let m2 = (y.transpose() * s.try_inverse()? * y)[0];
+        let m2 = if wide {
+            // recovery: the floor distance, scaled so the radius costs the gate
+            y.norm_squared() / (self.config.recover_radius * self.config.recover_radius) * self.config.gate
+        } else {
+            (y.transpose() * s.try_inverse()? * y)[0]
+        };
         if !(m2 <= self.config.gate) {
             return None;
         }
@@ -150,7 +160,7 @@ impl Tracker {
     }
 
     /// Matches `rows` (track indices) to `cols` (detection indices): pairs (row, col).
-    fn assign(&self, rows: &[usize], cols: &[usize], dets: &[Detection]) -> Vec<(usize, usize)> {
+    fn assign(&self, rows: &[usize], cols: &[usize], dets: &[Detection], wide: bool) -> Vec<(usize, usize)> {
         if rows.is_empty() || cols.is_empty() {
             return Vec::new();
         }
@@ -160,7 +170,7 @@ impl Tracker {
         let mut m = Matrix::new(rows.len(), nc, never);
         for (r, &ti) in rows.iter().enumerate() {
             for (c, &di) in cols.iter().enumerate() {
-                if let Some(v) = self.cost(&self.tracks[ti], &dets[di]) {
+                if let Some(v) = self.cost(&self.tracks[ti], &dets[di], wide) {
                     m[(r, c)] = (v * SCALE).round() as i64;
                 }
             }
@@ -213,16 +223,24 @@ impl Tracker {
         let confirmed: Vec<usize> = (0..self.tracks.len()).filter(|&i| self.tracks[i].confirmed).collect();
         let tentative: Vec<usize> = (0..self.tracks.len()).filter(|&i| !self.tracks[i].confirmed).collect();
         let all: Vec<usize> = (0..dets.len()).collect();
-        let mut pairs = self.assign(&confirmed, &all, dets);
-        let used: Vec<bool> = {
-            let mut u = vec![false; dets.len()];
-            for &(_, d) in &pairs {
-                u[d] = true;
+        let mut pairs = self.assign(&confirmed, &all, dets, false);
+        let left = |pairs: &[(usize, usize)]| -> (Vec<usize>, Vec<usize>) {
+            let mut dt = vec![false; dets.len()];
+            let mut tt = vec![false; self.tracks.len()];
+            for &(t, d) in pairs {
+                dt[d] = true;
+                tt[t] = true;
             }
-            u
+            let rest = all.iter().copied().filter(|&d| !dt[d]).collect();
+            let lost = confirmed.iter().copied().filter(|&t| !tt[t] && self.tracks[t].misses > 0).collect();
+            (rest, lost)
         };
-        let rest: Vec<usize> = all.iter().copied().filter(|&d| !used[d]).collect();
-        pairs.extend(self.assign(&tentative, &rest, dets));
+        let (rest, lost) = left(&pairs);
+        if self.config.recover_radius > 0.0 {
+            pairs.extend(self.assign(&lost, &rest, dets, true));
+        }
+        let (rest, _) = left(&pairs);
+        pairs.extend(self.assign(&tentative, &rest, dets, false));
         let mut matched_track = vec![false; self.tracks.len()];
         let mut matched_det = vec![false; dets.len()];
         for &(t, d) in &pairs {
