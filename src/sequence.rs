@@ -406,19 +406,26 @@ pub fn parse_ground_truth_str(text: &str, p: &Path) -> Result<Vec<Option<BBox>>>
                 .parse::<f64>()
                 .map_err(|_| Error::ground_truth(p, Some(ln + 1), format!("unparsable value '{s}'")))?;
         }
-        if v.iter().any(|x| x.is_nan()) || v.iter().all(|&x| x == 0.0) {
-            out.push(None);
-            continue;
-        }
-        if v.iter().any(|x| !x.is_finite()) {
-            return Err(Error::ground_truth(p, Some(ln + 1), format!("non-finite value in '{t}'")));
-        }
-        if v[2] <= 0.0 || v[3] <= 0.0 {
-            return Err(Error::ground_truth(p, Some(ln + 1), format!("box with non-positive size {}x{}", v[2], v[3])));
-        }
-        out.push(Some(BBox::new(v[0], v[1], v[2], v[3])));
+        out.push(ground_truth_label(v).map_err(|e| Error::ground_truth(p, Some(ln + 1), format!("{e} in '{t}'")))?);
     }
     Ok(out)
+}
+
+/// One ground-truth row `x,y,w,h` as a label: `None` (unlabelled) for a row with a NaN or
+/// all zeros, an error for an infinite value or a non-positive size. The rule of
+/// [`parse_ground_truth`], for ground truth that does not come from a file (the Python
+/// bindings' `metrics`).
+pub fn ground_truth_label(v: [f64; 4]) -> std::result::Result<Option<BBox>, String> {
+    if v.iter().any(|x| x.is_nan()) || v.iter().all(|&x| x == 0.0) {
+        return Ok(None);
+    }
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err("non-finite value".into());
+    }
+    if v[2] <= 0.0 || v[3] <= 0.0 {
+        return Err(format!("box with non-positive size {}x{}", v[2], v[3]));
+    }
+    Ok(Some(BBox::new(v[0], v[1], v[2], v[3])))
 }
 
 /// Writes boxes one `x,y,w,h` line per frame (unlabelled frames as `0,0,0,0`).
