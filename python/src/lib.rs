@@ -221,6 +221,9 @@ fn read_frame(obj: &Bound<'_, PyAny>, bgr: bool, mut buf: Vec<u8>) -> PyResult<F
     Ok(Frame::new(w as u32, h as u32, rgb))
 }
 
+/// A box as Python sees it: `(x, y, w, h)`.
+type PyBox = (f64, f64, f64, f64);
+
 struct State {
     engine: Box<dyn CovEngine>,
     tracker: Option<CoreTracker>,
@@ -268,7 +271,7 @@ impl Tracker {
         }
     }
 
-    fn out_box(&self, b: &BBox) -> (f64, f64, f64, f64) {
+    fn out_box(&self, b: &BBox) -> PyBox {
         (b.x - self.shift, b.y - self.shift, b.w, b.h)
     }
 }
@@ -336,7 +339,7 @@ impl Tracker {
     /// update(frame) -> (ok, box, confidence): tracks one frame. `ok` is False while the
     /// target is lost (the box is then the last position searched around), `confidence`
     /// in (0, 1]. The GIL is released while tracking.
-    fn update(&self, py: Python<'_>, frame: &Bound<'_, PyAny>) -> PyResult<(bool, (f64, f64, f64, f64), f64)> {
+    fn update(&self, py: Python<'_>, frame: &Bound<'_, PyAny>) -> PyResult<(bool, PyBox, f64)> {
         let f = read_frame(frame, self.bgr, self.take_buffer())?;
         let r = py.allow_threads(|| {
             let mut st = self.lock()?;
