@@ -124,6 +124,13 @@ fn targets_stream_over_tcp_as_master_messages_with_ids() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(j["mota"].as_f64().is_some() && j["idf1"].as_f64().is_some());
+    // and the track id each child got, the same pairing as the library's
+    let gt = read_tracks(&dir.join("world_tracks.csv")).unwrap();
+    let want = covtrack::master::mot::id_mapping(&gt, &rows, 0.5);
+    assert!(!want.is_empty());
+    for (g, h) in &want {
+        assert_eq!(j["track_id_of"][g.to_string()].as_u64(), Some(*h as u64), "{}", j["track_id_of"]);
+    }
     let _ = std::fs::remove_dir_all(&adir);
     let _ = std::fs::remove_file(&out);
 }
@@ -162,4 +169,95 @@ fn broken_inputs_are_refused_by_name() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("bad.csv") && e.contains('3'), "{e}");
     let _ = std::fs::remove_dir_all(&base);
+}
+
+/// The whole chain of the lab school: the master system's own tracks (depth images in,
+/// not the world's truth) steer the simulated PTZ camera, calibrated from the clicked
+/// markers, to the child a researcher picked (world child 1, under whatever id the master
+/// gave it); the simulator renders the lab from the head's pose and says whether that
+/// child is in the picture.
+#[test]
+fn the_master_tracks_steer_the_ptz_camera_to_the_picked_child() {
+    use covtrack::camera::follow::{FollowConfig, Strategy};
+    use covtrack::camera::geometry::{dlt, PtzPose, ZoomTable};
+    use covtrack::camera::master::{run_hybrid, run_strict, Mapper, StrictOptions, ZoomAim};
+    use covtrack::camera::sim::{self, Clock, Faults, LabScene, SimConfig, World};
+    use covtrack::camera::vapix::{VapixCamera, VapixConfig};
+    use covtrack::master::mot::id_mapping;
+    use nalgebra::{Vector2, Vector3};
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    let dir = session();
+    let rec = Recording::open(dir).unwrap();
+    let cfg = MasterConfig { stride: 1, ..Default::default() };
+    let (_, rows) = run_recording(&rec, cfg, None, false, &mut |_| Ok(())).unwrap();
+    let gt = read_tracks(&dir.join("world_tracks.csv")).unwrap();
+    let k = *id_mapping(&gt, &rows, 0.5).get(&1).expect("child 1 has a master track");
+    let lines: String = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{{\"frame\":{},\"id\":{},\"x\":{},\"y\":{},\"z\":{},\"height\":{}}}\n",
+                r.frame, r.id, r.x, r.y, r.z, r.height
+            )
+        })
+        .collect();
+
+    // calibrate pose, as `covtrack calibrate pose --points ptz_markers.csv` does
+    let text = std::fs::read_to_string(dir.join("ptz_markers.csv")).unwrap();
+    let (mut w, mut im) = (Vec::new(), Vec::new());
+    for l in text.lines().skip(1) {
+        let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+        w.push(Vector3::new(v[0], v[1], v[2]));
+        im.push(Vector2::new(v[3], v[4]));
+    }
+    let pose = PtzPose::from_projection(&dlt(&w, &im).unwrap(), 0.0, 0.0).unwrap();
+
+    // a fresh simulated camera per mode, looking at the session with child 1 as its truth
+    let scene = Arc::new(LabScene::open(dir, Some(1)).unwrap());
+    let camera = || {
+        let mut sc = SimConfig::new(World::Lab(scene.clone()));
+        sc.out_size = Some((320, 240));
+        sc.clock = Clock::Step;
+        sc.faults = Faults::default_faults();
+        let table = ZoomTable::from_zoom_law(sc.hfov1, 320, 240, sc.max_mag, 11);
+        let h = sim::start(sc, "127.0.0.1:0").unwrap();
+        let vc = VapixConfig {
+            connect_timeout: Duration::from_millis(500),
+            read_timeout: Duration::from_millis(800),
+            request_timeout: Duration::from_millis(1500),
+            retries: 1,
+            ..VapixConfig::default()
+        };
+        (VapixCamera::new(&h.url(), vc).unwrap(), table, h)
+    };
+
+    // strict: every master point of child K becomes an absolute move
+    let (mut cam, table, _h) = camera();
+    let zoom = ZoomAim { target: 0.5, table, frame_height: 240, pose: pose.clone() };
+    let opts = StrictOptions { target_id: Some(k), observe: true, zoom: Some(zoom), ..Default::default() };
+    let s = run_strict(&mut cam, &Mapper::Pose(pose.clone()), lines.as_bytes(), "master", &opts).unwrap();
+    eprintln!(
+        "chain: master id {k}, {} aims, in view {:?}, height {:?}",
+        s.messages, s.in_view_fraction, s.mean_height_fraction
+    );
+    assert!(s.frames_with_truth >= 150, "{} frames observed", s.frames_with_truth);
+    assert!(s.in_view_fraction.unwrap() >= 0.95, "in view {:?}", s.in_view_fraction);
+    let hf = s.mean_height_fraction.unwrap();
+    assert!((0.25..0.75).contains(&hf), "the child fills {hf:.2} of the frame height, asked 0.5");
+
+    // hybrid: the first master point of child K aims the camera, the tracker goes on
+    let (mut cam, table, _h) = camera();
+    let mut fc = FollowConfig::new(Strategy::Servo, table);
+    fc.frames = Some(150);
+    fc.zoom_target = Some(0.5);
+    let (m, r) =
+        run_hybrid(&mut cam, &Mapper::Pose(pose), lines.as_bytes(), "master", (20.0, 40.0), Some(k), &fc).unwrap();
+    eprintln!(
+        "chain hybrid: in view {:?}, height {:?}, tracking error {:?} px",
+        r.in_view_fraction, r.mean_height_fraction, r.mean_tracking_error_px
+    );
+    assert_eq!((m.id, r.frames), (Some(k), 150));
+    assert!(r.in_view_fraction.unwrap() >= 0.95, "in view {:?}", r.in_view_fraction);
 }

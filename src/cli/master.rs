@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::{Error, Result};
 use crate::master::analytics::{room_of, write_all, AnalyticsConfig};
-use crate::master::mot::evaluate;
+use crate::master::mot::{evaluate, id_mapping};
 use crate::master::tracks::{format_tracks, read_tracks};
 use crate::master::{run_recording, MasterConfig, Recording};
 
@@ -211,7 +211,12 @@ pub fn cmd_mot_eval(a: &MotEvalArgs) -> Result<()> {
     }
     let gt = read_tracks(&a.gt)?;
     let hyp = read_tracks(&a.tracks)?;
-    println!("{}", serde_json::to_string_pretty(&evaluate(&gt, &hyp, a.threshold))?);
+    let mut out = serde_json::to_value(evaluate(&gt, &hyp, a.threshold))?;
+    // which track id each person got: the id `follow --target-id` takes for that child
+    let ids: serde_json::Map<String, serde_json::Value> =
+        id_mapping(&gt, &hyp, a.threshold).into_iter().map(|(g, h)| (g.to_string(), h.into())).collect();
+    out["track_id_of"] = ids.into();
+    println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())
 }
 
