@@ -1,10 +1,12 @@
 """Per-frame overhead of the Python binding: covtrack.Tracker.update against the Rust
 tracker's own time for the same frame.
 
-    python python/bench_overhead.py [SEQ] [--frames N] [--repeat R]
+    python scripts/bench_python_overhead.py [SEQ] [--frames N] [--repeat R]
 
 SEQ defaults to the shared Tiger1 (640x480). Frames are decoded beforehand (covtrack's
-decoder), so decoding is not timed. For each frame, `update` is timed around the call
+decoder), so decoding is not timed; each is copied (untimed) just before its `update`, so
+it arrives as a capture loop's frame does, just written (`--cold`: the pre-decoded array
+as it is, out of the cache). For each frame, `update` is timed around the call
 (perf_counter) and the Rust tracker's time for the frame is `last_step()["seconds"]`
 (measured inside `Tracker::step`: features, search, distances). The overhead is what the
 binding adds: reading and copying the frame out of the array, releasing and taking back
@@ -29,6 +31,8 @@ def main():
     p.add_argument("seq", nargs="?", default=str(Path(os.environ.get("COVTRACK_DATASETS", REPO.parent / "shared" / "datasets")) / "Tiger1"))
     p.add_argument("--frames", type=int, default=120)
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--cold", action="store_true",
+                   help="hand update the pre-decoded frames as they are (out of cache), not a fresh copy as a capture loop would")
     a = p.parse_args()
     seq = Path(a.seq)
     files = sorted((seq / "img").glob("*.jpg"))[: a.frames]
@@ -44,6 +48,9 @@ def main():
         t.init(frames[0], gt)
         py, rust = [], []
         for f in frames[1:]:
+            if not a.cold:
+                # as cap.read() hands a frame: just written, in cache (not timed)
+                f = f.copy()
             t0 = time.perf_counter()
             t.update(f)
             t1 = time.perf_counter()
