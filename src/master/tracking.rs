@@ -33,7 +33,9 @@ pub struct TrackerConfig {
     pub descriptor_alpha: f64,
     /// Hits in a row that confirm a track.
     pub birth_hits: u32,
-    /// Misses in a row after which a track dies.
+    /// Misses in a row after which a track dies. Long enough (5 s at 30 fps) for a child
+    /// who pauses where no sensor sees (below a corner sensor, beyond the far one's
+    /// range) to be recovered under the same id when seen again.
     pub max_coast: u32,
     /// Confirmed tracks are reported while coasting up to this many misses.
     pub report_coast: u32,
@@ -55,7 +57,7 @@ impl Default for TrackerConfig {
             metric: Metric::Jbld,
             descriptor_alpha: 0.05,
             birth_hits: 3,
-            max_coast: 60,
+            max_coast: 150,
             report_coast: 15,
             birth_clearance: 0.45,
             recover_radius: 1.0,
@@ -351,5 +353,25 @@ mod tests {
         assert!((last[0].x - (1.0 + 0.7 * 89.0 / 30.0)).abs() < 0.05);
         assert!((last[1].y - (1.0 + 0.6 * 89.0 / 30.0)).abs() < 0.05);
         assert!((last[0].vx - 0.7).abs() < 0.1);
+    }
+
+    #[test]
+    fn a_child_pausing_out_of_view_for_three_seconds_keeps_its_id() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        let mut last = Vec::new();
+        for f in 0..260 {
+            // standing at (2, 2); unseen for frames 60..160 (3.3 s), then seen 10 cm away
+            let d = if f < 60 {
+                vec![det(2.0, 2.0, 0.0)]
+            } else if f < 160 {
+                vec![]
+            } else {
+                vec![det(2.1, 2.0, 0.0)]
+            };
+            last = t.step(&d);
+        }
+        assert_eq!(last.len(), 1, "{last:?}");
+        assert_eq!(last[0].id, 1, "a new identity after the pause: {last:?}");
+        assert!((last[0].x - 2.1).abs() < 0.05, "{last:?}");
     }
 }
