@@ -1152,34 +1152,10 @@ fn lab_recording(frames: usize) -> PathBuf {
     dir
 }
 
-/// The pose a researcher gets from `calibrate pose` on the recording's clicked markers.
-fn lab_calibrated_pose(dir: &std::path::Path) -> covtrack::camera::geometry::PtzPose {
-    use covtrack::camera::geometry::{dlt, PtzPose};
-    use nalgebra::{Vector2, Vector3};
-    let text = std::fs::read_to_string(dir.join("ptz_markers.csv")).unwrap();
-    let (mut w, mut im) = (Vec::new(), Vec::new());
-    for l in text.lines().skip(1) {
-        let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
-        w.push(Vector3::new(v[0], v[1], v[2]));
-        im.push(Vector2::new(v[3], v[4]));
-    }
-    assert!(w.len() >= 8, "{} markers", w.len());
-    PtzPose::from_projection(&dlt(&w, &im).unwrap(), 0.0, 0.0).unwrap()
-}
-
 /// Master lines for every child, frame by frame, from the world's own tracks (what a
 /// perfect master would send; the master system's own output is tested in its module).
 fn lab_master_lines(dir: &std::path::Path) -> String {
-    let text = std::fs::read_to_string(dir.join("world_tracks.csv")).unwrap();
-    let mut s = String::new();
-    for l in text.lines().skip(1) {
-        let v: Vec<&str> = l.split(',').collect();
-        s.push_str(&format!(
-            "{{\"frame\":{},\"id\":{},\"x\":{},\"y\":{},\"z\":{},\"height\":{}}}\n",
-            v[0], v[1], v[2], v[3], v[4], v[5]
-        ));
-    }
-    s
+    common::master_lines(&covtrack::master::tracks::read_tracks(&dir.join("world_tracks.csv")).unwrap())
 }
 
 #[test]
@@ -1187,19 +1163,14 @@ fn lab_world_calibrated_strict_master_keeps_the_child_in_view() {
     use covtrack::camera::master::ZoomAim;
     use covtrack::lab::PtzMount;
     let dir = lab_recording(120);
-    let pose = lab_calibrated_pose(&dir);
+    let pose = common::lab_calibrated_pose(&dir);
     let mount = PtzMount::load(&dir.join("ptz.json")).unwrap();
     let eye = mount.base_from_world.eye();
     let off = ((pose.c[0] - eye[0]).powi(2) + (pose.c[1] - eye[1]).powi(2) + (pose.c[2] - eye[2]).powi(2)).sqrt();
     assert!(off < 0.05, "calibrated camera centre {:?} is {off:.3} m from the mount {eye:?}", pose.c);
 
-    let mut cfg = SimConfig::new(World::open(&PathBuf::from(format!("lab:{}", dir.display()))).unwrap());
-    cfg.out_size = Some((320, 240));
-    cfg.clock = Clock::Step;
-    cfg.faults = Faults::default_faults();
-    let table = ZoomTable::from_zoom_law(cfg.hfov1, 320, 240, cfg.max_mag, 11);
-    let h = sim::start(cfg, "127.0.0.1:0").unwrap();
-    let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
+    let world = World::open(&PathBuf::from(format!("lab:{}", dir.display()))).unwrap();
+    let (mut cam, table, _h) = common::lab_ptz_camera(world);
     let zoom = ZoomAim { target: 0.5, table, frame_height: 240, pose: pose.clone() };
     let opts = StrictOptions { target_id: Some(1), observe: true, zoom: Some(zoom), ..Default::default() };
     let lines = lab_master_lines(&dir);
@@ -1220,16 +1191,10 @@ fn lab_world_calibrated_strict_master_keeps_the_child_in_view() {
 fn lab_world_hybrid_master_hands_the_child_over_to_the_tracker() {
     use covtrack::camera::master::run_hybrid;
     let dir = lab_recording(150);
-    let pose = lab_calibrated_pose(&dir);
+    let pose = common::lab_calibrated_pose(&dir);
     // the simulator's truth is child 2 (the same clothes as child 1, whose path it crosses)
     let scene = covtrack::camera::sim::LabScene::open(&dir, Some(2)).unwrap();
-    let mut cfg = SimConfig::new(World::Lab(Arc::new(scene)));
-    cfg.out_size = Some((320, 240));
-    cfg.clock = Clock::Step;
-    cfg.faults = Faults::default_faults();
-    let table = ZoomTable::from_zoom_law(cfg.hfov1, 320, 240, cfg.max_mag, 11);
-    let h = sim::start(cfg, "127.0.0.1:0").unwrap();
-    let mut cam = VapixCamera::new(&h.url(), quick()).unwrap();
+    let (mut cam, table, _h) = common::lab_ptz_camera(World::Lab(Arc::new(scene)));
     let mut fc = FollowConfig::new(Strategy::Servo, table);
     fc.frames = Some(120);
     fc.zoom_target = Some(0.5);

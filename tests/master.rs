@@ -4,6 +4,8 @@
 //! against the world's ground truth (CLEAR MOT, IDF1, occupancy), streamed over TCP, and
 //! the CLI refuses broken inputs by name.
 
+mod common;
+
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -179,14 +181,10 @@ fn broken_inputs_are_refused_by_name() {
 #[test]
 fn the_master_tracks_steer_the_ptz_camera_to_the_picked_child() {
     use covtrack::camera::follow::{FollowConfig, Strategy};
-    use covtrack::camera::geometry::{dlt, PtzPose, ZoomTable};
     use covtrack::camera::master::{run_hybrid, run_strict, Mapper, StrictOptions, ZoomAim};
-    use covtrack::camera::sim::{self, Clock, Faults, LabScene, SimConfig, World};
-    use covtrack::camera::vapix::{VapixCamera, VapixConfig};
+    use covtrack::camera::sim::{LabScene, World};
     use covtrack::master::mot::id_mapping;
-    use nalgebra::{Vector2, Vector3};
     use std::sync::Arc;
-    use std::time::Duration;
 
     let dir = session();
     let rec = Recording::open(dir).unwrap();
@@ -194,44 +192,12 @@ fn the_master_tracks_steer_the_ptz_camera_to_the_picked_child() {
     let (_, rows) = run_recording(&rec, cfg, None, false, &mut |_| Ok(())).unwrap();
     let gt = read_tracks(&dir.join("world_tracks.csv")).unwrap();
     let k = *id_mapping(&gt, &rows, 0.5).get(&1).expect("child 1 has a master track");
-    let lines: String = rows
-        .iter()
-        .map(|r| {
-            format!(
-                "{{\"frame\":{},\"id\":{},\"x\":{},\"y\":{},\"z\":{},\"height\":{}}}\n",
-                r.frame, r.id, r.x, r.y, r.z, r.height
-            )
-        })
-        .collect();
-
-    // calibrate pose, as `covtrack calibrate pose --points ptz_markers.csv` does
-    let text = std::fs::read_to_string(dir.join("ptz_markers.csv")).unwrap();
-    let (mut w, mut im) = (Vec::new(), Vec::new());
-    for l in text.lines().skip(1) {
-        let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
-        w.push(Vector3::new(v[0], v[1], v[2]));
-        im.push(Vector2::new(v[3], v[4]));
-    }
-    let pose = PtzPose::from_projection(&dlt(&w, &im).unwrap(), 0.0, 0.0).unwrap();
+    let lines = common::master_lines(&rows);
+    let pose = common::lab_calibrated_pose(dir);
 
     // a fresh simulated camera per mode, looking at the session with child 1 as its truth
     let scene = Arc::new(LabScene::open(dir, Some(1)).unwrap());
-    let camera = || {
-        let mut sc = SimConfig::new(World::Lab(scene.clone()));
-        sc.out_size = Some((320, 240));
-        sc.clock = Clock::Step;
-        sc.faults = Faults::default_faults();
-        let table = ZoomTable::from_zoom_law(sc.hfov1, 320, 240, sc.max_mag, 11);
-        let h = sim::start(sc, "127.0.0.1:0").unwrap();
-        let vc = VapixConfig {
-            connect_timeout: Duration::from_millis(500),
-            read_timeout: Duration::from_millis(800),
-            request_timeout: Duration::from_millis(1500),
-            retries: 1,
-            ..VapixConfig::default()
-        };
-        (VapixCamera::new(&h.url(), vc).unwrap(), table, h)
-    };
+    let camera = || common::lab_ptz_camera(World::Lab(scene.clone()));
 
     // strict: every master point of child K becomes an absolute move
     let (mut cam, table, _h) = camera();

@@ -58,3 +58,42 @@ pub fn ffmpeg() -> bool {
     eprintln!("NOTE: skipping: ffmpeg/ffprobe not found on PATH");
     false
 }
+
+/// The pose `covtrack calibrate pose --pan 0 --tilt 0` finds from a lab recording's
+/// clicked markers (`ptz_markers.csv`, read by the command's own reader).
+pub fn lab_calibrated_pose(dir: &std::path::Path) -> covtrack::camera::geometry::PtzPose {
+    use covtrack::camera::geometry::{dlt, PtzPose};
+    let points = covtrack::cli::calibrate::read_points(&dir.join("ptz_markers.csv")).unwrap();
+    let (world, image): (Vec<_>, Vec<_>) = points.into_iter().unzip();
+    assert!(world.len() >= 8, "{} markers", world.len());
+    PtzPose::from_projection(&dlt(&world, &image).unwrap(), 0.0, 0.0).unwrap()
+}
+
+/// Master JSON lines (`{"frame","id","x","y","z","height"}`, one per row) for track rows.
+pub fn master_lines(rows: &[covtrack::master::tracks::TrackRow]) -> String {
+    rows.iter().map(|r| serde_json::to_string(r).unwrap() + "\n").collect()
+}
+
+/// A simulated PTZ camera on 127.0.0.1 looking at `world` (320x240 grabs, stepped clock,
+/// the default faults) with the client settings of the camera tests, and its zoom law.
+pub fn lab_ptz_camera(
+    world: covtrack::camera::sim::World,
+) -> (covtrack::camera::vapix::VapixCamera, covtrack::camera::geometry::ZoomTable, covtrack::camera::sim::SimHandle) {
+    use covtrack::camera::sim::{self, Clock, Faults, SimConfig};
+    use covtrack::camera::vapix::{VapixCamera, VapixConfig};
+    use std::time::Duration;
+    let mut cfg = SimConfig::new(world);
+    cfg.out_size = Some((320, 240));
+    cfg.clock = Clock::Step;
+    cfg.faults = Faults::default_faults();
+    let table = covtrack::camera::geometry::ZoomTable::from_zoom_law(cfg.hfov1, 320, 240, cfg.max_mag, 11);
+    let h = sim::start(cfg, "127.0.0.1:0").unwrap();
+    let vc = VapixConfig {
+        connect_timeout: Duration::from_millis(500),
+        read_timeout: Duration::from_millis(800),
+        request_timeout: Duration::from_millis(1500),
+        retries: 1,
+        ..VapixConfig::default()
+    };
+    (VapixCamera::new(&h.url(), vc).unwrap(), table, h)
+}
